@@ -1,0 +1,45 @@
+# cpgjax developer entry points. `make setup` is idempotent and is the only install path.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: setup test test-fast lint demo paper bench clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	@# Offscreen rendering (video, snapshots) on a headless CPU machine uses OSMesa.
+	-@if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then \
+	  if command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libosmesa6 >/dev/null) \
+	      || echo "note: could not install libosmesa6; videos and snapshots will be skipped"; \
+	  else echo "note: libOSMesa not found; install libosmesa6 for videos and snapshots"; fi; fi
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+test: setup
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+
+test-fast: setup
+	$(BIN)/python -m pytest -q -m "not slow"
+
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+demo: setup
+	$(BIN)/cpgjax demo
+
+paper: setup
+	$(BIN)/cpgjax paper --out runs/paper
+
+bench: setup
+	$(BIN)/cpgjax bench
+
+clean:
+	rm -rf $(VENV) .pytest_cache build *.egg-info

@@ -1,0 +1,217 @@
+"""The three-layer controller: CPG network (RG + PF) -> periodic DMPs (DA) -> joint targets.
+
+Paper section 2.1 and Fig. 2: each controlled joint has one DMP, clocked by the output
+``A_i`` and phase ``W_i`` of the CPG cell assigned to it. The DMP output ``y`` in ~[-1, 1]
+maps to a joint target ``offset + scale * y`` (radians; a negative scale mirrors a joint).
+
+* **Weight sharing.** Joints that mirror each other share one row of learned weights
+  (paper section 3.1: left/right symmetry halves the crawl's 8 joints to 4 learned rows);
+  each is still clocked by its own cell, so the right side's forcing is the left side's
+  shape played at the right cell's (anti-phase) phase. A joint with ``weight_row = -1``
+  has no learned weights (f = 0).
+* **Followers.** Joints that are not clocked themselves but follow a clocked joint's DMP
+  output, ``target = offset + gain * y_leader`` (e.g. the NAO's elbows follow the shoulder
+  pitch, paper section 3.1).
+
+The CPG and the DMPs are integrated together by one RK4 step per control step, so the DMP
+sees the clock at the RK4 stages too. ``tau = 1/omega_i`` uses the cell's instantaneous
+frequency, which is the paper's ``1/omega_i`` when omega1 = omega2.
+
+The policy parameter vector theta of the learners is ``weights.reshape(-1)`` with
+``weights`` of shape (n_learned_rows, n_basis).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cpgjax import cpg, dmp
+from cpgjax.gaits import Gait
+
+Array = jax.Array
+
+
+class ControllerParams(NamedTuple):
+    """Everything the controller needs; all arrays, so the whole tuple can be traced."""
+
+    cpg: cpg.CPGParams
+    dmp: dmp.DMPParams
+    joint_cell: Array  # (J,) int, CPG cell (0-based) clocking each DMP joint
+    weight_row: Array  # (J,) int, learned-weight row of each joint; -1 = none
+    offset: Array  # (J,) rad, target at y = 0
+    scale: Array  # (J,) rad per unit y (sign mirrors)
+    follower_leader: Array  # (F,) int, index of the DMP joint each follower follows
+    follower_gain: Array  # (F,) rad per unit y of the leader
+    follower_offset: Array  # (F,) rad
+
+
+class ControllerState(NamedTuple):
+    cpg: cpg.CPGState  # (n_cells,) fields
+    dmp: dmp.DMPState  # (J,) fields
+
+
+class ControllerOutput(NamedTuple):
+    """Per-step outputs (stacked over time by :func:`rollout`)."""
+
+    targets: Array  # (J + F,) joint targets, rad: DMP joints first, then followers
+    y: Array  # (J,) DMP outputs
+    y_dot: Array  # (J,) dy/dt
+
+
+def make_params(
+    gait: Gait,
+    joint_cell: Sequence[int],
+    weight_row: Sequence[int],
+    offset: Sequence[float],
+    scale: Sequence[float],
+    *,
+    follower_leader: Sequence[int] = (),
+    follower_gain: Sequence[float] = (),
+    follower_offset: Sequence[float] = (),
+    ascending_freq: float = 1.0,
+    descending_freq: float | None = None,
+    n_basis: int = dmp.N_BASIS,
+    amp_mode: str = "unit",
+    dtype=jnp.float32,
+) -> ControllerParams:
+    """Assemble controller parameters, validating indices and shapes."""
+    j = len(joint_cell)
+    for name, seq in (("weight_row", weight_row), ("offset", offset), ("scale", scale)):
+        if len(seq) != j:
+            raise ValueError(f"{name} has {len(seq)} entries but there are {j} controlled joints")
+    if j == 0:
+        raise ValueError("a controller needs at least one controlled joint")
+    bad = [c for c in joint_cell if not 0 <= c < gait.n_cells]
+    if bad:
+        raise ValueError(
+            f"joint_cell names cells {bad} but gait {gait.name!r} has cells 0..{gait.n_cells - 1}"
+        )
+    rows = [r for r in weight_row if r >= 0]
+    if rows and sorted(set(rows)) != list(range(max(rows) + 1)):
+        raise ValueError(
+            f"weight_row must use every row 0..max without gaps (-1 = not learned), got "
+            f"{list(weight_row)}"
+        )
+    f = len(follower_leader)
+    if not (len(follower_gain) == f and len(follower_offset) == f):
+        raise ValueError("follower_leader, follower_gain and follower_offset must match in length")
+    bad = [i for i in follower_leader if not 0 <= i < j]
+    if bad:
+        raise ValueError(f"followers lead from joints {bad}, but joints are 0..{j - 1}")
+    arr = lambda v, t=dtype: jnp.asarray(np.asarray(v), t).reshape(-1)  # noqa: E731
+    return ControllerParams(
+        cpg=gait.cpg_params(
+            ascending_freq=ascending_freq, descending_freq=descending_freq, dtype=dtype
+        ),
+        dmp=dmp.make_params(n_basis, amp_mode=amp_mode, dtype=dtype),
+        joint_cell=arr(joint_cell, jnp.int32),
+        weight_row=arr(weight_row, jnp.int32),
+        offset=arr(offset),
+        scale=arr(scale),
+        follower_leader=arr(follower_leader, jnp.int32),
+        follower_gain=arr(follower_gain),
+        follower_offset=arr(follower_offset),
+    )
+
+
+def n_learned_rows(params: ControllerParams) -> int:
+    """Number of learned weight rows L (static: read from concrete params)."""
+    rows = np.asarray(params.weight_row)
+    return int(rows.max()) + 1 if rows.size and rows.max() >= 0 else 0
+
+
+def n_params(params: ControllerParams) -> int:
+    """Size P of the policy vector theta = weights.reshape(-1)."""
+    return n_learned_rows(params) * int(params.dmp.centers.shape[0])
+
+
+def init_state(params: ControllerParams, phases=None, *, amplitude=None) -> ControllerState:
+    """Start state: CPG phases at ``phases`` (default 0) and amplitude ``amplitude``
+    (default: already at its target R, so the clock is steady from t = 0); DMPs at rest."""
+    n = params.cpg.ascending_freq.shape[0]
+    dtype = params.dmp.alpha.dtype
+    phase = jnp.zeros((n,), dtype) if phases is None else jnp.asarray(phases, dtype)
+    amp = params.cpg.target_amplitude if amplitude is None else jnp.full((n,), amplitude, dtype)
+    return ControllerState(
+        cpg=cpg.CPGState(amplitude=jnp.asarray(amp, dtype), phase=phase),
+        dmp=dmp.init_state(params.joint_cell.shape[0], dtype=dtype),
+    )
+
+
+def joint_weights(params: ControllerParams, weights: Array) -> Array:
+    """Per-joint weight rows (J, N) from learned rows (L, N); unlearned joints get zeros."""
+    n_basis = params.dmp.centers.shape[0]
+    padded = jnp.concatenate([weights.reshape(-1, n_basis), jnp.zeros((1, n_basis), weights.dtype)])
+    return padded[jnp.where(params.weight_row >= 0, params.weight_row, padded.shape[0] - 1)]
+
+
+def derivatives(params: ControllerParams, state: ControllerState, jw: Array) -> ControllerState:
+    """Joint time derivative of CPG and DMPs (``jw``: per-joint weights (J, N))."""
+    d_cpg = cpg.derivatives(params.cpg, state.cpg)
+    freq = cpg.frequency(params.cpg, state.cpg)[params.joint_cell]
+    clock = cpg.output(state.cpg)[params.joint_cell]
+    phase = state.cpg.phase[params.joint_cell]
+    d_dmp = dmp.derivatives(state.dmp, clock, phase, freq, jw, params.dmp)
+    return ControllerState(cpg=d_cpg, dmp=d_dmp)
+
+
+def targets(params: ControllerParams, state: ControllerState) -> ControllerOutput:
+    """Joint targets of the current state: DMP joints, then followers."""
+    y = state.dmp.y
+    joint = params.offset + params.scale * y
+    follow = params.follower_offset + params.follower_gain * y[params.follower_leader]
+    freq = cpg.frequency(params.cpg, state.cpg)[params.joint_cell]
+    return ControllerOutput(
+        targets=jnp.concatenate([joint, follow]), y=y, y_dot=dmp.velocity(state.dmp, freq)
+    )
+
+
+def step(
+    params: ControllerParams, state: ControllerState, weights: Array, dt: float
+) -> tuple[ControllerState, ControllerOutput]:
+    """Advance CPG + DMPs by one RK4 step of ``dt`` seconds; return the new targets."""
+    jw = joint_weights(params, weights)
+    state = cpg.rk4(lambda s: derivatives(params, s, jw), state, dt)
+    return state, targets(params, state)
+
+
+def rollout(
+    params: ControllerParams,
+    state: ControllerState,
+    weights: Array,
+    dt: float,
+    n_steps: int,
+) -> tuple[ControllerState, ControllerOutput]:
+    """Run ``n_steps`` control steps; outputs stacked over time (leading axis n_steps)."""
+
+    def body(s, _):
+        return step(params, s, weights, dt)
+
+    return jax.lax.scan(body, state, None, length=n_steps)
+
+
+def basis_gram(
+    params: ControllerParams, state: ControllerState, dt: float, n_steps: int
+) -> Array:
+    """Gram matrix G = sum_t psi_t psi_t^T of normalised basis activations, block-diagonal
+    over learned rows (a row's block sums over every joint that shares it). Shape (P, P).
+
+    Used by eNAC's ``feature="paper"`` (paper Algorithm 2.2.3, Psi_h = sigma^2 G eps_h). The
+    CPG has no feedback from the body, so G is a fixed property of the episode.
+    """
+    n_rows = n_learned_rows(params)
+    n_basis = int(params.dmp.centers.shape[0])
+    traj = cpg.simulate(params.cpg, state.cpg, dt, n_steps)
+    psi = dmp.basis(traj.phase[:, params.joint_cell], params.dmp)  # (T, J, N)
+    onehot = jax.nn.one_hot(params.weight_row, n_rows)  # (J, L); -1 rows -> all zero
+    blocks = jnp.einsum("tjn,tjm,jl->lnm", psi, psi, onehot)  # (L, N, N)
+    g = jnp.zeros((n_rows * n_basis, n_rows * n_basis), psi.dtype)
+    for l in range(n_rows):
+        sl = slice(l * n_basis, (l + 1) * n_basis)
+        g = g.at[sl, sl].set(blocks[l])
+    return g
