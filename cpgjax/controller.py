@@ -171,12 +171,30 @@ def targets(params: ControllerParams, state: ControllerState) -> ControllerOutpu
     )
 
 
+#: Largest RK4 step (s) the controller takes; :func:`substeps_for` splits a control step
+#: into this many. The ascending/descending switch is a sigmoid of gain 100, only a few ms
+#: wide: at 10 ms steps RK4's phase error reaches 3e-3 rad over 2 s when omega1 != omega2,
+#: at 2.5 ms it is 7e-6 rad (tests/test_cpg.py). With omega1 = omega2 10 ms gives 1e-8.
+MAX_INTEGRATION_STEP = 0.0025
+
+
+def substeps_for(dt: float, max_step: float = MAX_INTEGRATION_STEP) -> int:
+    """Number of RK4 substeps so that each is at most ``max_step`` seconds."""
+    return max(1, int(np.ceil(dt / max_step - 1e-9)))
+
+
 def step(
-    params: ControllerParams, state: ControllerState, weights: Array, dt: float
+    params: ControllerParams,
+    state: ControllerState,
+    weights: Array,
+    dt: float,
+    substeps: int = 1,
 ) -> tuple[ControllerState, ControllerOutput]:
-    """Advance CPG + DMPs by one RK4 step of ``dt`` seconds; return the new targets."""
+    """Advance CPG + DMPs by ``dt`` seconds in ``substeps`` RK4 steps; return the targets."""
     jw = joint_weights(params, weights)
-    state = cpg.rk4(lambda s: derivatives(params, s, jw), state, dt)
+    h = dt / substeps
+    for _ in range(substeps):  # static unroll: substeps is a small Python int
+        state = cpg.rk4(lambda s: derivatives(params, s, jw), state, h)
     return state, targets(params, state)
 
 
@@ -186,11 +204,12 @@ def rollout(
     weights: Array,
     dt: float,
     n_steps: int,
+    substeps: int = 1,
 ) -> tuple[ControllerState, ControllerOutput]:
     """Run ``n_steps`` control steps; outputs stacked over time (leading axis n_steps)."""
 
     def body(s, _):
-        return step(params, s, weights, dt)
+        return step(params, s, weights, dt, substeps)
 
     return jax.lax.scan(body, state, None, length=n_steps)
 

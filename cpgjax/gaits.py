@@ -182,7 +182,7 @@ def _cycle(parent, i, j):
     common = next(c for c in pi if c in pj)
     down_from_j = pj[: pj.index(common) + 1]
     up_to_i = list(reversed(pi[: pi.index(common)]))
-    return [i, *down_from_j, *up_to_i, i] if common != i else [i, *down_from_j]
+    return [i, *down_from_j, *up_to_i]
 
 
 def target_phases(coupling, phase_offset) -> np.ndarray:
@@ -202,7 +202,7 @@ def target_phases(coupling, phase_offset) -> np.ndarray:
                 if np.isnan(phase[j]) and (w[j, i] or w[i, j]):
                     phase[j] = phase[i] + _edge_offset(w, p, i, j)
                     changed = True
-    return np.asarray(cpg.wrap(np.nan_to_num(phase)))
+    return np.pi - np.mod(np.pi - np.nan_to_num(phase), 2 * np.pi)
 
 
 # --- the library ---------------------------------------------------------------------------
