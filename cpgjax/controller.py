@@ -214,9 +214,7 @@ def rollout(
     return jax.lax.scan(body, state, None, length=n_steps)
 
 
-def basis_gram(
-    params: ControllerParams, state: ControllerState, dt: float, n_steps: int
-) -> Array:
+def basis_gram(params: ControllerParams, state: ControllerState, dt: float, n_steps: int) -> Array:
     """Gram matrix G = sum_t psi_t psi_t^T of normalised basis activations, block-diagonal
     over learned rows (a row's block sums over every joint that shares it). Shape (P, P).
 

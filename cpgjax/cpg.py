@@ -112,9 +112,7 @@ def validate_params(params: CPGParams) -> None:
                 "use e.g. ascending_freq=1.0"
             )
     if not np.all(np.isfinite(rate)) or np.any(rate <= 0):
-        raise ValueError(
-            f"convergence_rate must be positive (paper: 50), got {rate.tolist()}"
-        )
+        raise ValueError(f"convergence_rate must be positive (paper: 50), got {rate.tolist()}")
 
 
 def init_state(key: Array | None, n_cells: int, *, amplitude=0.0, dtype=jnp.float32) -> CPGState:

@@ -155,7 +155,9 @@ def check_consistency(coupling, phase_offset, tol: float = 1e-6) -> None:
             off = p[j, i] if w[j, i] else -p[i, j]
             if not _same_angle(phase[j] - phase[i], off, tol):
                 cycle = _cycle(parent, i, j)
-                total = sum(_edge_offset(w, p, a, b) for a, b in zip(cycle, cycle[1:], strict=False))
+                total = sum(
+                    _edge_offset(w, p, a, b) for a, b in zip(cycle, cycle[1:], strict=False)
+                )
                 names = " -> ".join(str(c + 1) for c in cycle)
                 raise ValueError(
                     f"inconsistent coupling: phase offsets around the cycle {names} sum to "

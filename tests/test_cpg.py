@@ -11,7 +11,6 @@ from scipy.integrate import solve_ivp
 from cpgjax import controller, cpg, gaits
 
 
-
 def single_cell(asc=1.0, desc=None, rate=50.0):
     return cpg.make_params(
         np.zeros((1, 1)),
@@ -133,8 +132,11 @@ class TestTransforms(chex.TestCase):
 def test_vmap_over_parameters_equals_loop(sim):
     g = gaits.get_gait("gallop")
     freqs = jnp.asarray([0.5, 1.0, 1.7, 2.3])
-    batched = jax.vmap(lambda f: g.cpg_params(ascending_freq=1.0)._replace(
-        ascending_freq=jnp.full((4,), f), descending_freq=jnp.full((4,), f)))(freqs)
+    batched = jax.vmap(
+        lambda f: g.cpg_params(ascending_freq=1.0)._replace(
+            ascending_freq=jnp.full((4,), f), descending_freq=jnp.full((4,), f)
+        )
+    )(freqs)
     state = cpg.init_state(jax.random.PRNGKey(1), 4)
     out = jax.vmap(lambda p: cpg.simulate(p, state, 0.01, 100))(batched)
     for k, f in enumerate(np.asarray(freqs)):

@@ -15,8 +15,14 @@ DT = 0.01  # default control step of the robots
 
 def one_joint(freq, amp_mode="unit", desc=None):
     return controller.make_params(
-        gaits.get_gait("crawl"), [0], [0], [0.0], [1.0],
-        ascending_freq=freq, descending_freq=desc, amp_mode=amp_mode,
+        gaits.get_gait("crawl"),
+        [0],
+        [0],
+        [0.0],
+        [1.0],
+        ascending_freq=freq,
+        descending_freq=desc,
+        amp_mode=amp_mode,
     )
 
 
@@ -63,7 +69,9 @@ def test_forcing_term_reshapes_to_a_square_wave(run):
     d2 = d2[2:-2] * w * w
     weights = dmp.fit_weights(phase, freq, target, d1, d2, params.dmp)
     n = 1000
-    _, out = run(params, controller.init_state(params), jnp.asarray(weights[None], jnp.float32), DT, n)
+    _, out = run(
+        params, controller.init_state(params), jnp.asarray(weights[None], jnp.float32), DT, n
+    )
     y = np.asarray(out.y[-200:, 0])
     # compare with the target at the clock's phase (phase 0 at t = 0, omega const)
     t = DT * np.arange(n - 200 + 1, n + 1)
@@ -79,8 +87,14 @@ def test_discretisation_error_against_solve_ivp():
     """CPG + DMP, RK4 at 10 ms vs DOP853: y error small over 3 s with random weights."""
     with jax.enable_x64(True):
         params = controller.make_params(
-            gaits.get_gait("gallop"), [0, 2], [0, 1], [0.1, -0.2], [0.5, 0.8],
-            ascending_freq=1.7, descending_freq=1.2, dtype=jnp.float64,
+            gaits.get_gait("gallop"),
+            [0, 2],
+            [0, 1],
+            [0.1, -0.2],
+            [0.5, 0.8],
+            ascending_freq=1.7,
+            descending_freq=1.2,
+            dtype=jnp.float64,
         )
         weights = jax.random.normal(jax.random.PRNGKey(0), (2, 50), jnp.float64) * 0.3
         state = controller.init_state(params, phases=gaits.get_gait("gallop").target_phases())
@@ -104,8 +118,14 @@ def test_weight_sharing_and_followers(run):
     """Mirrored joints share a weight row but play it at their own cell's phase."""
     g = gaits.get_gait("crawl")
     params = controller.make_params(
-        g, [0, 1], [0, 0], [0.2, -0.2], [1.0, -1.0],
-        follower_leader=[0], follower_gain=[0.5], follower_offset=[0.1],
+        g,
+        [0, 1],
+        [0, 0],
+        [0.2, -0.2],
+        [1.0, -1.0],
+        follower_leader=[0],
+        follower_gain=[0.5],
+        follower_offset=[0.1],
     )
     weights = jax.random.normal(jax.random.PRNGKey(2), (1, 50)) * 0.5
     state = controller.init_state(params, phases=g.target_phases())

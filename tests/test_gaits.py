@@ -56,7 +56,9 @@ def test_inconsistent_coupling_names_the_cycle():
 
 
 def test_consistent_custom_gait_is_accepted():
-    g = gaits.custom_gait("ok", 3, [element((1, 2), 1.0), element((2, 3), 1.0), element((1, 3), 2.0)])
+    g = gaits.custom_gait(
+        "ok", 3, [element((1, 2), 1.0), element((2, 3), 1.0), element((1, 3), 2.0)]
+    )
     np.testing.assert_allclose(g.target_phases(), [0, 1, 2])
 
 

@@ -1,0 +1,137 @@
+"""Checkpoints of a batch of learning runs, with orbax-checkpoint.
+
+A checkpoint directory holds one orbax step per saved trial (``<dir>/<trial>/``) with the
+learner states (a pytree of arrays over runs), the per-run PRNG keys and the trial
+histories, plus ``run.json`` naming the config and the runs, so a mismatched resume is
+refused with a clear message instead of silently mixing two experiments. orbax writes each
+step to a temporary directory and renames it on completion, so an interrupted save never
+leaves a half-written step behind; older steps are pruned (``max_to_keep``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from cpgjax.io import atomic_write_text
+
+HISTORY_KEYS = ("mean_return", "accepted", "delta", "value", "stopped")
+
+
+def _manager(directory: Path, max_to_keep: int = 3):
+    import orbax.checkpoint as ocp
+
+    return ocp.CheckpointManager(
+        directory.resolve(),
+        options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True),
+    )
+
+
+def save_pytree(path: str | Path, tree) -> None:
+    """Save a pytree of arrays to ``path`` (a new directory) with orbax."""
+    import orbax.checkpoint as ocp
+
+    with ocp.StandardCheckpointer() as ckptr:
+        ckptr.save(Path(path).resolve(), tree)
+
+
+def load_pytree(path: str | Path, like):
+    """Restore a pytree saved by :func:`save_pytree` into the structure of ``like``."""
+    import orbax.checkpoint as ocp
+
+    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+    with ocp.StandardCheckpointer() as ckptr:
+        return ckptr.restore(Path(path).resolve(), abstract)
+
+
+class RunCheckpointer:
+    """Saves and restores (trial, learner states, keys, histories) of a batch of runs."""
+
+    def __init__(self, directory: str | Path, config, runs: list[dict], max_to_keep: int = 3):
+        self.dir = Path(directory)
+        self.meta = {"config": config.to_dict(), "runs": runs}
+        meta_path = self.dir / "run.json"
+        if meta_path.exists():
+            try:
+                old = json.loads(meta_path.read_text())
+            except (OSError, json.JSONDecodeError) as exc:
+                raise ValueError(
+                    f"checkpoint metadata {meta_path} is unreadable ({exc}); remove the "
+                    "directory or choose another --out"
+                ) from None
+            if old != json.loads(json.dumps(self.meta)):
+                diff = _first_difference(old, json.loads(json.dumps(self.meta)))
+                raise ValueError(
+                    f"checkpoints in {self.dir} belong to another run ({diff}); use a new --out "
+                    "directory or the same settings"
+                )
+        else:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(meta_path, json.dumps(self.meta, indent=2))
+        self.manager = _manager(self.dir / "steps", max_to_keep)
+
+    def save(self, trial: int, states, keys, history: dict, physics_steps: int) -> None:
+        import orbax.checkpoint as ocp
+
+        n_runs = len(self.meta["runs"])
+        hist = {
+            k: np.asarray(history[k], np.float64).reshape(len(history[k]), n_runs)
+            for k in HISTORY_KEYS
+        }
+        tree = {
+            "states": states,
+            "keys": keys,
+            "history": hist,
+            "physics_steps": np.asarray(physics_steps, np.int64),
+        }
+        self.manager.save(trial, args=ocp.args.StandardSave(tree), force=True)
+        self.manager.wait_until_finished()
+
+    def latest_trial(self) -> int | None:
+        return self.manager.latest_step()
+
+    def restore_latest(self, states_like, keys_like):
+        """(trial, states, keys, history lists, physics_steps) of the latest step, or None."""
+        import orbax.checkpoint as ocp
+
+        step = self.manager.latest_step()
+        if step is None:
+            return None
+        n_runs = len(self.meta["runs"])
+        like = {
+            "states": states_like,
+            "keys": keys_like,
+            "history": {k: np.zeros((step, n_runs)) for k in HISTORY_KEYS},
+            "physics_steps": np.asarray(0, np.int64),
+        }
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+        try:
+            tree = self.manager.restore(step, args=ocp.args.StandardRestore(abstract))
+        except Exception as exc:  # orbax raises many types for a corrupt or foreign step
+            raise ValueError(
+                f"checkpoint {self.dir / 'steps' / str(step)} cannot be restored "
+                f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]}); remove it to resume "
+                "from the previous one"
+            ) from None
+        hist = {
+            k: [
+                np.asarray(row, np.bool_ if k in ("accepted", "stopped") else np.float64)
+                for row in np.asarray(tree["history"][k])
+            ]
+            for k in HISTORY_KEYS
+        }
+        return step, tree["states"], tree["keys"], hist, int(tree["physics_steps"])
+
+    def close(self) -> None:
+        self.manager.close()
+
+
+def _first_difference(a, b, path="") -> str:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if a.get(k) != b.get(k):
+                return _first_difference(a.get(k), b.get(k), f"{path}.{k}" if path else k)
+    return f"{path}: {a!r} there vs {b!r} now"

@@ -1,0 +1,126 @@
+"""Figures of the paper's kind: reward curves (Figs. 6/12) and limit cycles (Figs. 7/8/11).
+
+All functions write a PNG atomically and return its path. matplotlib runs headless (Agg).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from cpgjax.io import atomic_path
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_returns(
+    curves: dict[str, np.ndarray],
+    path: str | Path,
+    *,
+    title: str = "learning curves",
+    ylabel: str = "mean return of the trial's rollouts",
+) -> Path:
+    """Mean and min-max spread over runs of trial-by-trial returns.
+
+    ``curves`` maps a label (e.g. ``"eNAC"``) to an array (n_trials, n_runs); runs that
+    stopped early may be padded with NaN.
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+    for i, (label, arr) in enumerate(curves.items()):
+        arr = np.asarray(arr, float)
+        if arr.ndim == 1:
+            arr = arr[:, None]
+        if arr.size == 0:
+            continue
+        trials = np.arange(1, arr.shape[0] + 1)
+        color = f"C{i}"
+        for r in range(arr.shape[1]):
+            ax.plot(trials, arr[:, r], color=color, alpha=0.25, lw=0.8)
+        mean = np.nanmean(arr, axis=1)
+        ax.fill_between(
+            trials, np.nanmin(arr, axis=1), np.nanmax(arr, axis=1), color=color, alpha=0.15, lw=0
+        )
+        ax.plot(trials, mean, color=color, lw=2, label=f"{label} (mean of {arr.shape[1]})")
+    ax.set_xlabel("trial")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_limit_cycles(
+    before: dict,
+    after: Sequence[dict],
+    joint_names: Sequence[str],
+    path: str | Path,
+    *,
+    after_labels: Sequence[str] | None = None,
+    last_seconds_steps: int | None = None,
+    title: str = "limit cycles before and after learning",
+) -> Path:
+    """DMP output y against dy/dt of each learned joint, before (blue) vs after learning.
+
+    ``before`` and each entry of ``after`` hold ``y`` and ``y_dot`` arrays (T, J) of one
+    rollout; ``joint_names`` label the J columns to draw. Only the last
+    ``last_seconds_steps`` steps are drawn (the settled cycle).
+    """
+    plt = _plt()
+    n = len(joint_names)
+    cols = min(n, 2)
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.0 * rows), dpi=110, squeeze=False)
+    k = last_seconds_steps
+    labels = (
+        list(after_labels) if after_labels else [f"after, run {i + 1}" for i in range(len(after))]
+    )
+    for j, name in enumerate(joint_names):
+        ax = axes[j // cols][j % cols]
+        yb, vb = np.asarray(before["y"])[-k:, j], np.asarray(before["y_dot"])[-k:, j]
+        ax.plot(yb, vb, color="tab:blue", lw=2, label="before learning")
+        for i, run in enumerate(after):
+            ya, va = np.asarray(run["y"])[-k:, j], np.asarray(run["y_dot"])[-k:, j]
+            style = ["-", "--", ":", "-."][i % 4]
+            ax.plot(ya, va, ls=style, lw=1.4, color=f"C{(i + 3) % 10}", label=labels[i])
+        ax.set_title(name)
+        ax.set_xlabel("y (DMP output)")
+        ax.set_ylabel("dy/dt (1/s)")
+        ax.grid(alpha=0.3)
+        if j == 0:
+            ax.legend(fontsize=7, loc="best")
+    for j in range(n, rows * cols):
+        axes[j // cols][j % cols].axis("off")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_bars(values: dict[str, float], path: str | Path, *, title: str, ylabel: str) -> Path:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=120)
+    ax.bar(list(values), list(values.values()), color="tab:orange")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _save(fig, path) -> Path:
+    plt = _plt()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return path

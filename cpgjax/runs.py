@@ -1,0 +1,331 @@
+"""Training runs with their artefacts: what ``cpgjax train`` and ``cpgjax eval`` write.
+
+An output directory holds, for one batch of seeds of one task and learner:
+
+=================  ==========================================================================
+results.json       task, learner, backend, seeds, per-seed trial-by-trial mean ``returns``,
+                   ``accepted_updates``, distances and spine angles before/after, timing
+returns.png        mean and spread over seeds of the trial returns (paper Figs. 6/12)
+limit_cycles.png   y against dy/dt of each learned joint, before vs after (Figs. 7/8/11)
+snapshots.png      a filmstrip of the learned gait (and the baseline above it)
+video.mp4          the learned gait of the best seed, offscreen MuJoCo render
+params.npz         theta0, the learned thetas (seeds x P), config JSON
+checkpoints/       orbax checkpoints of the learner states (resume with ``--resume``)
+=================  ==========================================================================
+
+Every file is written atomically. A directory that holds another run is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cpgjax.engine import Engine
+from cpgjax.io import atomic_path, atomic_write_text
+from cpgjax.train import TrainConfig, Trainer, TrainResult, make_engine
+
+RESULTS = "results.json"
+
+
+class Interrupted(Exception):
+    """Training stopped by SIGINT/SIGTERM after writing a checkpoint."""
+
+    def __init__(self, trial: int, out: Path, signum: int):
+        super().__init__(
+            f"interrupted at trial {trial}; checkpoint written to {out / 'checkpoints'}; "
+            f"continue with --resume --out {out}"
+        )
+        self.signum = signum
+
+
+def check_out_dir(out: Path, config: TrainConfig, seeds, resume: bool) -> None:
+    """Refuse an output directory holding another run (or any run, without --resume)."""
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a directory")
+    meta = out / "checkpoints" / "run.json"
+    entries = [p for p in out.iterdir() if not p.name.startswith(".")]
+    if not entries:
+        return
+    if not resume:
+        raise ValueError(
+            f"output directory {out} already holds a run; pass --resume to continue it or "
+            "choose a new --out"
+        )
+    if not meta.exists():
+        raise ValueError(
+            f"output directory {out} is not empty and holds no cpgjax checkpoint; choose a "
+            "new --out"
+        )
+
+
+class _SignalFlag:
+    """Sets a flag on SIGINT/SIGTERM so the loop can checkpoint and stop between trials."""
+
+    def __init__(self):
+        self.signum = 0
+        self._old = {}
+
+    def __enter__(self):
+        for s in (signal.SIGINT, signal.SIGTERM):
+            self._old[s] = signal.signal(s, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        if self.signum:  # second signal: give up at once
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def __exit__(self, *exc):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        return False
+
+    def __call__(self) -> bool:
+        return bool(self.signum)
+
+
+def train_run(
+    config: TrainConfig,
+    seeds,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    progress: bool = True,
+    figures: bool = True,
+    video: bool = True,
+    engine: Engine | None = None,
+    grid=None,
+) -> dict:
+    """Train ``seeds`` as one batch and write every artefact to ``out``; return results."""
+    out = Path(out)
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("--seeds must be at least 1")
+    config.validate()
+    check_out_dir(out, config, seeds, resume)
+    engine = engine if engine is not None else make_engine(config)
+    trainer = Trainer(config, engine)
+    bar = _Progress(config.n_trials, len(seeds) * len(grid or [{}])) if progress else None
+    with _SignalFlag() as flag:
+        try:
+            result = trainer.run(
+                seeds,
+                grid,
+                callback=bar.update if bar else None,
+                checkpoint_dir=out / "checkpoints",
+                resume=resume,
+                should_stop=flag,
+            )
+        finally:
+            if bar:
+                bar.close()
+    if flag.signum:
+        raise Interrupted(result.n_trials_run, out, flag.signum)
+    return write_results(result, engine, out, figures=figures, video=video)
+
+
+def evaluate(engine: Engine, thetas: np.ndarray, record: bool = True):
+    """Rollouts of given thetas (R, P) with trajectories."""
+    return engine.rollout(np.asarray(thetas, np.float32), record=record)
+
+
+def write_results(
+    result: TrainResult, engine: Engine, out: Path, *, figures=True, video=True
+) -> dict:
+    """Evaluate before/after, write results.json, params.npz and the figures."""
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = result.config
+    before = evaluate(engine, result.theta0[None])
+    after = evaluate(engine, result.thetas)
+    seeds = [r["seed"] for r in result.hypers]
+    hist = result.history["mean_return"]
+    has_spine = engine.robot.spine_axis is not None
+    results = {
+        "task": cfg.task,
+        "robot": engine.robot.name,
+        "learner": cfg.learner,
+        "backend": engine.backend,
+        "seeds": seeds,
+        "runs": result.hypers,
+        "config": cfg.to_dict(),
+        "n_params": int(engine.n_params),
+        "episode_seconds": engine.seconds,
+        "initial_return": result.initial_return,
+        "returns": [[float(v) for v in hist[:, i]] for i in range(len(seeds))],
+        "accepted_updates": [int(a) for a in result.accepted_updates],
+        "trials_run": int(result.n_trials_run),
+        "stopped_at_trial": [
+            _stop_trial(result.history["stopped"][:, i]) for i in range(len(seeds))
+        ],
+        "distance_before": [float(before.distance[0])] * len(seeds),
+        "distance_after": [float(d) for d in after.distance],
+        "return_before": float(before.ret[0]),
+        "return_after": [float(r) for r in after.ret],
+        "spine_angle_before": [float(before.spine_angle[0]) if has_spine else None] * len(seeds),
+        "spine_angle_after": [float(a) if has_spine else None for a in after.spine_angle],
+        "diverged_after": [bool(d) for d in after.diverged],
+        "wall_s": float(result.wall_s),
+        "physics_steps": int(result.physics_steps),
+        "steps_per_s": float(result.physics_steps / max(result.wall_s, 1e-9)),
+        "figures": {},
+    }
+    with atomic_path(out / "params.npz") as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(
+                fh,
+                theta0=result.theta0,
+                thetas=result.thetas,
+                seeds=np.asarray(seeds),
+                config=json.dumps(cfg.to_dict()),
+            )
+    if figures:
+        results["figures"] = write_figures(engine, results, before, after, out, video=video)
+    atomic_write_text(out / RESULTS, json.dumps(results, indent=2))
+    return results
+
+
+def _stop_trial(stopped_col) -> int | None:
+    idx = np.flatnonzero(np.asarray(stopped_col, bool))
+    return int(idx[0]) + 1 if idx.size else None
+
+
+def learned_joint_columns(engine: Engine) -> tuple[list[int], list[str]]:
+    """One joint per learned row (the first joint that uses it): columns of y and names."""
+    rows = np.asarray(engine.ctrl_params.weight_row)
+    cols, names = [], []
+    for r, row_name in enumerate(engine.robot.learned_rows):
+        j = int(np.flatnonzero(rows == r)[0])
+        cols.append(j)
+        names.append(f"{engine.robot.joint_names[j]} ({row_name})")
+    return cols, names
+
+
+def write_figures(engine: Engine, results: dict, before, after, out: Path, *, video=True) -> dict:
+    from cpgjax import plots
+
+    figs = {}
+    label = "eNAC" if results["learner"] == "enac" else "PoWER"
+    figs["returns"] = str(
+        plots.plot_returns(
+            {label: np.asarray(results["returns"], float).T},
+            out / "returns.png",
+            title=f"{results['robot']}: {label} under Cacla, {len(results['seeds'])} seed(s)",
+        ).name
+    )
+    cols, names = learned_joint_columns(engine)
+    steps = int(round(2.0 / engine.robot.control_dt))  # the last 2 s: settled cycles
+
+    def pick(traj, i):
+        return {k: np.asarray(traj[k])[i][:, cols] for k in ("y", "y_dot")}
+
+    figs["limit_cycles"] = str(
+        plots.plot_limit_cycles(
+            pick(before.trajectories, 0),
+            [pick(after.trajectories, i) for i in range(len(results["seeds"]))],
+            names,
+            out / "limit_cycles.png",
+            after_labels=[f"after, seed {s}" for s in results["seeds"]],
+            last_seconds_steps=steps,
+            title=f"{results['robot']}: limit cycles of the learned joints",
+        ).name
+    )
+    from cpgjax import render
+
+    try:
+        best = int(np.argmax(results["distance_after"]))
+        qb = np.asarray(before.trajectories["qpos"])[0]
+        qa = np.asarray(after.trajectories["qpos"])[best]
+        figs["snapshots"] = str(
+            render.filmstrip(engine.robot, {"before": qb, "after": qa}, out / "snapshots.png").name
+        )
+        if video:
+            figs["video"] = str(render.video(engine.robot, qa, out / "video.mp4").name)
+    except render.RenderUnavailable as exc:
+        figs["render_error"] = str(exc)
+    return figs
+
+
+class _Progress:
+    """A rich progress bar fed by the trainer's callback (outside the maths)."""
+
+    def __init__(self, n_trials: int, n_runs: int):
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self.progress = Progress(
+            TextColumn("[bold]trial {task.completed}/{task.total}"),
+            BarColumn(),
+            TextColumn("{task.fields[info]}"),
+            TimeElapsedColumn(),
+            transient=False,
+        )
+        self.task = self.progress.add_task("train", total=n_trials, info="")
+        self.progress.start()
+        self.t0 = time.perf_counter()
+
+    def update(self, rep) -> None:
+        info = (
+            f"mean R {np.mean(rep.mean_return):.3f}  best {np.max(rep.best_return):.3f}  "
+            f"accepted {int(np.sum(rep.accepted_updates))}  "
+            f"stopped {int(np.sum(rep.stopped))}/{len(rep.stopped)}  "
+            f"{rep.steps_per_s / 1e3:.0f}k steps/s"
+        )
+        self.progress.update(self.task, completed=rep.trial, info=info)
+
+    def close(self) -> None:
+        self.progress.stop()
+
+
+def load_run(out: str | Path) -> tuple[dict, dict]:
+    """(results.json, params.npz contents) of a finished run directory."""
+    out = Path(out)
+    res_path, par_path = out / RESULTS, out / "params.npz"
+    for p in (res_path, par_path):
+        if not p.exists():
+            raise FileNotFoundError(
+                f"{out} is not a finished cpgjax run: {p.name} is missing (train first, or "
+                "--resume an interrupted run)"
+            )
+    try:
+        results = json.loads(res_path.read_text())
+        with np.load(par_path) as z:
+            params = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"cannot read the run in {out}: {exc}") from None
+    return results, params
+
+
+def eval_run(out: str | Path, *, video: bool = False, backend: str | None = None) -> dict:
+    """Replay a finished run's learned parameters, print metrics, redo the figures."""
+    out = Path(out)
+    results, params = load_run(out)
+    cfg = TrainConfig.from_dict(json.loads(str(params["config"])))
+    if backend:
+        cfg = cfg.replace(backend=backend)
+    engine = make_engine(cfg)
+    thetas = params["thetas"]
+    if thetas.shape[-1] != engine.n_params:
+        raise ValueError(
+            f"params.npz holds {thetas.shape[-1]} parameters per seed but robot "
+            f"{engine.robot.name!r} needs {engine.n_params}; the robot spec changed since training"
+        )
+    before = evaluate(engine, params["theta0"][None])
+    after = evaluate(engine, thetas)
+    results = dict(results)
+    results.update(
+        distance_before=[float(before.distance[0])] * len(thetas),
+        distance_after=[float(d) for d in after.distance],
+        return_after=[float(r) for r in after.ret],
+        spine_angle_after=[
+            float(a) if engine.robot.spine_axis is not None else None for a in after.spine_angle
+        ],
+    )
+    results["figures"] = write_figures(engine, results, before, after, out, video=video)
+    atomic_write_text(out / RESULTS, json.dumps(results, indent=2))
+    return results

@@ -1,0 +1,359 @@
+"""A whole learning run (paper section 2.2.3): trials of ask -> rollouts -> tell, batched.
+
+``make_train(config) -> train(key)`` gives one run; :class:`Trainer` runs a *batch* of runs
+(seeds x a grid of traced hyperparameters) that share one compiled ask, one compiled tell
+and one engine call per trial: a trial asks every run for its H perturbed parameter vectors,
+rolls all ``runs x H`` episodes out in one :meth:`cpgjax.engine.Engine.rollout` call, and
+tells each run its returns. A run whose Cacla gate has stopped is masked by the gate (its
+state no longer changes), not recompiled; the loop ends when every run has stopped or the
+trial budget is spent.
+
+Each trial's randomness comes from the run's key, split once per trial, so a run's results
+depend only on its seed and settings, never on the batch it ran in (up to float32 rounding
+of batched kernels) or on being resumed from a checkpoint.
+
+Progress reaches the caller through ``callback(TrialReport)`` outside the maths.
+Checkpoints (orbax) every ``checkpoint_every`` trials hold the learner states, keys,
+histories and the config; :meth:`Trainer.run` with ``resume=True`` continues from the
+latest one and ends bit-identical to an uninterrupted run on the native backend.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cpgjax import learners as L
+from cpgjax.engine import Engine
+
+#: Hyperparameters that are traced (vmappable in one batched job).
+TRACED_KEYS = ("lr", "sigma", "beta")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Settings of a learning run. Defaults are the paper's where it gives them."""
+
+    task: str = "gallop"  # robot name (nao/crawl -> NAO, ghostdog/gallop) or a robot.toml path
+    learner: str = "enac"  # enac | power (always wrapped in Cacla)
+    n_trials: int = 100  # trial budget (the Cacla stop usually ends a run earlier)
+    n_rollouts: int = 10  # H
+    lr: float = 0.1  # eNAC alpha
+    sigma: float = 0.1  # exploration std
+    beta: float = 0.5  # Cacla critic rate (not given by the paper; DESIGN section 3)
+    patience: int = 20  # stop after this many consecutive rejected trials
+    delta_tol: float | None = None  # None: 1e-4 for eNAC, off for PoWER (paper 3.3.2)
+    feature: str = "natural"  # eNAC feature scale: natural | paper
+    ridge: float = 0.0  # eNAC ridge (0 = minimum-norm pseudo-inverse)
+    memory: int = 0  # PoWER importance-sampling memory K (0 = current trial only)
+    backend: str = "auto"
+    seconds: float | None = None  # episode length (default: robot spec)
+    amp_mode: str = "unit"
+    n_basis: int = 50
+    target_spine_angle: float | None = None  # crawl x0 override
+    ascending_freq: float | None = None
+    descending_freq: float | None = None
+    checkpoint_every: int = 10
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown config keys {unknown}; known: {', '.join(sorted(known))}")
+        return cls(**d)
+
+    def replace(self, **kw) -> TrainConfig:
+        return dataclasses.replace(self, **kw)
+
+    def validate(self) -> None:
+        if self.learner not in L.LEARNERS:
+            raise ValueError(
+                f"unknown learner {self.learner!r}; use one of {', '.join(L.LEARNERS)}"
+            )
+        if int(self.n_trials) != self.n_trials or self.n_trials < 1:
+            raise ValueError(f"n_trials must be a positive integer, got {self.n_trials!r}")
+        if int(self.patience) != self.patience or self.patience < 1:
+            raise ValueError(f"patience must be a positive integer, got {self.patience!r}")
+        if int(self.checkpoint_every) != self.checkpoint_every or self.checkpoint_every < 1:
+            raise ValueError(f"checkpoint_every must be >= 1, got {self.checkpoint_every!r}")
+        for name in ("lr", "sigma", "beta"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        if self.beta > 1:
+            raise ValueError(f"beta must be in (0, 1], got {self.beta!r}")
+
+
+def robot_for_task(task: str):
+    """Map a task name to a robot: crawl -> nao, gallop -> ghostdog, else a robot/spec."""
+    from cpgjax.robot import load_robot
+
+    alias = {"crawl": "nao", "gallop": "ghostdog"}
+    return load_robot(alias.get(task, task))
+
+
+def make_engine(config: TrainConfig, robot=None) -> Engine:
+    from cpgjax import rewards
+
+    robot = robot if robot is not None else robot_for_task(config.task)
+    reward = None
+    if config.target_spine_angle is not None:
+        if robot.reward_kind != "crawl":
+            raise ValueError(
+                f"target_spine_angle applies to the crawl reward; robot {robot.name!r} uses "
+                f"{robot.reward_kind!r}"
+            )
+        reward = rewards.crawl(config.target_spine_angle)
+    return Engine(
+        robot,
+        config.backend,
+        seconds=config.seconds,
+        reward=reward,
+        amp_mode=config.amp_mode,
+        n_basis=config.n_basis,
+        ascending_freq=config.ascending_freq,
+        descending_freq=config.descending_freq,
+    )
+
+
+def make_learner(config: TrainConfig, engine: Engine | None = None) -> L.Learner:
+    """The Cacla-gated learner of a config (eNAC's ``paper`` feature gets the episode Gram)."""
+    if config.learner == "enac":
+        gram = None
+        if config.feature == "paper":
+            if engine is None:
+                raise ValueError("eNAC feature='paper' needs the engine's basis Gram matrix")
+            e = engine
+            gram = np.asarray(
+                __import__("cpgjax.controller", fromlist=["x"]).basis_gram(
+                    e.ctrl_params, e.ctrl_state0, e.robot.control_dt, e.n_steps
+                )
+            )
+        inner = L.enac(
+            lr=config.lr,
+            sigma=config.sigma,
+            n_rollouts=config.n_rollouts,
+            feature=config.feature,
+            ridge=config.ridge,
+            gram=gram,
+        )
+    else:
+        inner = L.power(sigma=config.sigma, n_rollouts=config.n_rollouts, memory=config.memory)
+    return L.cacla(inner, beta=config.beta, patience=config.patience, delta_tol=config.delta_tol)
+
+
+def make_hyper(learner: L.Learner, values: dict[str, float]):
+    """The Cacla hyper NamedTuple with ``lr``/``sigma``/``beta`` taken from ``values``."""
+    h = learner.default_hyper
+    inner = h.inner
+    fields = {k: jnp.asarray(v, jnp.float32) for k, v in values.items() if k in inner._fields}
+    inner = inner._replace(**fields)
+    beta = jnp.asarray(values.get("beta", h.beta), jnp.float32)
+    return h._replace(inner=inner, beta=beta)
+
+
+class TrialReport(NamedTuple):
+    """What the progress callback sees after each trial (arrays over runs)."""
+
+    trial: int
+    n_trials: int
+    mean_return: np.ndarray  # (R,)
+    best_return: np.ndarray  # (R,) best mean return so far
+    accepted_updates: np.ndarray  # (R,)
+    stopped: np.ndarray  # (R,)
+    steps_per_s: float
+
+
+class TrainResult(NamedTuple):
+    """Outcome of a batch of runs (leading axis R = runs)."""
+
+    config: TrainConfig
+    hypers: list[dict]  # per run: seed and traced hyperparameters
+    theta0: np.ndarray  # (P,)
+    thetas: np.ndarray  # (R, P) final parameters
+    initial_return: float
+    history: dict  # name -> (n_done, R) arrays: mean_return, accepted, delta, value, stopped
+    accepted_updates: np.ndarray  # (R,)
+    n_trials_run: int
+    wall_s: float
+    physics_steps: int
+
+
+class Trainer:
+    """A batch of learning runs sharing compiled steps (see module docstring)."""
+
+    def __init__(self, config: TrainConfig, engine: Engine | None = None):
+        config.validate()
+        self.config = config
+        self.engine = engine if engine is not None else make_engine(config)
+        self.learner = make_learner(config, self.engine)
+        self.n_params = self.engine.n_params
+        self._ask = jax.jit(jax.vmap(self.learner.ask))
+        self._tell = jax.jit(jax.vmap(self.learner.tell))
+        self._init = jax.jit(jax.vmap(self.learner.init, in_axes=(None, 0, None)))
+
+    def physics_steps_per_episode(self) -> int:
+        return self.engine.n_steps * self.engine.robot.n_substeps
+
+    def run(
+        self,
+        seeds: Sequence[int] = (0,),
+        grid: Sequence[dict] | None = None,
+        *,
+        callback: Callable[[TrialReport], Any] | None = None,
+        checkpoint_dir: str | Path | None = None,
+        resume: bool = False,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> TrainResult:
+        """Run every (seed, grid point) combination as one batch.
+
+        ``grid`` is a list of dicts of traced hyperparameters (``lr``, ``sigma``, ``beta``);
+        each is crossed with every seed. ``should_stop()`` is polled after each trial (e.g. a
+        signal flag): when it returns True a checkpoint is written and the run returns early.
+        """
+        cfg = self.config
+        grid = list(grid) if grid else [{}]
+        for g in grid:
+            bad = sorted(set(g) - set(TRACED_KEYS))
+            if bad:
+                raise ValueError(
+                    f"grid keys {bad} are not batchable; batchable keys: {', '.join(TRACED_KEYS)}"
+                )
+        runs = [
+            {"seed": int(s), **{k: float(g.get(k, getattr(cfg, k))) for k in TRACED_KEYS}}
+            for g in grid
+            for s in seeds
+        ]
+        hypers = jax.tree.map(
+            lambda *xs: jnp.stack(xs), *[make_hyper(self.learner, r) for r in runs]
+        )
+        n_runs = len(runs)
+        theta0 = jnp.zeros((self.n_params,), jnp.float32)
+        t_start = time.perf_counter()
+        r0 = float(np.asarray(self.engine.rollout(theta0[None]).ret)[0])
+        steps_per_episode = self.physics_steps_per_episode()
+        physics_steps = steps_per_episode
+
+        ckpt = None
+        start_trial = 0
+        history = {k: [] for k in ("mean_return", "accepted", "delta", "value", "stopped")}
+        keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
+        states = self._init(theta0, hypers, jnp.float32(r0))
+        if checkpoint_dir is not None:
+            from cpgjax import checkpoint as C
+
+            ckpt = C.RunCheckpointer(checkpoint_dir, cfg, runs)
+            if resume:
+                restored = ckpt.restore_latest(states, keys)
+                if restored is not None:
+                    start_trial, states, keys, history, physics_steps = restored
+        best = np.full(n_runs, -np.inf)
+        for v in history["mean_return"]:
+            best = np.maximum(best, v)
+
+        trial = start_trial
+        stopped = np.asarray(states.stopped) if hasattr(states, "stopped") else np.zeros(n_runs)
+        while trial < cfg.n_trials and not np.all(stopped):
+            t0 = time.perf_counter()
+            keys, ask_keys = _split(keys)
+            pop, states = self._ask(ask_keys, states, hypers)
+            res = self.engine.rollout(pop)
+            ret = jnp.asarray(res.ret, jnp.float32)
+            states, metrics = self._tell(pop, ret, states, hypers)
+            physics_steps += int(n_runs * pop.shape[1] * steps_per_episode)
+            mean_ret = np.asarray(ret).mean(axis=1)
+            history["mean_return"].append(mean_ret)
+            history["accepted"].append(np.asarray(metrics["accepted"]))
+            history["delta"].append(np.asarray(metrics["delta"]))
+            history["value"].append(np.asarray(metrics["value"]))
+            stopped = np.asarray(states.stopped)
+            history["stopped"].append(stopped)
+            best = np.maximum(best, mean_ret)
+            trial += 1
+            dt = time.perf_counter() - t0
+            if callback is not None:
+                callback(
+                    TrialReport(
+                        trial,
+                        cfg.n_trials,
+                        mean_ret,
+                        best,
+                        np.asarray(states.n_accepted),
+                        stopped,
+                        n_runs * pop.shape[1] * steps_per_episode / max(dt, 1e-9),
+                    )
+                )
+            interrupted = should_stop is not None and should_stop()
+            if ckpt is not None and (
+                trial % cfg.checkpoint_every == 0
+                or interrupted
+                or np.all(stopped)
+                or trial == cfg.n_trials
+            ):
+                ckpt.save(trial, states, keys, history, physics_steps)
+            if interrupted:
+                break
+        wall = time.perf_counter() - t_start
+        hist = {k: np.asarray(v).reshape(len(v), n_runs) for k, v in history.items()}
+        return TrainResult(
+            config=cfg,
+            hypers=runs,
+            theta0=np.asarray(theta0),
+            thetas=np.asarray(L.current_theta(states)),
+            initial_return=r0,
+            history=hist,
+            accepted_updates=np.asarray(states.n_accepted),
+            n_trials_run=trial,
+            wall_s=wall,
+            physics_steps=physics_steps,
+        )
+
+
+def _split(keys):
+    both = jax.vmap(jax.random.split)(keys)
+    return both[:, 0], both[:, 1]
+
+
+def make_train(config: TrainConfig, engine: Engine | None = None):
+    """``train(key_or_seed) -> TrainResult`` for a single run (purejaxrl-style entry)."""
+    trainer = Trainer(config, engine)
+
+    def train(seed: int = 0, **kw) -> TrainResult:
+        return trainer.run(seeds=(int(seed),), **kw)
+
+    train.trainer = trainer
+    return train
+
+
+def summary(result: TrainResult) -> dict:
+    """JSON-ready per-run summary of a batch."""
+    h = result.history
+    rows = []
+    for i, run in enumerate(result.hypers):
+        mr = h["mean_return"][:, i] if len(h["mean_return"]) else np.zeros(0)
+        rows.append(
+            {
+                **run,
+                "final_return": float(mr[-1]) if mr.size else result.initial_return,
+                "best_return": float(mr.max()) if mr.size else result.initial_return,
+                "accepted_updates": int(result.accepted_updates[i]),
+            }
+        )
+    return {"config": result.config.to_dict(), "runs": rows}
+
+
+def dumps(obj) -> str:
+    return json.dumps(obj, indent=2, default=float)
