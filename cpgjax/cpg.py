@@ -9,8 +9,9 @@ Implements the phase oscillator of Li, Lowe & Ziemke (2014), section 2.1.1:
 
 Which half-cycle is which (read off the equations): the first sigmoid is ~1 when
 ``Aex = r cos(W) > 0``, i.e. for ``W in (-pi/2, pi/2)`` where the output ``A = r sin(W)`` rises
-from -r to +r. So ``omega1`` (``ascending_freq``) sets the duration of the rising half-cycle,
-``1 / (2 omega1)``, and ``omega2`` (``descending_freq``) that of the falling half, ``1 / (2 omega2)``.
+from -r to +r. So ``omega1`` (``ascending_freq``) sets the duration of the rising
+half-cycle, ``1 / (2 omega1)``, and ``omega2`` (``descending_freq``) that of the falling
+half, ``1 / (2 omega2)``.
 
 Everything here is a pure function over immutable NamedTuples, float32 by default, and safe
 under ``jit`` and ``vmap``. Integration is classical RK4 with a fixed step (see

@@ -142,7 +142,7 @@ def test_vmap_over_parameters_equals_loop(sim):
     for k, f in enumerate(np.asarray(freqs)):
         ref = sim(g.cpg_params(ascending_freq=float(f)), state, 0.01, 100)
         chex.assert_trees_all_close(
-            jax.tree_util.tree_map(lambda x: x[k], out), ref, rtol=1e-5, atol=1e-5
+            jax.tree_util.tree_map(lambda x, k=k: x[k], out), ref, rtol=1e-5, atol=1e-5
         )
 
 
