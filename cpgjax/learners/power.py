@@ -1,0 +1,148 @@
+"""PoWER: policy learning by weighting exploration with the returns (Kober & Peters).
+
+Paper section 2.2.2 and the PoWER branch of the modified Algorithm 2.2.3 (Li, Lowe & Ziemke
+2014; Kober, Bagnell & Peters 2012). With time-invariant exploration ``theta_h = theta + eps_h``,
+``eps_h ~ N(0, sigma^2 I)`` and a constant sigma, the paper's update
+``theta_i' = theta_i + E{sum_t sigma_i^2 eps_{i,t} Q} / sum_t sigma_i^2 Q`` reduces to the
+return-weighted average of the explorations:
+
+    theta' = theta + sum_h eps_h Q_h / sum_h Q_h
+
+PoWER needs non-negative weights ``Q_h`` (it is an EM step on an improper probability).
+The paper's rewards ``exp(.) - 1`` are non-negative only for a non-negative distance, so the
+returns are mapped to weights by ``transform=``:
+
+- ``"clip"`` (default): ``Q_h = max(R_h, 0)``; a rollout with a negative return gets zero weight.
+- ``"shift"``: ``Q_h = R_h - min_h R_h``; the worst rollout of the set gets zero weight.
+
+When every weight is zero (``sum_h Q_h = 0``) there is no update. Weights are normalised by
+their maximum before averaging, so huge returns cannot overflow the sums.
+
+Memory (``memory=K > 0``, Kober's importance sampling): a fixed-size buffer keeps the K best
+rollouts seen so far as (absolute parameters ``theta_k``, return ``R_k``). Each ``tell`` ranks
+the current H rollouts together with the buffer, keeps the best K and updates
+
+    theta' = theta + sum_k (theta_k - theta) Q_k / sum_k Q_k     over those best K,
+
+so old good rollouts keep pulling theta towards themselves (``transform="shift"`` then shifts by
+the worst of those K). Empty slots have zero weight. ``memory=0`` (default) uses only the
+current trial, as the paper does.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from cpgjax.learners.base import (
+    Array,
+    Learner,
+    check_choice,
+    check_n_rollouts,
+    check_positive,
+    check_theta,
+    scalar,
+)
+
+TRANSFORMS = ("clip", "shift")
+
+
+class PowerHyper(NamedTuple):
+    """Traced PoWER hyperparameters."""
+
+    sigma: Array  # () exploration standard deviation (paper 0.1)
+
+
+class PowerState(NamedTuple):
+    """PoWER state (the memory arrays have K = 0 rows when memory is off)."""
+
+    theta: Array  # (P,) policy parameters
+    mem_params: Array  # (K, P) absolute parameters of the best rollouts so far
+    mem_returns: Array  # (K,) their returns
+    mem_valid: Array  # (K,) bool, slot holds a rollout
+
+
+def power_weights(returns: Array, valid: Array, transform: str = "clip") -> Array:
+    """Non-negative weights Q (n,) of the valid rollouts (invalid ones get 0)."""
+    if transform == "clip":
+        q = jnp.maximum(returns, 0.0)
+    elif transform == "shift":
+        lowest = jnp.min(jnp.where(valid, returns, jnp.inf))
+        q = returns - lowest
+    else:
+        raise ValueError(f"unknown transform {transform!r}; known: {', '.join(TRANSFORMS)}")
+    return jnp.where(valid & jnp.isfinite(q), q, 0.0)
+
+
+def power(
+    sigma: float = 0.1, n_rollouts: int = 10, memory: int = 0, transform: str = "clip"
+) -> Learner:
+    """Build the PoWER learner (see the module docstring).
+
+    Static: ``n_rollouts`` (H), ``memory`` (K best rollouts kept; 0 = current trial only),
+    ``transform`` ("clip" | "shift"). Traced (``default_hyper``): ``sigma``.
+    """
+    sigma = check_positive("sigma", sigma)
+    n_rollouts = check_n_rollouts(n_rollouts)
+    transform = check_choice("transform", transform, TRANSFORMS)
+    if isinstance(memory, bool) or int(memory) != memory or memory < 0:
+        raise ValueError(f"memory must be an integer >= 0, got {memory!r}")
+    memory = int(memory)
+    default_hyper = PowerHyper(sigma=scalar(sigma))
+
+    def init(theta: Array, hyper: PowerHyper) -> PowerState:
+        theta = check_theta(theta)
+        return PowerState(
+            theta=theta,
+            mem_params=jnp.zeros((memory, theta.shape[0]), theta.dtype),
+            mem_returns=jnp.full((memory,), -jnp.inf, theta.dtype),
+            mem_valid=jnp.zeros((memory,), bool),
+        )
+
+    def ask(key: Array, state: PowerState, hyper: PowerHyper) -> tuple[Array, PowerState]:
+        theta = state.theta
+        eps = hyper.sigma * jax.random.normal(key, (n_rollouts, theta.shape[0]), theta.dtype)
+        return theta[None, :] + eps, state
+
+    def tell(
+        population: Array, returns: Array, state: PowerState, hyper: PowerHyper
+    ) -> tuple[PowerState, dict[str, Array]]:
+        theta = state.theta
+        returns = jnp.asarray(returns, theta.dtype)
+        valid_now = jnp.isfinite(returns)
+        if memory > 0:
+            params = jnp.concatenate([state.mem_params, population], axis=0)
+            rets = jnp.concatenate([state.mem_returns, returns], axis=0)
+            valid = jnp.concatenate([state.mem_valid, valid_now], axis=0)
+            rank_key = jnp.where(valid, rets, -jnp.inf)
+            _, best = jax.lax.top_k(rank_key, memory)
+            params, rets, valid = params[best], rets[best], valid[best]
+        else:
+            params, rets, valid = population, returns, valid_now
+        q = power_weights(rets, valid, transform)
+        q_max = jnp.max(q)
+        updated = q_max > 0.0
+        qn = q / jnp.where(updated, q_max, 1.0)  # in [0, 1], sum >= 1 when updated
+        step = jnp.sum((params - theta[None, :]) * qn[:, None], axis=0) / jnp.maximum(
+            jnp.sum(qn), 1.0
+        )
+        new_theta = theta + step
+        updated = updated & jnp.all(jnp.isfinite(new_theta))
+        new_theta = jnp.where(updated, new_theta, theta)
+        if memory > 0:
+            new_state = PowerState(new_theta, params, jnp.where(valid, rets, -jnp.inf), valid)
+        else:
+            new_state = state._replace(theta=new_theta)
+        metrics = {
+            "step_norm": jnp.linalg.norm(new_theta - theta),
+            "sum_q": jnp.sum(q),
+            "n_weighted": jnp.sum(q > 0.0),
+            "updated": updated,
+            "mean_return": jnp.mean(returns),
+            "max_return": jnp.max(returns),
+        }
+        return new_state, metrics
+
+    return Learner(name="power", init=init, ask=ask, tell=tell, default_hyper=default_hyper)

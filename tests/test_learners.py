@@ -1,0 +1,606 @@
+"""Tests of the learner maths (cpgjax.learners): eNAC, PoWER, the Cacla gate, optimise.
+
+All on synthetic returns in parameter space, no physics. The test returns are concave
+quadratics ``R(theta) = c - |A (theta - theta*)|^2``, shifted so PoWER sees non-negative
+returns where it matters. Numbers quoted in comments were measured on the 2-core CPU machine
+(JAX 0.10.2, float32) with the seeds used here.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import orbax.checkpoint as ocp
+import pytest
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+from cpgjax.learners import (
+    Learner,
+    cacla,
+    current_theta,
+    enac,
+    make_learner,
+    optimise,
+    power,
+)
+from cpgjax.learners.enac import enac_features, solve_regression
+
+SIGMA = 0.1
+H = 10
+
+
+def shifted_quadratic(p: int, c: float = 30.0):
+    """R = c - |theta - 1|^2; R(0) = c - p, optimum c at theta* = 1."""
+    target = jnp.ones(p)
+
+    def objective(theta):
+        return c - jnp.sum((theta - target) ** 2)
+
+    return objective, target
+
+
+def progress(objective, target, p, theta_returns):
+    """Fraction of the way from R(0) to R(theta*)."""
+    r0, r_star = float(objective(jnp.zeros(p))), float(objective(target))
+    return (np.asarray(theta_returns) - r0) / (r_star - r0)
+
+
+def one_tell(learner, objective, key, theta, hyper=None):
+    hyper = learner.default_hyper if hyper is None else hyper
+    state = learner.init(theta, hyper)
+    population, state = learner.ask(key, state, hyper)
+    returns = jax.vmap(objective)(population)
+    new_state, metrics = learner.tell(population, returns, state, hyper)
+    return state, population, returns, new_state, metrics
+
+
+def leaves_equal(a, b):
+    la, ta = jax.tree.flatten(a)
+    lb, tb = jax.tree.flatten(b)
+    assert ta == tb
+    for x, y in zip(la, lb, strict=True):
+        x, y = np.asarray(x), np.asarray(y)
+        assert x.dtype == y.dtype and x.shape == y.shape
+        np.testing.assert_array_equal(x, y)
+
+
+# ----------------------------------------------------------------------------- validation
+
+
+@pytest.mark.parametrize(
+    "build, match",
+    [
+        (lambda: enac(sigma=0.0), "sigma"),
+        (lambda: enac(sigma=-1.0), "sigma"),
+        (lambda: power(sigma=float("nan")), "sigma"),
+        (lambda: enac(lr=0.0), "lr"),
+        (lambda: enac(lr=-0.1), "lr"),
+        (lambda: enac(n_rollouts=1), "n_rollouts"),
+        (lambda: power(n_rollouts=1), "n_rollouts"),
+        (lambda: enac(feature="vanilla"), "feature"),
+        (lambda: enac(baseline="none"), "baseline"),
+        (lambda: enac(ridge=-1.0), "ridge"),
+        (lambda: power(transform="softmax"), "transform"),
+        (lambda: power(memory=-1), "memory"),
+        (lambda: enac(feature="paper"), "gram"),
+        (lambda: enac(feature="paper", gram=np.ones((3, 4))), "gram"),
+        (lambda: cacla(enac(), beta=0.0), "beta"),
+        (lambda: cacla(enac(), patience=0), "patience"),
+        (lambda: make_learner("reinforce"), "enac, power, cacla_enac, cacla_power"),
+    ],
+)
+def test_bad_settings_are_refused(build, match):
+    with pytest.raises(ValueError, match=match):
+        build()
+
+
+def test_paper_gram_must_match_theta():
+    learner = enac(feature="paper", gram=np.eye(4))
+    with pytest.raises(ValueError, match=r"gram has shape \(4, 4\), expected \(5, 5\)"):
+        learner.init(jnp.zeros(5), learner.default_hyper)
+
+
+def test_make_learner_names_and_gate_keywords():
+    assert isinstance(make_learner("enac"), Learner)
+    assert make_learner("power", memory=3).name == "power"
+    gated = make_learner("cacla_enac", lr=0.2, beta=0.3, patience=4)
+    assert gated.name == "cacla_enac"
+    assert float(gated.default_hyper.beta) == pytest.approx(0.3)
+    assert float(gated.default_hyper.inner.lr) == pytest.approx(0.2)
+    assert make_learner(gated.name).name == gated.name
+
+
+# ----------------------------------------------------------------------------- eNAC
+
+
+def test_enac_matches_numpy_least_squares():
+    """The step is lr * w with w from numpy's pseudo-inverse (both baseline modes, both H < P
+    + 1 and H > P + 1), and lr is re-read from hyper at every tell."""
+    rng = np.random.default_rng(0)
+    for p, h in [(5, 12), (20, 10)]:
+        theta = rng.standard_normal(p).astype(np.float32)
+        eps = (SIGMA * rng.standard_normal((h, p))).astype(np.float32)
+        returns = rng.standard_normal(h).astype(np.float32) + 3.0
+        for baseline in ("free", "joint"):
+            learner = enac(n_rollouts=h, baseline=baseline)
+            hyper = learner.default_hyper._replace(lr=jnp.float32(0.37))
+            state = learner.init(jnp.asarray(theta), learner.default_hyper)
+            new, metrics = learner.tell(
+                jnp.asarray(theta + eps), jnp.asarray(returns), state, hyper
+            )
+            e = eps.astype(np.float64)  # (population - theta) up to float32 rounding
+            psi = e / SIGMA**2
+            if baseline == "free":
+                psi_c = psi - psi.mean(0)
+                w = np.linalg.pinv(psi_c) @ (returns - returns.mean())
+                j = returns.mean() - psi.mean(0) @ w
+            else:
+                sol = np.linalg.pinv(np.c_[psi, np.ones(h)]) @ returns
+                w, j = sol[:-1], sol[-1]
+            np.testing.assert_allclose(
+                np.asarray(new.theta) - theta, 0.37 * w, rtol=2e-3, atol=2e-6
+            )
+            assert float(metrics["baseline"]) == pytest.approx(j, rel=2e-3, abs=1e-4)
+            assert float(new.opt_state.hyperparams["learning_rate"]) == pytest.approx(0.37)
+
+
+def test_enac_paper_features_and_ridge():
+    rng = np.random.default_rng(1)
+    p, h = 6, 10
+    basis = rng.random((40, p)) + 2.0 * np.eye(40, p)
+    gram = basis.T @ basis  # well conditioned
+    eps = SIGMA * rng.standard_normal((h, p))
+    phi = np.asarray(
+        enac_features(jnp.asarray(eps), jnp.float32(SIGMA), "paper", jnp.asarray(gram))
+    )
+    np.testing.assert_allclose(phi[:, :-1], SIGMA**2 * eps @ gram, rtol=1e-5, atol=1e-7)
+    np.testing.assert_array_equal(phi[:, -1], 1.0)
+    returns = rng.standard_normal(h)
+    for baseline in ("free", "joint"):
+        exact = solve_regression(jnp.asarray(phi), jnp.asarray(returns), 0.0, baseline)
+        scale = float(np.mean(phi[:, :-1] ** 2)) * p  # typical eigenvalue of psi psi^T
+        ridged = solve_regression(jnp.asarray(phi), jnp.asarray(returns), 1e-5 * scale, baseline)
+        np.testing.assert_allclose(ridged, exact, rtol=1e-2, atol=1e-3)
+        heavy = solve_regression(jnp.asarray(phi), jnp.asarray(returns), 1e2 * scale, baseline)
+        assert float(jnp.linalg.norm(heavy[:-1])) < 0.1 * float(jnp.linalg.norm(exact[:-1]))
+
+
+def test_enac_gradient_direction_when_determined():
+    """H = 2P >= P + 1: w = sigma^2 grad J up to curvature noise. Measured mean cosine 0.998
+    (P = 10, 64 seeds, A = I + 0.3 N/sqrt(P)); with H = P + 1 exactly it is only 0.87 (the square
+    system is sometimes ill-conditioned)."""
+    p = 10
+    rng = np.random.default_rng(0)
+    a = jnp.asarray(np.eye(p) + 0.3 * rng.standard_normal((p, p)) / np.sqrt(p), jnp.float32)
+    target = jnp.asarray(rng.standard_normal(p), jnp.float32)
+
+    def objective(theta):
+        return 50.0 - jnp.sum((a @ (theta - target)) ** 2)
+
+    theta0 = jnp.zeros(p)
+    grad = jax.grad(objective)(theta0)
+
+    def cosine(learner, key):
+        _, _, _, new, _ = one_tell(learner, objective, key, theta0)
+        w = new.theta - theta0
+        return w @ grad / jnp.linalg.norm(w) / jnp.linalg.norm(grad)
+
+    keys = jax.random.split(jax.random.key(0), 32)
+    learner = enac(n_rollouts=2 * p)  # "joint" is the same solution here (numpy test above)
+    cos = jax.jit(jax.vmap(lambda k: cosine(learner, k)))(keys)
+    assert float(cos.mean()) > 0.95
+    assert float(cos.min()) > 0.9
+    # magnitude: w ~ sigma^2 grad (natural features), so the step is lr sigma^2 grad
+    learner = enac(lr=1.0, n_rollouts=4 * p)
+    _, _, _, new, _ = jax.jit(lambda k: one_tell(learner, objective, k, theta0))(jax.random.key(1))
+    np.testing.assert_allclose(new.theta - theta0, SIGMA**2 * grad, rtol=0.1, atol=2e-3)
+
+
+@pytest.mark.parametrize("p", [20, 200])
+def test_enac_minimum_norm_ascends_when_underdetermined(p):
+    """H = 10 < P: the minimum-norm w is close to the projection of sigma^2 grad J on the span of
+    the centred explorations, so cos(w, grad) ~ sqrt((H - 1) / P) = 0.67 (P = 20), 0.21 (P = 200).
+    Measured (R = 10 - |theta - 1|^2, theta0 = 0, 8 seeds): mean cosine 0.65 (P = 20) and 0.21
+    (P = 200); over the first 40 trials at lr = 10 the gap R* - R shrinks by 14.7 % (P = 20) and
+    1.6 % (P = 200) per trial (over 100 trials at the paper's lr = 0.1: 0.18 % and 0.018 %).
+    The "joint" pseudo-inverse (J penalised too) gets cosines of -0.007 and 0.004 here: the
+    return level R ~ -10 leaks into w."""
+    objective, target = shifted_quadratic(p, c=10.0)
+    theta0 = jnp.zeros(p)
+    grad = jax.grad(objective)(theta0)
+    keys = jax.random.split(jax.random.key(3), 8)
+
+    def cosine(learner, key):
+        _, _, _, new, _ = one_tell(learner, objective, key, theta0)
+        w = new.theta - theta0
+        return w @ grad / jnp.linalg.norm(w) / jnp.linalg.norm(grad)
+
+    cos = float(jax.jit(jax.vmap(lambda k: cosine(enac(), k)))(keys).mean())
+    cos_joint = float(jax.jit(jax.vmap(lambda k: cosine(enac(baseline="joint"), k)))(keys).mean())
+    expected = np.sqrt((H - 1) / p)
+    assert 0.7 * expected < cos < 1.3 * expected
+    assert cos_joint < 0.5 * cos
+
+    n = 40
+    _, metrics = jax.vmap(lambda k: optimise(enac(lr=10.0), objective, k, theta0, None, n))(keys)
+    gap = (10.0 - np.asarray(metrics["theta_return"])) / (10.0 - float(objective(theta0)))
+    rate = float(np.mean(1.0 - gap[:, -1] ** (1.0 / n)))
+    print(
+        f"P={p}: mean cos(w, grad) {cos:.3f} (joint {cos_joint:.4f}), gap shrinks {rate:.2%}/trial"
+    )
+    assert rate > {20: 0.08, 200: 0.01}[p]
+    assert np.all(np.diff(gap.mean(0)[::5]) < 0)  # ascends on average, every 5 trials
+
+
+def test_enac_free_baseline_is_shift_invariant():
+    p = 20
+    objective, _ = shifted_quadratic(p, c=0.0)
+    theta0 = jnp.zeros(p)
+    key = jax.random.key(5)
+    steps = {}
+    for baseline in ("free", "joint"):
+        learner = enac(baseline=baseline)
+        state, pop, returns, new, _ = one_tell(learner, objective, key, theta0)
+        shifted, _ = learner.tell(pop, returns + 100.0, state, learner.default_hyper)
+        steps[baseline] = (new.theta - theta0, shifted.theta - theta0)
+    a, b = steps["free"]
+    np.testing.assert_allclose(b, a, rtol=1e-3, atol=1e-3 * float(jnp.abs(a).max()))
+    a, b = steps["joint"]
+    assert float(jnp.linalg.norm(b - a)) > float(jnp.linalg.norm(a))
+
+
+def test_enac_optimizer_swap_uses_optax():
+    p = 8
+    objective, _ = shifted_quadratic(p)
+    learner = enac(optimizer=optax.adam, n_rollouts=20)
+    hyper = learner.default_hyper._replace(lr=jnp.float32(0.01))
+    _, _, _, new, _ = one_tell(learner, objective, jax.random.key(0), jnp.zeros(p), hyper)
+    # Adam's first step is lr * sign(gradient); the ascent direction here is +1 everywhere.
+    np.testing.assert_allclose(new.theta, 0.01 * np.ones(p), rtol=1e-3)
+
+
+# ----------------------------------------------------------------------------- PoWER
+
+
+def _np_power(theta, params, returns, transform):
+    q = np.maximum(returns, 0.0) if transform == "clip" else returns - returns.min()
+    if q.sum() == 0:
+        return theta
+    return theta + ((params - theta) * q[:, None]).sum(0) / q.sum()
+
+
+@pytest.mark.parametrize("transform", ["clip", "shift"])
+def test_power_is_the_return_weighted_average(transform):
+    rng = np.random.default_rng(2)
+    p = 7
+    learner = power(transform=transform)
+    theta = rng.standard_normal(p).astype(np.float32)
+    pop = (theta + SIGMA * rng.standard_normal((H, p))).astype(np.float32)
+    returns = rng.standard_normal(H).astype(np.float32)  # some negative
+    state = learner.init(jnp.asarray(theta), learner.default_hyper)
+    new, metrics = learner.tell(
+        jnp.asarray(pop), jnp.asarray(returns), state, learner.default_hyper
+    )
+    expected = _np_power(theta.astype(np.float64), pop, returns.astype(np.float64), transform)
+    np.testing.assert_allclose(new.theta, expected, rtol=1e-5, atol=1e-6)
+    assert bool(metrics["updated"])
+    # no positive weight -> no update
+    bad = -np.abs(returns) - 1.0 if transform == "clip" else np.full(H, 2.0, np.float32)
+    same, m = learner.tell(jnp.asarray(pop), jnp.asarray(bad), state, learner.default_hyper)
+    np.testing.assert_array_equal(same.theta, theta)
+    assert not bool(m["updated"])
+
+
+def test_power_memory_importance_sampling():
+    """memory=K keeps the best K rollouts seen so far (absolute parameters) and averages
+    theta_k - theta over the best K of memory + current trial."""
+    rng = np.random.default_rng(3)
+    p, k = 4, 6
+    learner = power(memory=k, transform="shift")
+    hyper = learner.default_hyper
+    theta = np.zeros(p)
+    state = learner.init(jnp.zeros(p), hyper)
+    seen_params, seen_returns = np.zeros((0, p)), np.zeros(0)
+    for _ in range(3):
+        pop = theta + SIGMA * rng.standard_normal((H, p))
+        returns = rng.standard_normal(H)
+        seen_params = np.r_[seen_params, pop]
+        seen_returns = np.r_[seen_returns, returns]
+        best = np.argsort(-seen_returns)[:k]
+        theta = _np_power(theta, seen_params[best], seen_returns[best], "shift")
+        state, _ = learner.tell(jnp.asarray(pop, jnp.float32), jnp.asarray(returns), state, hyper)
+        np.testing.assert_allclose(state.theta, theta, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(np.sort(state.mem_returns), np.sort(seen_returns[best]), 1e-6)
+        assert bool(state.mem_valid.all())
+
+
+# ----------------------------------------------------------------------------- Cacla
+
+
+def test_cacla_rejects_non_positive_delta_and_stops_after_patience():
+    p, patience, beta = 5, 4, 0.5
+    learner = cacla(enac(), beta=beta, patience=patience, delta_tol=0.0)
+    hyper = learner.default_hyper
+    theta0 = jnp.arange(p, dtype=jnp.float32)
+    state = learner.init(theta0, hyper, 8.0)
+    value = 8.0
+    for trial in range(1, patience + 1):
+        pop, state = learner.ask(jax.random.key(trial), state, hyper)
+        returns = jnp.linspace(-1.0, 1.0, H)  # mean 0 < V: delta < 0
+        state, m = learner.tell(pop, returns, state, hyper)
+        delta = 0.0 - value
+        value += beta * delta
+        assert float(m["delta"]) == pytest.approx(delta)
+        assert float(state.value) == pytest.approx(value)  # the critic always learns
+        assert not bool(m["accepted"])
+        np.testing.assert_array_equal(current_theta(state), theta0)
+        assert int(state.since_accept) == trial
+        assert bool(state.stopped) == (trial == patience)
+    assert int(state.n_accepted) == 0 and int(state.trial) == patience
+
+    # delta == 0 exactly is rejected too
+    state = learner.init(theta0, hyper, 0.5)
+    pop, state = learner.ask(jax.random.key(0), state, hyper)
+    state, m = learner.tell(pop, jnp.full(H, 0.5), state, hyper)
+    assert float(m["delta"]) == 0.0 and not bool(m["accepted"])
+    np.testing.assert_array_equal(current_theta(state), theta0)
+
+
+def test_cacla_accepts_positive_delta_with_the_inner_update():
+    p = 5
+    objective, _ = shifted_quadratic(p)
+    inner = power()
+    learner = cacla(inner, patience=3)
+    hyper = learner.default_hyper
+    state = learner.init(jnp.zeros(p), hyper, -100.0)  # any trial beats V0
+    pop, state = learner.ask(jax.random.key(0), state, hyper)
+    returns = jax.vmap(objective)(pop)
+    proposed, _ = inner.tell(pop, returns, state.inner, hyper.inner)
+    state = state._replace(since_accept=jnp.int32(2))
+    state, m = learner.tell(pop, returns, state, hyper)
+    assert bool(m["accepted"]) and int(state.n_accepted) == 1 and int(state.since_accept) == 0
+    leaves_equal(state.inner, proposed)
+    assert float(m["mean_return"]) == pytest.approx(float(returns.mean()))
+
+
+def test_cacla_delta_tol_defaults():
+    """eNAC stops on |delta| < 1e-4 (the trial's own update is still applied); PoWER does not."""
+    p = 5
+    for learner, stops in [
+        (cacla(enac()), True),
+        (cacla(power()), False),
+        (cacla(enac(), delta_tol=0.0), False),
+        (cacla(power(), delta_tol=1e-4), True),
+    ]:
+        hyper = learner.default_hyper
+        state = learner.init(jnp.zeros(p), hyper, 1.0)
+        pop, state = learner.ask(jax.random.key(0), state, hyper)
+        returns = 1.0 + 5e-5 + 1e-3 * jnp.arange(H, dtype=jnp.float32) - 4.5e-3
+        state, m = learner.tell(pop, returns, state, hyper)
+        assert 0.0 < float(m["delta"]) < 1e-4
+        assert bool(m["accepted"])
+        assert bool(state.stopped) == stops, learner.name
+
+
+def test_stopped_run_stays_frozen():
+    p = 6
+    objective, _ = shifted_quadratic(p)
+    for inner in (enac(), power(memory=4)):
+        learner = cacla(inner, patience=2, delta_tol=0.0)
+        hyper = learner.default_hyper
+        state = learner.init(jnp.zeros(p), hyper, 1e6)  # unreachable V: always rejected
+        for i in range(2):
+            pop, state = learner.ask(jax.random.key(i), state, hyper)
+            state, _ = learner.tell(pop, jax.vmap(objective)(pop), state, hyper)
+        assert bool(state.stopped)
+        frozen = state
+        for i in range(3):
+            pop, state = learner.ask(jax.random.key(10 + i), state, hyper)
+            state, m = learner.tell(pop, jnp.full(H, 1e9), state, hyper)  # huge delta > 0
+            assert not bool(m["accepted"]) and bool(m["stopped"])
+            leaves_equal(state, frozen)
+
+
+def test_cacla_reaches_the_optimum():
+    """P = 20, H = 10, sigma = 0.1, R = 30 - |theta - 1|^2, theta0 = 0 (|theta0 - theta*| = 4.47).
+    Measured over 16 seeds, trials until |theta - theta*| < 0.3: Cacla + eNAC (lr = 10, natural
+    features) median 34, max 44; Cacla + PoWER (transform="shift", memory=10) median 61, max 70.
+    (PoWER without memory: 96 / 121; PoWER "clip" without memory hovers at ~1 from the optimum:
+    its weights R_h ~ 30 are nearly uniform there.) Asserted with margin at 8 seeds."""
+    p, tol = 20, 0.3
+    objective, target = shifted_quadratic(p)
+    keys = jax.random.split(jax.random.key(7), 8)
+    for learner, budget in [
+        (cacla(enac(lr=10.0)), 80),
+        (cacla(power(transform="shift", memory=10)), 120),
+    ]:
+        _, m = jax.vmap(
+            lambda k, lrn=learner: optimise(lrn, objective, k, jnp.zeros(p), None, 150)
+        )(keys)
+        dist = np.sqrt(np.maximum(float(objective(target)) - np.asarray(m["theta_return"]), 0.0))
+        reached = (dist < tol).any(axis=1)
+        first = np.argmax(dist < tol, axis=1) + 1
+        print(f"{learner.name}: trials to |theta - theta*| < {tol}: {sorted(first.tolist())}")
+        assert reached.all(), learner.name
+        assert first.max() <= budget, learner.name
+
+
+def test_critic_always_learning_is_what_lets_enac_climb():
+    """DESIGN section 3: on a 20-parameter concave return (R = 30 - |theta - 1|^2, theta0 = 0)
+    with H = 10, sigma = 0.1, paper settings (eNAC lr = 0.1), 8 seeds, progress
+    (R - R0) / (R* - R0) after 50 / 100 / 200 / 500 trials:
+      Cacla + PoWER            0.26 / 0.44 / 0.73 / 0.98
+      V only on accepted, PoWER 0.24 / 0.41 / 0.67 / 0.86 (then stops)
+      Cacla + eNAC             0.047 / 0.092 / 0.17 / 0.38
+      V only on accepted, eNAC 0.007 / 0.007 / 0.007 / 0.007 (4.4 updates, then stops)
+    The mean return of perturbed rollouts lies sigma^2 P below the centre's return, so a
+    critic that only moves up cannot be beaten by eNAC's small steps. (The test runs 4 seeds, 200
+    trials.)"""
+    p, n = 20, 200
+    objective, target = shifted_quadratic(p)
+    keys = jax.random.split(jax.random.key(1), 4)
+    runs = {
+        "power": cacla(power()),
+        "power_accepted": cacla(power(), critic="accepted"),
+        "enac": cacla(enac(), delta_tol=0.0),
+        "enac_accepted": cacla(enac(), delta_tol=0.0, critic="accepted"),
+    }
+    out = {}
+    for name, learner in runs.items():
+        _, m = jax.vmap(lambda k, lrn=learner: optimise(lrn, objective, k, jnp.zeros(p), None, n))(
+            keys
+        )
+        out[name] = (
+            progress(objective, target, p, m["theta_return"]).mean(0)[-1],
+            float(np.asarray(m["n_accepted"])[:, -1].mean()),
+        )
+    print({k: (round(float(a), 3), b) for k, (a, b) in out.items()})
+    assert out["enac_accepted"][0] < 0.02 and out["enac_accepted"][1] < 10
+    assert out["enac"][0] > 0.1 > 5 * out["enac_accepted"][0]
+    assert out["power"][0] > 0.5 > out["enac"][0]
+    assert out["power_accepted"][0] > 0.4
+
+
+# ----------------------------------------------------------------------------- JAX properties
+
+
+def _learners():
+    gram = np.eye(6) * 3.0 + 0.1
+    return {
+        "enac": enac(),
+        "enac_paper_ridge": enac(feature="paper", gram=gram, ridge=1e-3, optimizer=optax.adam),
+        "power_mem": power(memory=5, transform="shift"),
+        "cacla_enac": cacla(enac()),
+        "cacla_power": cacla(power(memory=3)),
+    }
+
+
+def _init(learner, theta, hyper, r0=1.0):
+    if learner.name.startswith("cacla"):
+        return learner.init(theta, hyper, r0)
+    return learner.init(theta, hyper)
+
+
+def test_jit_matches_eager():
+    p = 6
+    objective, _ = shifted_quadratic(p)
+    for name, learner in _learners().items():
+        hyper = learner.default_hyper
+        state = _init(learner, jnp.zeros(p), hyper)
+        pop, state = jax.jit(learner.ask)(jax.random.key(0), state, hyper)
+        state, _ = jax.jit(learner.tell)(pop, jax.vmap(objective)(pop), state, hyper)
+        key = jax.random.key(1)
+        pop, s_eager = learner.ask(key, state, hyper)
+        pop_jit, s_jit = jax.jit(learner.ask)(key, state, hyper)
+        np.testing.assert_allclose(pop_jit, pop, rtol=1e-6, atol=1e-7)
+        returns = jax.vmap(objective)(pop)
+        new_eager, m_eager = learner.tell(pop, returns, s_eager, hyper)
+        new_jit, m_jit = jax.jit(learner.tell)(pop, returns, s_jit, hyper)
+        jax.tree.map(
+            lambda a, b, name=name: np.testing.assert_allclose(
+                np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6, err_msg=name
+            ),
+            (new_jit, m_jit),
+            (new_eager, m_eager),
+        )
+
+
+def test_vmap_over_seeds_and_learning_rates_equals_a_loop():
+    p, n = 12, 30
+    objective, _ = shifted_quadratic(p)
+    learner = cacla(enac(), delta_tol=0.0)
+    lrs = jnp.array([0.5, 2.0, 5.0, 10.0])
+    keys = jax.random.split(jax.random.key(11), 4)
+    hypers = jax.tree.map(lambda x: jnp.broadcast_to(x, lrs.shape), learner.default_hyper)
+    hypers = hypers._replace(inner=hypers.inner._replace(lr=lrs))
+    batched_state, batched = jax.vmap(
+        lambda k, h: optimise(learner, objective, k, jnp.zeros(p), h, n)
+    )(keys, hypers)
+    for i in range(4):
+        hyper = jax.tree.map(lambda x, i=i: x[i], hypers)
+        state, metrics = optimise(learner, objective, keys[i], jnp.zeros(p), hyper, n)
+        np.testing.assert_array_equal(batched["accepted"][i], metrics["accepted"])
+        np.testing.assert_allclose(batched["theta_return"][i], metrics["theta_return"], 1e-5, 1e-5)
+        np.testing.assert_allclose(
+            current_theta(batched_state)[i], current_theta(state), rtol=1e-5, atol=1e-6
+        )
+    # different learning rates really differ
+    assert len({round(float(x), 4) for x in batched["theta_return"][:, -1]}) == 4
+
+
+def test_states_round_trip_through_orbax(tmp_path):
+    p = 6
+    objective, _ = shifted_quadratic(p)
+    checkpointer = ocp.StandardCheckpointer()
+    for name, learner in _learners().items():
+        hyper = learner.default_hyper
+        if learner.name.startswith("cacla"):
+            state, _ = optimise(learner, objective, jax.random.key(0), jnp.zeros(p), None, 3)
+        else:
+            state = learner.init(jnp.zeros(p), hyper)
+            pop, state = learner.ask(jax.random.key(0), state, hyper)
+            state, _ = learner.tell(pop, jax.vmap(objective)(pop), state, hyper)
+        path = tmp_path / name
+        checkpointer.save(path, state)
+        checkpointer.wait_until_finished()
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, state)
+        restored = checkpointer.restore(path, abstract)
+        leaves_equal(restored, state)
+        assert type(restored) is type(state)
+    checkpointer.close()
+
+
+_P_PROP = 5
+_PROP_LEARNERS = {
+    "enac": enac(),
+    "enac_joint": enac(baseline="joint"),
+    "enac_paper": enac(feature="paper", gram=np.eye(_P_PROP) * 4.0),
+    "power_clip": power(),
+    "power_shift_mem": power(transform="shift", memory=4),
+}
+
+
+@jax.jit
+def _tell_all(theta, z, returns, sigma, lr):
+    out = {}
+    for name, learner in _PROP_LEARNERS.items():
+        hyper = learner.default_hyper._replace(sigma=sigma)
+        if name.startswith("enac"):
+            hyper = hyper._replace(lr=lr)
+        state = learner.init(theta, hyper)
+        pop = theta + sigma * z
+        for _ in range(2):  # twice, so PoWER's memory is used
+            state, _ = learner.tell(pop, returns, state, hyper)
+        out[name] = state.theta
+    return out
+
+
+_finite = st.floats(min_value=-1e30, max_value=1e30, allow_nan=False)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    sigma=st.floats(min_value=-10.0, max_value=1e3),
+    lr=st.floats(min_value=1e-6, max_value=1e3),
+    returns=st.lists(_finite, min_size=H, max_size=H),
+    theta=st.lists(st.floats(-1e3, 1e3), min_size=_P_PROP, max_size=_P_PROP),
+    seed=st.integers(0, 2**16),
+)
+@example(sigma=0.0, lr=1.0, returns=[1e30] * H, theta=[0.0] * _P_PROP, seed=0)
+@example(sigma=-1e-3, lr=1e3, returns=[-1e30, 1e30] * (H // 2), theta=[1e3] * _P_PROP, seed=1)
+def test_tell_never_produces_nan(sigma, lr, returns, theta, seed):
+    """Any finite returns and any traced sigma (even <= 0, which factories refuse) or lr: theta
+    stays finite (a non-finite step is skipped)."""
+    z = np.random.default_rng(seed).standard_normal((H, _P_PROP)).astype(np.float32)
+    out = _tell_all(
+        jnp.asarray(theta, jnp.float32),
+        jnp.asarray(z),
+        jnp.asarray(returns, jnp.float32),
+        jnp.float32(sigma),
+        jnp.float32(lr),
+    )
+    for name, th in out.items():
+        assert np.all(np.isfinite(np.asarray(th))), (name, sigma, lr)
