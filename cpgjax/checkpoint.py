@@ -81,12 +81,14 @@ class RunCheckpointer:
             k: np.asarray(history[k], np.float64).reshape(len(history[k]), n_runs)
             for k in HISTORY_KEYS
         }
-        tree = {
-            "states": states,
-            "keys": keys,
-            "history": hist,
-            "physics_steps": np.asarray(physics_steps, np.int64),
-        }
+        tree = _pack(
+            {
+                "states": states,
+                "keys": keys,
+                "history": hist,
+                "physics_steps": np.asarray(physics_steps, np.int64),
+            }
+        )
         self.manager.save(trial, args=ocp.args.StandardSave(tree), force=True)
         self.manager.wait_until_finished()
 
@@ -107,9 +109,10 @@ class RunCheckpointer:
             "history": {k: np.zeros((step, n_runs)) for k in HISTORY_KEYS},
             "physics_steps": np.asarray(0, np.int64),
         }
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _pack(like))
         try:
-            tree = self.manager.restore(step, args=ocp.args.StandardRestore(abstract))
+            packed = self.manager.restore(step, args=ocp.args.StandardRestore(abstract))
+            tree = _unpack(packed, like)
         except Exception as exc:  # orbax raises many types for a corrupt or foreign step
             raise ValueError(
                 f"checkpoint {self.dir / 'steps' / str(step)} cannot be restored "
@@ -135,3 +138,16 @@ def _first_difference(a, b, path="") -> str:
             if a.get(k) != b.get(k):
                 return _first_difference(a.get(k), b.get(k), f"{path}.{k}" if path else k)
     return f"{path}: {a!r} there vs {b!r} now"
+
+
+def _pack(tree) -> dict:
+    """Flatten a pytree to ``{index: leaf}`` without zero-size leaves (orbax refuses them;
+    e.g. PoWER's empty importance memory). :func:`_unpack` restores them from ``like``."""
+    leaves = jax.tree_util.tree_leaves(tree)
+    return {f"{i:04d}": leaf for i, leaf in enumerate(leaves) if np.size(leaf) > 0}
+
+
+def _unpack(packed: dict, like):
+    leaves, treedef = jax.tree_util.tree_flatten(like)
+    out = [packed.get(f"{i:04d}", leaf) for i, leaf in enumerate(leaves)]
+    return jax.tree_util.tree_unflatten(treedef, out)

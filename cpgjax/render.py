@@ -8,6 +8,7 @@ free camera looks at the torso.
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -111,7 +112,10 @@ def video(robot, qpos: np.ndarray, path: str | Path, *, fps: int = 30, height=36
     imgs = frames(robot, qpos, every=every, height=height, width=width)
     fps_real = 1.0 / (every * robot.control_dt)
     path = Path(path)
-    with atomic_path(path) as tmp:
+    with atomic_path(path) as tmp, warnings.catch_warnings():
+        # imageio-ffmpeg forks an encoder process; JAX warns about fork() in a threaded process
+        # but the child only execs ffmpeg.
+        warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
         writer = imageio.get_writer(
             tmp, format="FFMPEG", fps=fps_real, codec="libx264", quality=7, macro_block_size=8
         )
