@@ -1,0 +1,384 @@
+"""Every experiment of the paper's section 3 (DESIGN section 4), and the report.
+
+=============  ====================================================================  =========
+name           what                                                                   paper
+=============  ====================================================================  =========
+reshaping      crawl, x0 = 1.05, eNAC, 3 seeds: reward curves, limit cycles            Figs 6, 7
+posture        crawl, x0 = 1.03 and 1.08, 2 seeds each: roll-joint centre shift        Fig. 8
+transfer       the 7 learned crawls in a perturbed simulator, as learned, with the     3.2
+               CPG frequency doubled, and doubled + pitch amplitudes at 70 %
+gallop         GhostDog, eNAC vs PoWER, 3 seeds each: curves, hip limit cycles,        Figs 11, 12
+               stance/swing durations of the rear legs
+lr_sweep       eNAC on the gallop, alpha in {0.1 .. 0.5} x 5 seeds, failure rate       3.3.2
+               (< 20 accepted updates), with the ``natural`` and ``paper`` features
+=============  ====================================================================  =========
+
+Each experiment is one batched job per distinct static setting (seeds and traced
+hyperparameters share one engine call per trial). :func:`run_paper` runs them and writes
+``report.md`` with every figure, a results table and the paper's statements beside ours.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cpgjax.engine import Engine
+from cpgjax.io import atomic_write_text
+from cpgjax.runs import train_run
+from cpgjax.train import TrainConfig, make_engine
+
+PAPER = {
+    "reshaping": "Three independent runs converge with similar smooth reward curves (Fig. 6) "
+    "but different results (Fig. 7); pitch joints mainly change amplitude, roll joints shift "
+    "amplitude, phase and centre.",
+    "posture": "Limit-cycle centres of the roll joints (especially hip roll) shift between "
+    "postures x0 = 1.03 (31 deg) and 1.08 (28 deg); pitch-joint centres barely move.",
+    "transfer": "With the CPG frequency doubled, 5 of 7 learned crawls transfer to the physical "
+    "NAO (the x0 = 1.03 ones fail); with pitch amplitudes at 70 %, 7 of 7.",
+    "gallop": "PoWER outperforms eNAC in learning speed and final distance (Fig. 12); the rear "
+    "legs' stance phase becomes much longer than their swing phase (Fig. 11).",
+    "lr_sweep": "alpha = 0.1 is stable; failure rates (< 20 accepted updates) ~20 %, 20 %, 40 % "
+    "at alpha = 0.2, 0.3, 0.4; every run fails above 0.5.",
+}
+
+EXPERIMENTS = ("reshaping", "posture", "transfer", "gallop", "lr_sweep")
+
+
+@dataclasses.dataclass
+class Settings:
+    backend: str = "auto"
+    trials: int = 100
+    seconds: float | None = None  # None: the robot specs' 10 s
+    progress: bool = True
+    video: bool = True
+
+    def config(self, **kw) -> TrainConfig:
+        return TrainConfig(backend=self.backend, n_trials=self.trials, seconds=self.seconds, **kw)
+
+
+def _train(settings: Settings, out: Path, seeds, cfg: TrainConfig, grid=None) -> dict:
+    resume = (out / "checkpoints" / "run.json").exists()
+    return train_run(
+        cfg,
+        seeds,
+        out,
+        resume=resume,
+        progress=settings.progress,
+        video=settings.video,
+        grid=grid,
+    )
+
+
+# --- experiment 1: reshaping -------------------------------------------------------------
+
+
+def reshaping(settings: Settings, out: Path) -> dict:
+    cfg = settings.config(task="crawl", learner="enac", target_spine_angle=1.05)
+    res = _train(settings, out / "reshaping", [0, 1, 2], cfg)
+    return {"results": res, "dir": "reshaping"}
+
+
+# --- experiment 2: posture ---------------------------------------------------------------
+
+
+def roll_centres(engine: Engine, thetas: np.ndarray) -> dict[str, list[float]]:
+    """Centre (mean over the last 2 s) of each learned joint's DMP output y, per theta."""
+    from cpgjax.runs import learned_joint_columns
+
+    res = engine.rollout(np.asarray(thetas, np.float32), record=True)
+    cols, names = learned_joint_columns(engine)
+    k = int(round(2.0 / engine.robot.control_dt))
+    y = np.asarray(res.trajectories["y"])[:, -k:, :][:, :, cols]
+    return {n: [float(v) for v in y[:, :, j].mean(axis=1)] for j, n in enumerate(names)}
+
+
+def posture(settings: Settings, out: Path) -> dict:
+    parts = {}
+    for x0 in (1.03, 1.08):
+        cfg = settings.config(task="crawl", learner="enac", target_spine_angle=x0)
+        d = out / f"posture_x0_{x0:g}"
+        res = _train(settings, d, [10, 11], cfg)
+        engine = make_engine(cfg)
+        with np.load(d / "params.npz") as z:
+            centres = roll_centres(engine, z["thetas"])
+        parts[f"{x0:g}"] = {"results": res, "centres": centres, "dir": d.name}
+    _posture_figure(parts, out)
+    names = list(parts["1.03"]["centres"])
+    shift = {
+        n: float(np.mean(parts["1.03"]["centres"][n]) - np.mean(parts["1.08"]["centres"][n]))
+        for n in names
+    }
+    return {"parts": parts, "centre_shift_1.03_minus_1.08": shift}
+
+
+def _posture_figure(parts: dict, out: Path) -> None:
+    """Limit cycles of both postures on shared axes (paper Fig. 8)."""
+    from cpgjax import plots
+
+    curves = {}
+    for x0, p in parts.items():
+        curves[x0] = p
+    cfg = TrainConfig(task="crawl", backend="native", seconds=None)
+    engine = make_engine(cfg)
+    before = engine.rollout(np.zeros((1, engine.n_params), np.float32), record=True)
+    from cpgjax.runs import learned_joint_columns
+
+    cols, names = learned_joint_columns(engine)
+    after, labels = [], []
+    for x0, p in parts.items():
+        with np.load(out / p["dir"] / "params.npz") as z:
+            r = engine.rollout(z["thetas"].astype(np.float32), record=True)
+        for i in range(r.ret.shape[0]):
+            after.append({k: np.asarray(r.trajectories[k])[i][:, cols] for k in ("y", "y_dot")})
+            labels.append(f"x0 = {x0}, run {i + 1}")
+    b = {k: np.asarray(before.trajectories[k])[0][:, cols] for k in ("y", "y_dot")}
+    plots.plot_limit_cycles(
+        b,
+        after,
+        names,
+        out / "posture_limit_cycles.png",
+        after_labels=labels,
+        last_seconds_steps=int(round(2.0 / engine.robot.control_dt)),
+        title="crawl: limit cycles for postures x0 = 1.03 and 1.08 (cf. paper Fig. 8)",
+    )
+
+
+# --- experiment 3: transfer --------------------------------------------------------------
+
+
+def perturbed_robot(robot, *, friction=0.8, mass=1.1):
+    """The robot in another simulator: half the timestep (twice the substeps), CG solver
+    with more iterations, friction x ``friction``, every body's mass x ``mass``."""
+    import copy
+
+    import mujoco
+
+    model = copy.deepcopy(robot.model)
+    model.opt.timestep = robot.model.opt.timestep / 2
+    model.opt.solver = mujoco.mjtSolver.mjSOL_CG
+    model.opt.iterations = 50
+    model.opt.ls_iterations = 20
+    model.geom_friction[:, 0] *= friction
+    model.body_mass[:] *= mass
+    model.body_inertia[:] *= mass
+    return dataclasses.replace(robot, model=model, n_substeps=2 * robot.n_substeps)
+
+
+def crawls(distance: float, angle: float, x0: float, diverged: bool) -> bool:
+    """A rollout 'still crawls': forward by > 0.1 m in the episode, spine within 0.25 rad of
+    its posture target, not diverged."""
+    return bool((not diverged) and distance > 0.1 and abs(angle - x0) < 0.25)
+
+
+def transfer(settings: Settings, out: Path) -> dict:
+    from cpgjax.robot import load_robot
+
+    sets = []
+    for d, x0 in (("reshaping", 1.05), ("posture_x0_1.03", 1.03), ("posture_x0_1.08", 1.08)):
+        p = out / d / "params.npz"
+        if not p.exists():
+            raise FileNotFoundError(f"transfer needs {p}: run the reshaping and posture tests")
+        with np.load(p) as z:
+            for i, th in enumerate(z["thetas"]):
+                sets.append({"source": d, "run": i, "x0": x0, "theta": th})
+    robot = load_robot("nao")
+    perturbed = perturbed_robot(robot)
+    thetas = np.stack([s["theta"] for s in sets]).astype(np.float32)
+    variants = {}
+    for name, freq_mult, pitch_mult in (
+        ("as learned", 1.0, 1.0),
+        ("CPG frequency x2", 2.0, 1.0),
+        ("frequency x2, pitch amplitude 70 %", 2.0, 0.7),
+    ):
+        r = perturbed
+        if pitch_mult != 1.0:
+            scale = tuple(
+                s * pitch_mult if "Pitch" in j else s
+                for s, j in zip(robot.scale, robot.joint_names, strict=True)
+            )
+            r = dataclasses.replace(perturbed, scale=scale)
+        engine = Engine(
+            r,
+            "native",
+            seconds=settings.seconds,
+            ascending_freq=robot.ascending_freq * freq_mult,
+            descending_freq=robot.descending_freq * freq_mult,
+        )
+        res = engine.rollout(thetas)
+        ok = [
+            crawls(
+                float(res.distance[i]), float(res.spine_angle[i]), s["x0"], bool(res.diverged[i])
+            )
+            for i, s in enumerate(sets)
+        ]
+        variants[name] = {
+            "distance": [float(v) for v in res.distance],
+            "spine_angle": [float(v) for v in res.spine_angle],
+            "crawls": ok,
+            "n_crawl": int(sum(ok)),
+        }
+    train_engine = Engine(robot, "native", seconds=settings.seconds)
+    base = train_engine.rollout(thetas)
+    return {
+        "sets": [{k: v for k, v in s.items() if k != "theta"} for s in sets],
+        "training_simulator_distance": [float(v) for v in base.distance],
+        "variants": variants,
+        "perturbation": "timestep / 2, CG solver (50 iterations), friction x 0.8, mass x 1.1",
+    }
+
+
+# --- experiment 4: gallop ----------------------------------------------------------------
+
+
+def stance_swing(robot, qpos: np.ndarray, feet=("foot_rl", "foot_rr"), clearance=0.005):
+    """Mean stance and swing durations (s) of the named foot geoms over a qpos trajectory:
+    a foot is in stance while its lowest point is within ``clearance`` of the floor."""
+    import mujoco
+
+    model, data = robot.model, mujoco.MjData(robot.model)
+    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f) for f in feet]
+    if min(ids) < 0:
+        return None
+    heights = []
+    for q in qpos:
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        heights.append([data.geom_xpos[i, 2] - model.geom_size[i, 0] for i in ids])
+    contact = np.asarray(heights) < clearance
+    out = {}
+    for k, f in enumerate(feet):
+        runs = _run_lengths(contact[:, k])
+        st = [n for v, n in runs[1:-1] if v]  # drop partial first/last phases
+        sw = [n for v, n in runs[1:-1] if not v]
+        out[f] = {
+            "stance_s": float(np.mean(st) * robot.control_dt) if st else 0.0,
+            "swing_s": float(np.mean(sw) * robot.control_dt) if sw else 0.0,
+        }
+    return out
+
+
+def _run_lengths(mask):
+    runs, start = [], 0
+    for i in range(1, len(mask) + 1):
+        if i == len(mask) or mask[i] != mask[start]:
+            runs.append((bool(mask[start]), i - start))
+            start = i
+    return runs
+
+
+def gallop(settings: Settings, out: Path) -> dict:
+    from cpgjax import plots
+
+    parts = {}
+    for learner in ("enac", "power"):
+        cfg = settings.config(task="gallop", learner=learner)
+        res = _train(settings, out / f"gallop_{learner}", [0, 1, 2], cfg)
+        engine = make_engine(cfg)
+        with np.load(out / f"gallop_{learner}" / "params.npz") as z:
+            r = engine.rollout(np.concatenate([z["theta0"][None], z["thetas"]]), record=True)
+        q = np.asarray(r.trajectories["qpos"])
+        k = int(round(4.0 / engine.robot.control_dt))
+        gait = [stance_swing(engine.robot, q[i, -k:]) for i in range(q.shape[0])]
+        parts[learner] = {
+            "results": res,
+            "stance_swing_before": gait[0],
+            "stance_swing_after": gait[1:],
+        }
+    plots.plot_returns(
+        {
+            "eNAC": np.asarray(parts["enac"]["results"]["returns"], float).T,
+            "PoWER": _pad(parts["power"]["results"]["returns"]),
+        }
+        if False
+        else {k: _pad(parts[k]["results"]["returns"]) for k in ("enac", "power")},
+        out / "gallop_returns.png",
+        title="GhostDog gallop: eNAC vs PoWER under Cacla (cf. paper Fig. 12)",
+    )
+    return parts
+
+
+def _pad(per_seed: list[list[float]]) -> np.ndarray:
+    n = max(len(r) for r in per_seed)
+    arr = np.full((n, len(per_seed)), np.nan)
+    for i, r in enumerate(per_seed):
+        arr[: len(r), i] = r
+    return arr
+
+
+# --- experiment 5: learning-rate sweep ---------------------------------------------------
+
+
+def lr_sweep(settings: Settings, out: Path) -> dict:
+    from cpgjax.sweeps import run_sweep
+
+    grid = [{"lr": a} for a in (0.1, 0.2, 0.3, 0.4, 0.5)]
+    parts = {}
+    for feature in ("natural", "paper"):
+        cfg = settings.config(task="gallop", learner="enac", feature=feature)
+        parts[feature] = run_sweep(
+            cfg, grid, [0, 1, 2, 3, 4], out / f"lr_sweep_{feature}", progress=settings.progress
+        )
+    return parts
+
+
+RUNNERS = {
+    "reshaping": reshaping,
+    "posture": posture,
+    "transfer": transfer,
+    "gallop": gallop,
+    "lr_sweep": lr_sweep,
+}
+
+
+def run_paper(
+    out: str | Path,
+    *,
+    backend: str = "auto",
+    trials: int | None = None,
+    seconds: float | None = None,
+    quick: bool = False,
+    only: list[str] | None = None,
+    progress: bool = True,
+) -> Path:
+    """Run the experiments (all, or ``only``) and write ``out/report.md``; return its path."""
+    only = list(only or EXPERIMENTS)
+    bad = [o for o in only if o not in RUNNERS]
+    if bad:
+        raise ValueError(f"unknown experiment(s) {bad}; known: {', '.join(EXPERIMENTS)}")
+    if quick:
+        trials = trials or 10
+        seconds = seconds or 4.0
+    settings = Settings(backend=backend, trials=trials or 100, seconds=seconds, progress=progress)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary_path = out / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    for name in EXPERIMENTS:
+        if name not in only:
+            continue
+        t0 = time.perf_counter()
+        res = RUNNERS[name](settings, out)
+        summary[name] = {"wall_s": time.perf_counter() - t0, "result": _jsonable(res)}
+        atomic_write_text(summary_path, json.dumps(summary, indent=2))
+    summary["_settings"] = dataclasses.asdict(settings)
+    atomic_write_text(summary_path, json.dumps(summary, indent=2))
+    from cpgjax.report import write_report
+
+    return write_report(out, summary)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
