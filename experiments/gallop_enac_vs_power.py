@@ -1,0 +1,16 @@
+"""Experiment 2 (paper 3.3): the GhostDog learns the double-suspension gallop with eNAC and with
+PoWER, 3 runs each (Figs. 11, 12).
+
+Run: python experiments/gallop_enac_vs_power.py [--out runs/paper] [--backend auto] [--trials 100]
+"""
+
+import json
+
+from _common import settings
+
+from cpgjax import paper
+
+if __name__ == "__main__":
+    s, out = settings(__doc__.split("\n\n")[0])
+    result = paper.gallop(s, out)
+    print(json.dumps(paper._jsonable(result), indent=2)[:4000])

@@ -1,0 +1,16 @@
+"""Experiment 1 (paper 3.1.1): the NAO learns to crawl with eNAC at posture x0 = 1.05, 3 runs;
+reward curves (Fig. 6) and limit cycles (Fig. 7).
+
+Run: python experiments/reshaping_test.py [--out runs/paper] [--backend auto] [--trials 100]
+"""
+
+import json
+
+from _common import settings
+
+from cpgjax import paper
+
+if __name__ == "__main__":
+    s, out = settings(__doc__.split("\n\n")[0])
+    result = paper.reshaping(s, out)
+    print(json.dumps(paper._jsonable(result), indent=2)[:4000])
