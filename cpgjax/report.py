@@ -79,7 +79,8 @@ def _section(name: str, r: dict) -> list[str]:
     if name == "reshaping":
         res = r["results"]
         return [
-            f"**Ours:** {len(res['seeds'])} runs; accepted updates {_fmt(res['accepted_updates'], '{}')}; "
+            f"**Ours:** {len(res['seeds'])} runs; accepted updates "
+            f"{_fmt(res['accepted_updates'], '{}')}; "
             f"distance {res['distance_before'][0]:.2f} m before -> {_fmt(res['distance_after'])} m "
             f"after; mean spine angle after {_fmt(res['spine_angle_after'], '{:.3f}')} rad "
             "(target 1.05).",
