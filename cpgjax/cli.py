@@ -7,6 +7,14 @@ and no traceback. Anything else is a bug and keeps its traceback.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # ``python -m cpgjax.cli``: run the importable copy of this module,
+    # so the sub-command modules (which import cpgjax.cli) and this one are the same module.
+    import sys
+
+    from cpgjax.cli import main as _main
+
+    sys.exit(_main())
+
 import json
 import math
 import sys
