@@ -126,6 +126,9 @@ class Engine:
         feedback: must be False; sensory-feedback controllers are not supported by the
             native backend (the open-loop split would be wrong).
         model: optional MjModel replacing the robot's (e.g. a perturbed simulator).
+        mjx_impl: MJX implementation passed to ``mjx.put_model`` (e.g. ``"warp"``).
+        shard: MJX backend only: split the batch over every device (:mod:`cpgjax.sharding`);
+            ignored by the native backend, which is parallel over C threads.
     """
 
     def __init__(
@@ -145,6 +148,7 @@ class Engine:
         feedback: bool = False,
         model=None,
         mjx_impl: str | None = None,
+        shard: bool = False,
     ):
         from cpgjax.robot import Robot, load_robot
 
@@ -182,6 +186,7 @@ class Engine:
             1, min(self.n_steps, int(round(segment_seconds / robot.control_dt)))
         )
         self.mjx_impl = mjx_impl
+        self.shard = bool(shard)
         self._spine = robot.spine_axis
         self._forward = np.asarray(robot.forward_axis, np.float64)
         self._ctrl_index = jnp.asarray(robot.ctrl_index, jnp.int32)
@@ -218,8 +223,13 @@ class Engine:
         return ctrl, out
 
     def ctrl_state0_batched(self, batch: int):
-        return jax.tree_util.tree_map(
-            lambda x: jnp.broadcast_to(x, (batch,) + x.shape), self.ctrl_state0
+        """Start state for ``batch`` rollouts: the DMP part per rollout; the CPG part once,
+        unbatched, since the CPG does not depend on theta (see :meth:`_controls_fn`)."""
+        return controller.ControllerState(
+            cpg=self.ctrl_state0.cpg,
+            dmp=jax.tree_util.tree_map(
+                lambda x: jnp.broadcast_to(x, (batch,) + x.shape), self.ctrl_state0.dmp
+            ),
         )
 
     def close(self) -> None:
@@ -240,7 +250,12 @@ class Engine:
             def one(state, theta):
                 return controller.rollout(params, state, self._weights(theta), dt, n_steps, sub)
 
-            self._cache[key] = jax.jit(jax.vmap(one))
+            # The CPG (and so the DMP basis activations, its costliest part) does not depend
+            # on theta: leaving its state unbatched computes it once per step for the whole
+            # batch instead of once per rollout (5-10x faster on CPU); only the DMPs are
+            # per rollout. Same values up to float rounding.
+            axes = controller.ControllerState(cpg=None, dmp=0)
+            self._cache[key] = jax.jit(jax.vmap(one, in_axes=(axes, 0), out_axes=(axes, 0)))
         return self._cache[key]
 
     # -- MJX backend ------------------------------------------------------------------------
@@ -299,6 +314,10 @@ class Engine:
         return fn
 
     def _rollout_mjx(self, thetas, record):
+        if self.shard:
+            from cpgjax.sharding import sharded_rollout
+
+            return sharded_rollout(self, thetas, record=record)
         return self._mjx_fn(record)(thetas)
 
     # -- native backend -----------------------------------------------------------------
@@ -335,9 +354,16 @@ class Engine:
         diverged = np.zeros(batch, bool)
         recs = []
         done = 0
+        seg_len = lambda start: min(self.segment_steps, self.n_steps - start)  # noqa: E731
+        pending = self._controls_fn(seg_len(0))(cstate, thetas)
         while done < self.n_steps:
-            seg = min(self.segment_steps, self.n_steps - done)
-            cstate, out = self._controls_fn(seg)(cstate, thetas)
+            seg = seg_len(done)
+            cstate, out = pending
+            if done + seg < self.n_steps:
+                # JAX dispatches asynchronously: the next segment's controls (they depend on
+                # the controller state only, never on the physics) are computed while the C
+                # threads step this segment.
+                pending = self._controls_fn(seg_len(done + seg))(cstate, thetas)
             ctrl = np.broadcast_to(self._ctrl0, (batch, seg, model.nu)).copy()
             ctrl[..., np.asarray(self._ctrl_index)] = np.asarray(out.targets, np.float64)
             ctrl = np.repeat(ctrl, n_sub, axis=1)  # hold each target over the substeps
