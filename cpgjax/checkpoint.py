@@ -114,10 +114,11 @@ class RunCheckpointer:
             packed = self.manager.restore(step, args=ocp.args.StandardRestore(abstract))
             tree = _unpack(packed, like)
         except Exception as exc:  # orbax raises many types for a corrupt or foreign step
+            detail = " ".join(str(exc).split())[:160]
             raise ValueError(
-                f"checkpoint {self.dir / 'steps' / str(step)} cannot be restored "
-                f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]}); remove it to resume "
-                "from the previous one"
+                f"checkpoint {self.dir / 'steps' / str(step)} is corrupt or incomplete; delete "
+                f"that directory to resume from the previous step ({type(exc).__name__}: "
+                f"{detail})"
             ) from None
         hist = {
             k: [
@@ -137,6 +138,12 @@ def _first_difference(a, b, path="") -> str:
         for k in sorted(set(a) | set(b)):
             if a.get(k) != b.get(k):
                 return _first_difference(a.get(k), b.get(k), f"{path}.{k}" if path else k)
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return f"{path}: {len(a)} entries there vs {len(b)} now"
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            if x != y:
+                return _first_difference(x, y, f"{path}[{i}]")
     return f"{path}: {a!r} there vs {b!r} now"
 
 

@@ -116,6 +116,13 @@ def register(app: typer.Typer) -> None:
         except Interrupted as exc:
             typer.echo(str(exc), err=True)
             raise typer.Exit(128 + exc.signum) from None
+        except KeyboardInterrupt:  # a second signal: stop at once, keep the last checkpoint
+            typer.echo(
+                f"interrupted; the last complete checkpoint in {out / 'checkpoints'} is kept; "
+                f"to continue, rerun the same command with --resume --out {out}",
+                err=True,
+            )
+            raise typer.Exit(130) from None
         if as_json:
             emit_json(results)
         else:

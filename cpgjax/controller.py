@@ -183,6 +183,42 @@ def substeps_for(dt: float, max_step: float = MAX_INTEGRATION_STEP) -> int:
     return max(1, int(np.ceil(dt / max_step - 1e-9)))
 
 
+def check_step(params: ControllerParams, dt: float, substeps: int = 1) -> None:
+    """Refuse a control step that RK4 cannot integrate stably (concrete params only).
+
+    Besides the CPG's amplitude mode (:func:`cpg.check_step`), the DMP's linear part
+    ``tau dz/dt = alpha (beta (g - y) - z)``, ``tau dy/dt = z``, ``tau dg/dt = -alpha_g g``
+    decays at rates up to ``omega_max |s|`` with ``s`` the roots of ``s^2 + alpha s +
+    alpha beta`` (a double root at ``-alpha/2`` for the paper's beta = alpha/4) and
+    ``omega_max`` the cells' largest frequency. Past ``|lambda h| = 2.785`` RK4 blows up
+    (y -> inf); weights, amp and the clock only force the DMP and never destabilise it.
+    """
+    h = dt / substeps
+    cpg.check_step(params.cpg, h)
+    try:
+        alpha, beta, alpha_g = (
+            float(np.asarray(x)) for x in (params.dmp.alpha, params.dmp.beta, params.dmp.alpha_g)
+        )
+        freq = max(
+            float(np.max(np.asarray(params.cpg.ascending_freq))),
+            float(np.max(np.asarray(params.cpg.descending_freq))),
+        )
+        gains = [np.asarray(x) for x in (params.dmp.amp, params.dmp.forcing_gain)]
+    except (TypeError, jax.errors.TracerArrayConversionError):  # traced: nothing to check
+        return
+    if not all(np.isfinite(g).all() for g in gains):
+        raise ValueError(f"DMP amp must be finite, got {[g.tolist() for g in gains]}")
+    if not (alpha > 0 and np.isfinite(alpha) and beta >= 0 and np.isfinite(beta)):
+        raise ValueError(f"DMP alpha must be positive and beta >= 0, got {alpha!r}, {beta!r}")
+    rate = max(float(np.max(np.abs(np.roots([1.0, alpha, alpha * beta])))), alpha_g) * freq
+    if rate * h > cpg.RK4_STABLE:
+        raise ValueError(
+            f"DMP alpha {alpha:g} at {freq:g} Hz is too stiff for RK4 steps of {h:g} s "
+            f"(rate*h = {rate * h:.3g} > {cpg.RK4_STABLE}); lower alpha or the frequency, or "
+            "use more controller substeps"
+        )
+
+
 def step(
     params: ControllerParams,
     state: ControllerState,

@@ -116,6 +116,42 @@ def validate_params(params: CPGParams) -> None:
         raise ValueError(f"convergence_rate must be positive (paper: 50), got {rate.tolist()}")
 
 
+#: Largest |lambda h| accepted for a decaying mode of rate lambda under RK4 steps of h seconds
+#: (classical RK4 is stable on the negative real axis up to 2.785).
+RK4_STABLE = 2.5
+
+
+def check_step(params: CPGParams, dt: float) -> None:
+    """Refuse an RK4 step ``dt`` (s) too long for the network (concrete params only).
+
+    The amplitude equation ``dr/dt = a (R - r)`` is the network's only stiff mode: RK4
+    amplifies it without bound (r -> inf, then NaN) once ``a dt > 2.785``. The phase equation
+    has a bounded right-hand side and stays finite for any step. Also refuses non-finite
+    couplings, offsets and amplitudes.
+    """
+    import numpy as np
+
+    try:
+        rate = np.asarray(params.convergence_rate, np.float64)
+        rest = [np.asarray(x) for x in (params.target_amplitude, params.coupling)]
+        rest.append(np.asarray(params.phase_offset))
+    except (TypeError, jax.errors.TracerArrayConversionError):  # traced: nothing to check
+        return
+    validate_params(params)
+    for name, v in zip(("target_amplitude", "coupling", "phase_offset"), rest, strict=True):
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"{name} must be finite, got {v.tolist()}")
+    if not (dt > 0 and np.isfinite(dt)):
+        raise ValueError(f"integration step must be a positive number of seconds, got {dt!r}")
+    worst = float(rate.max()) * dt
+    if worst > RK4_STABLE:
+        raise ValueError(
+            f"convergence_rate {float(rate.max()):g} 1/s is too stiff for RK4 steps of "
+            f"{dt:g} s (a*dt = {worst:.3g} > {RK4_STABLE}); lower convergence_rate below "
+            f"{RK4_STABLE / dt:.4g} or integrate with smaller steps"
+        )
+
+
 def init_state(key: Array | None, n_cells: int, *, amplitude=0.0, dtype=jnp.float32) -> CPGState:
     """Initial state; random phases in [0, 2 pi) if ``key`` is given, else all zero."""
     if key is None:

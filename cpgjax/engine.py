@@ -28,10 +28,15 @@ The torso body is the free-joint root of the robot, so its pose is ``qpos[0:7]``
 backends. Reductions (spine-angle sum, divergence) are accumulated step by step; whole
 trajectories are stored only with ``record=True``.
 
-Divergence: a rollout whose state becomes non-finite, whose speed exceeds
-``max_speed`` (m/s or rad/s on any DoF), or whose torso leaves the box
-``|x|,|y| < 1e3``, ``z < 1e2`` is flagged ``diverged``; its return is the reward's ``floor``
-and its distance and angle are reported as 0 (see :mod:`cpgjax.rewards`).
+Divergence: a rollout is flagged ``diverged`` when its state becomes non-finite, its speed
+exceeds ``max_speed`` (m/s or rad/s on any DoF), its torso leaves the box ``|x|,|y| < 1e3``,
+``z < 1e2``, its controller emits a non-finite or huge (``|target| > MAX_CTRL``, MuJoCo's
+``mjMAXVAL``) joint target, its return is not finite, or (native backend) MuJoCo gave up on
+it: on a bad state MuJoCo warns and ``mujoco.rollout`` stops integrating, so the returned
+simulation time stops advancing; that is detected step by step. Bad targets are replaced by
+the keyframe ctrl before they reach MuJoCo, so they never crash or reset it. A diverged
+rollout's return is the reward's ``floor`` and its distance and angle are reported as 0 (see
+:mod:`cpgjax.rewards`); learners therefore only ever see finite returns.
 """
 
 from __future__ import annotations
@@ -51,6 +56,9 @@ Array = jax.Array
 
 BACKENDS = ("auto", "mjx", "native")
 DEFAULT_MAX_SPEED = 100.0
+#: Largest joint target passed to the physics; beyond it (or non-finite) the rollout diverged.
+#: MuJoCo's ``mjMAXVAL``: it calls a larger ctrl a "huge value" and stops the simulation.
+MAX_CTRL = 1e10
 
 
 class RolloutResult(NamedTuple):
@@ -101,13 +109,23 @@ def _unstable(qpos, qvel, max_speed):
     return (~finite) | fast | far
 
 
+def _bad_targets(targets):
+    """True where a controller target is non-finite or beyond ``MAX_CTRL``."""
+    return ~(jnp.abs(targets) <= MAX_CTRL)  # NaN compares False
+
+
 def _finish(reward, distance, angle_sum, n_steps, diverged):
+    """Return, distance, mean angle and the final divergence flag (a non-finite return, e.g.
+    exp overflow of a huge distance, counts as diverged too)."""
     mean_angle = angle_sum / n_steps
     distance = jnp.where(diverged, 0.0, distance)
     mean_angle = jnp.where(diverged, 0.0, mean_angle)
     ret = reward(rewards.EpisodeMetrics(distance=distance, spine_angle=mean_angle))
+    diverged = diverged | ~jnp.isfinite(ret)
+    distance = jnp.where(diverged, 0.0, distance)
+    mean_angle = jnp.where(diverged, 0.0, mean_angle)
     ret = jnp.where(diverged, reward.floor, ret)
-    return ret, distance, mean_angle
+    return ret, distance, mean_angle, diverged
 
 
 class Engine:
@@ -180,6 +198,7 @@ class Engine:
         self.n_basis = n_basis
         self.ctrl_state0 = controller.init_state(self.ctrl_params, robot.initial_phases())
         self.substeps = controller.substeps_for(robot.control_dt)
+        controller.check_step(self.ctrl_params, robot.control_dt, self.substeps)
         self.max_speed = float(max_speed)
         self.nthread = nthread or os.cpu_count() or 1
         self.segment_steps = max(
@@ -291,11 +310,13 @@ class Engine:
             def body(carry, _):
                 cstate, d, angle_sum, diverged = carry
                 cstate, out = controller.step(params, cstate, weights, dt, sub)
-                d = d.replace(ctrl=ctrl0.at[index].set(out.targets.astype(ctrl0.dtype)))
+                bad = _bad_targets(out.targets)  # held at the keyframe ctrl, flagged below
+                target = jnp.where(bad, ctrl0[index], out.targets.astype(ctrl0.dtype))
+                d = d.replace(ctrl=ctrl0.at[index].set(target))
                 d = jax.lax.fori_loop(0, n_sub, lambda _, x: mjx.step(mjx_model, x), d)
                 quat = d.qpos[3:7]
                 angle = jnp.zeros(()) if spine is None else spine_angle(quat, spine)
-                diverged = diverged | _unstable(d.qpos, d.qvel, max_speed)
+                diverged = diverged | jnp.any(bad) | _unstable(d.qpos, d.qvel, max_speed)
                 angle_sum = angle_sum + jnp.where(jnp.isfinite(angle), angle, 0.0)
                 rec = (out.y, out.y_dot, out.targets, d.qpos) if record else None
                 return (cstate, d, angle_sum, diverged), rec
@@ -303,7 +324,7 @@ class Engine:
             init = (cstate0, data0, jnp.zeros(()), jnp.zeros((), bool))
             (_, d, angle_sum, diverged), rec = jax.lax.scan(body, init, None, length=n_steps)
             distance = jnp.dot(d.qpos[0:3] - data0.qpos[0:3], forward)
-            ret, distance, angle = _finish(reward, distance, angle_sum, n_steps, diverged)
+            ret, distance, angle, diverged = _finish(reward, distance, angle_sum, n_steps, diverged)
             traj = None
             if record:
                 traj = {"y": rec[0], "y_dot": rec[1], "targets": rec[2], "qpos": rec[3]}
@@ -364,10 +385,19 @@ class Engine:
                 # the controller state only, never on the physics) are computed while the C
                 # threads step this segment.
                 pending = self._controls_fn(seg_len(done + seg))(cstate, thetas)
+            index = np.asarray(self._ctrl_index)
+            targets = np.asarray(out.targets, np.float64)
+            bad = ~(np.abs(targets) <= MAX_CTRL)  # never hand MuJoCo a NaN/huge ctrl
+            diverged |= bad.any(axis=(1, 2))
             ctrl = np.broadcast_to(self._ctrl0, (batch, seg, model.nu)).copy()
-            ctrl[..., np.asarray(self._ctrl_index)] = np.asarray(out.targets, np.float64)
+            ctrl[..., index] = np.where(bad, self._ctrl0[index], targets)
             ctrl = np.repeat(ctrl, n_sub, axis=1)  # hold each target over the substeps
             states = pool.rollout(state, ctrl)  # (B, seg * n_sub, nstate)
+            # MuJoCo stops integrating a rollout it finds unstable (warning, then the last
+            # state repeated): its time no longer advances by one timestep per step.
+            steps = np.arange(1, seg * n_sub + 1) * model.opt.timestep
+            stalled = np.abs(states[..., 0] - state[:, :1] - steps) > 0.5 * model.opt.timestep
+            diverged |= stalled.any(axis=1)
             ends = states[:, n_sub - 1 :: n_sub]  # state at the end of each control step
             qpos = ends[..., qpos_at : qpos_at + nq]
             qvel = ends[..., qpos_at + nq : qpos_at + nq + nv]
@@ -383,7 +413,7 @@ class Engine:
         final = state[:, qpos_at : qpos_at + 3]
         distance = (final - x0) @ self._forward
         distance = np.where(np.isfinite(distance), distance, 0.0)
-        ret, distance, angle = _finish(
+        ret, distance, angle, diverged = _finish(
             self.reward,
             jnp.asarray(distance),
             jnp.asarray(angle_sum),
@@ -394,7 +424,7 @@ class Engine:
         if record:
             cat = lambda i: np.concatenate([np.asarray(r[i]) for r in recs], axis=1)  # noqa: E731
             traj = {"y": cat(0), "y_dot": cat(1), "targets": cat(2), "qpos": cat(3)}
-        return RolloutResult(ret, distance, angle, jnp.asarray(diverged), traj)
+        return RolloutResult(ret, distance, angle, diverged, traj)
 
 
 class _NativePool:

@@ -320,6 +320,7 @@ def check_gait(
     if not (0 < dt <= 0.05):
         raise ValueError(f"--dt must be in (0, 0.05] s, got {dt}")
     params = g.cpg_params(ascending_freq=ascending_freq, descending_freq=descending_freq)
+    cpg.check_step(params, dt)
     state = cpg.init_state(jax.random.PRNGKey(seed), g.n_cells, amplitude=0.0)
     n = max(2, int(round(seconds / dt)))
     traj = jax.jit(cpg.simulate, static_argnums=(2, 3))(params, state, dt, n)

@@ -38,7 +38,7 @@ class Interrupted(Exception):
     def __init__(self, trial: int, out: Path, signum: int):
         super().__init__(
             f"interrupted at trial {trial}; checkpoint written to {out / 'checkpoints'}; "
-            f"continue with --resume --out {out}"
+            f"to continue, rerun the same command with --resume --out {out}"
         )
         self.signum = signum
 
@@ -53,6 +53,11 @@ def check_out_dir(out: Path, config: TrainConfig, seeds, resume: bool) -> None:
     entries = [p for p in out.iterdir() if not p.name.startswith(".")]
     if not entries:
         return
+    if not meta.exists() and not (out / RESULTS).exists():
+        raise ValueError(
+            f"output directory {out} is not empty and holds no cpgjax run; choose a new --out "
+            "(cpgjax never writes into a directory holding other files)"
+        )
     if not resume:
         raise ValueError(
             f"output directory {out} already holds a run; pass --resume to continue it or "

@@ -58,6 +58,8 @@ def run_sweep(
         for k, v in point.items():
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"--grid {k}={v}: values must be finite and > 0")
+            if k == "beta" and v > 1:
+                raise ValueError(f"--grid beta={v}: the Cacla critic rate must be in (0, 1]")
     out = Path(out)
     trainer = Trainer(config, engine)
     bar = None

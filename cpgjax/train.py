@@ -33,7 +33,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpgjax import learners as L
-from cpgjax.engine import Engine
+from cpgjax.dmp import AMP_MODES
+from cpgjax.engine import BACKENDS, Engine
+from cpgjax.learners.enac import FEATURES
 
 #: Hyperparameters that are traced (vmappable in one batched job).
 TRACED_KEYS = ("lr", "sigma", "beta")
@@ -95,6 +97,22 @@ class TrainConfig:
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
         if self.beta > 1:
             raise ValueError(f"beta must be in (0, 1], got {self.beta!r}")
+        if int(self.n_rollouts) != self.n_rollouts or self.n_rollouts < 2:
+            raise ValueError(
+                f"n_rollouts (H) must be an integer >= 2, got {self.n_rollouts!r}; one rollout "
+                "cannot separate the gradient from the baseline"
+            )
+        choices = {"backend": BACKENDS, "feature": FEATURES, "amp_mode": AMP_MODES}
+        for name, known in choices.items():
+            if getattr(self, name) not in known:
+                raise ValueError(
+                    f"unknown {name} {getattr(self, name)!r}; use one of {', '.join(known)}"
+                )
+        for name in ("seconds", "ascending_freq", "descending_freq"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                unit = "s" if name == "seconds" else "Hz"
+                raise ValueError(f"{name} must be a finite number > 0 ({unit}), got {v!r}")
 
 
 def robot_for_task(task: str):
@@ -241,25 +259,26 @@ class Trainer:
             lambda *xs: jnp.stack(xs), *[make_hyper(self.learner, r) for r in runs]
         )
         n_runs = len(runs)
-        theta0 = jnp.zeros((self.n_params,), jnp.float32)
-        t_start = time.perf_counter()
-        r0 = float(np.asarray(self.engine.rollout(theta0[None]).ret)[0])
-        steps_per_episode = self.physics_steps_per_episode()
-        physics_steps = steps_per_episode
-
         ckpt = None
-        start_trial = 0
-        history = {k: [] for k in ("mean_return", "accepted", "delta", "value", "stopped")}
-        keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
-        states = self._init(theta0, hypers, jnp.float32(r0))
-        if checkpoint_dir is not None:
+        if checkpoint_dir is not None:  # refuse a foreign checkpoint before any simulation
             from cpgjax import checkpoint as C
 
             ckpt = C.RunCheckpointer(checkpoint_dir, cfg, runs)
-            if resume:
-                restored = ckpt.restore_latest(states, keys)
-                if restored is not None:
-                    start_trial, states, keys, history, physics_steps = restored
+        theta0 = jnp.zeros((self.n_params,), jnp.float32)
+        t_start = time.perf_counter()
+        steps_per_episode = self.physics_steps_per_episode()
+        physics_steps = steps_per_episode
+
+        start_trial = 0
+        history = {k: [] for k in ("mean_return", "accepted", "delta", "value", "stopped")}
+        keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
+        restored = None
+        if ckpt is not None and resume:  # a corrupt step fails here too, before any physics
+            restored = ckpt.restore_latest(self._init(theta0, hypers, jnp.float32(0.0)), keys)
+        r0 = float(np.asarray(self.engine.rollout(theta0[None]).ret)[0])
+        states = self._init(theta0, hypers, jnp.float32(r0))
+        if restored is not None:
+            start_trial, states, keys, history, physics_steps = restored
         best = np.full(n_runs, -np.inf)
         for v in history["mean_return"]:
             best = np.maximum(best, v)

@@ -125,9 +125,10 @@ def power(
         q_max = jnp.max(q)
         updated = q_max > 0.0
         qn = q / jnp.where(updated, q_max, 1.0)  # in [0, 1], sum >= 1 when updated
-        step = jnp.sum((params - theta[None, :]) * qn[:, None], axis=0) / jnp.maximum(
-            jnp.sum(qn), 1.0
-        )
+        # Zero-weight rows are left out, not multiplied by 0: a diverged rollout's parameters
+        # may be huge or non-finite and inf * 0 would poison the whole step.
+        contrib = jnp.where(qn[:, None] > 0.0, (params - theta[None, :]) * qn[:, None], 0.0)
+        step = jnp.sum(contrib, axis=0) / jnp.maximum(jnp.sum(qn), 1.0)
         new_theta = theta + step
         updated = updated & jnp.all(jnp.isfinite(new_theta))
         new_theta = jnp.where(updated, new_theta, theta)
