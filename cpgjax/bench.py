@@ -1,0 +1,404 @@
+"""Throughput of the rollout engine against the bare physics, per robot, backend and batch.
+
+For each (robot, backend, batch) :func:`bench_row` times, in one process and on the same
+random thetas:
+
+* **engine**: :meth:`cpgjax.engine.Engine.rollout` (controller + physics + reward terms),
+  after a first call that compiles;
+* **raw**: the physics alone on the same controls. ``native``: ``mujoco.rollout.Rollout``
+  (same ``nthread``) on :meth:`Engine.controls` held over the substeps, the whole episode in
+  one call. ``mjx``: a bare ``jit(vmap(lax.scan(mjx.step)))`` with the same control sequence
+  as the scan's ``xs``, same batch and steps.
+
+Physics steps/s = batch x control steps x substeps / wall seconds of the best (minimum) of
+``repeats`` steady calls; engine and raw calls alternate so that both see the same load (this
+matters on a shared machine). ``ratio`` = engine / raw steps/s. ``compile_s`` = first engine
+call minus the best steady one. ``peak_host_mb`` is the process's peak resident memory so
+far (``ru_maxrss``: cumulative over the rows of one process; :func:`memory_rows` runs each
+case in its own process), ``peak_device_mb`` the largest ``peak_bytes_in_use`` of the
+devices (``None`` where JAX reports no memory stats, e.g. CPU).
+
+Measurements, not tests: nothing here asserts a speed.
+
+``python -m cpgjax.bench --child '<json>'`` runs one case and prints its row as JSON (used
+for per-process memory figures).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+ROW_FIELDS = (
+    "robot",
+    "backend",
+    "batch",
+    "seconds",
+    "engine_steps_per_s",
+    "raw_steps_per_s",
+    "ratio",
+    "compile_s",
+    "peak_host_mb",
+    "peak_device_mb",
+)
+
+
+# --- machine and memory ----------------------------------------------------------------
+
+
+def _cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine_info() -> dict:
+    """CPU, cores, load, library versions and JAX devices of this process."""
+    import jax
+    import mujoco
+
+    try:
+        from importlib.metadata import version
+
+        mjx_version = version("mujoco-mjx")
+    except Exception:  # noqa: BLE001 - informational only
+        mjx_version = None
+    try:
+        load = [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        load = None
+    return {
+        "cpu": _cpu_name(),
+        "cores": os.cpu_count(),
+        "loadavg_at_start": load,
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "mujoco": mujoco.__version__,
+        "mujoco_mjx": mjx_version,
+        "numpy": np.__version__,
+        "jax_backend": jax.default_backend(),
+        "devices": [f"{d.platform}:{getattr(d, 'device_kind', '')}:{d.id}" for d in jax.devices()],
+    }
+
+
+def peak_host_mb() -> float:
+    """Peak resident set size of this process so far, MB (Linux ``ru_maxrss`` is in KiB)."""
+    kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    scale = 1.0 / 1024 if sys.platform != "darwin" else 1.0 / (1024 * 1024)
+    return round(kib * scale, 1)
+
+
+def peak_device_mb() -> float | None:
+    """Largest ``peak_bytes_in_use`` over the local devices, MB; None without stats."""
+    import jax
+
+    peaks = []
+    for d in jax.local_devices():
+        try:
+            stats = d.memory_stats()
+        except Exception:  # noqa: BLE001 - not every backend implements it
+            stats = None
+        if stats and "peak_bytes_in_use" in stats:
+            peaks.append(stats["peak_bytes_in_use"])
+    return round(max(peaks) / 2**20, 1) if peaks else None
+
+
+def import_mjx():
+    """Import ``mujoco.mjx`` with its import-time prints (``Failed to import warp: ...``, on
+    stdout) sent to stderr, so that ``--json`` keeps stdout one JSON document."""
+    import contextlib
+
+    with contextlib.redirect_stdout(sys.stderr):
+        from mujoco import mjx
+    return mjx
+
+
+# --- raw baselines ----------------------------------------------------------------------
+
+
+def _initial_state(engine):
+    import mujoco
+
+    model = engine.model
+    data = mujoco.MjData(model)
+    data.qpos[:] = engine.robot.qpos0
+    data.qvel[:] = engine.robot.qvel0
+    data.ctrl[:] = engine.robot.ctrl0
+    mujoco.mj_forward(model, data)
+    return data
+
+
+def raw_native(engine, ctrl: np.ndarray):
+    """A callable stepping ``ctrl`` (B, T * n_substeps, nu) with ``mujoco.rollout`` from the
+    engine's initial state, ``engine.nthread`` threads; and a closer."""
+    import mujoco
+    from mujoco import rollout
+
+    model = engine.model
+    data = _initial_state(engine)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data, state0, spec)
+    state = np.tile(state0, (ctrl.shape[0], 1))
+    datas = [mujoco.MjData(model) for _ in range(max(1, engine.nthread))]
+    runner = rollout.Rollout(nthread=engine.nthread if engine.nthread > 1 else 0)
+
+    def run():
+        out, _ = runner.rollout(model, datas, state, ctrl, skip_checks=False)
+        return out
+
+    return run, runner.close
+
+
+def raw_mjx(engine, ctrl: np.ndarray):
+    """A callable running ``jit(vmap(scan(mjx.step)))`` over ``ctrl`` (B, T * n_substeps, nu)
+    as the scan's xs (one physics step per element), from the engine's initial state."""
+    import jax
+    import jax.numpy as jnp
+
+    mjx = import_mjx()
+    kw = {} if engine.mjx_impl is None else {"impl": engine.mjx_impl}
+    model = engine.model
+    mjx_model = mjx.put_model(model, **kw)
+    data0 = mjx.put_data(model, _initial_state(engine), **kw)
+    dtype = data0.ctrl.dtype
+
+    def episode(ctrls):
+        def body(d, c):
+            return mjx.step(mjx_model, d.replace(ctrl=c)), None
+
+        d, _ = jax.lax.scan(body, data0, ctrls)
+        return d.qpos
+
+    fn = jax.jit(jax.vmap(episode))
+    xs = jnp.asarray(ctrl, dtype)
+
+    def run():
+        return jax.block_until_ready(fn(xs))
+
+    return run, lambda: None
+
+
+# --- one row ----------------------------------------------------------------------------
+
+
+def random_thetas(n_params: int, batch: int, seed: int = 0, scale: float = 0.1) -> np.ndarray:
+    """Random policy parameters (batch, P) ~ N(0, scale^2)."""
+    rng = np.random.default_rng(seed)
+    return (scale * rng.standard_normal((batch, n_params))).astype(np.float32)
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def bench_row(
+    robot: str,
+    backend: str,
+    batch: int,
+    seconds: float,
+    *,
+    repeats: int = 3,
+    nthread: int | None = None,
+    mjx_impl: str | None = None,
+    shard: bool = False,
+    seed: int = 0,
+) -> dict:
+    """Time engine and raw physics for one case; returns a row (see :data:`ROW_FIELDS`)."""
+    import jax
+
+    from cpgjax.engine import Engine, resolve_backend
+
+    backend = resolve_backend(backend)
+    if backend == "mjx":
+        import_mjx()
+    if batch < 1:
+        raise ValueError(f"batch must be >= 1, got {batch}")
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    engine = Engine(
+        robot, backend, seconds=seconds, nthread=nthread, mjx_impl=mjx_impl, shard=shard
+    )
+    try:
+        thetas = random_thetas(engine.n_params, batch, seed)
+        n_sub = engine.robot.n_substeps
+        steps = batch * engine.n_steps * n_sub
+
+        def run_engine():
+            jax.block_until_ready(engine.rollout(thetas).ret)
+
+        first = _timed(run_engine)
+        ctrl, _ = engine.controls(thetas)
+        ctrl = np.repeat(ctrl, n_sub, axis=1)
+        make_raw = raw_mjx if backend == "mjx" else raw_native
+        run_raw, close_raw = make_raw(engine, ctrl)
+        try:
+            raw_first = _timed(run_raw)
+            eng_t, raw_t = [], []
+            for _ in range(repeats):  # alternate, so both see the same machine load
+                eng_t.append(_timed(run_engine))
+                raw_t.append(_timed(run_raw))
+        finally:
+            close_raw()
+    finally:
+        engine.close()
+    best_e, best_r = min(eng_t), min(raw_t)
+    eng_sps, raw_sps = steps / best_e, steps / best_r
+    return {
+        "robot": engine.robot.name,
+        "backend": backend + ("-sharded" if shard and backend == "mjx" else ""),
+        "batch": int(batch),
+        "seconds": float(seconds),
+        "engine_steps_per_s": round(eng_sps, 1),
+        "raw_steps_per_s": round(raw_sps, 1),
+        "ratio": round(eng_sps / raw_sps, 4),
+        "compile_s": round(max(0.0, first - best_e), 3),
+        "peak_host_mb": peak_host_mb(),
+        "peak_device_mb": peak_device_mb(),
+        # extra detail
+        "physics_steps": int(steps),
+        "engine_s": [round(t, 4) for t in eng_t],
+        "raw_s": [round(t, 4) for t in raw_t],
+        "engine_first_s": round(first, 3),
+        "raw_first_s": round(raw_first, 3),
+        "nthread": engine.nthread if backend == "native" else None,
+        "devices": len(jax.devices()) if shard and backend == "mjx" else 1,
+        "mjx_impl": mjx_impl,
+    }
+
+
+def run_bench(
+    robots,
+    backends,
+    batches,
+    seconds: float,
+    *,
+    repeats: int = 3,
+    nthread: int | None = None,
+    mjx_impl: str | None = None,
+    shard: bool = False,
+    isolate: bool = False,
+    progress=None,
+) -> dict:
+    """Every (robot, backend, batch) row; ``isolate`` runs each in its own process."""
+    rows = []
+    for robot in robots:
+        for backend in backends:
+            for batch in batches:
+                case = {
+                    "robot": robot,
+                    "backend": backend,
+                    "batch": int(batch),
+                    "seconds": float(seconds),
+                    "repeats": int(repeats),
+                    "nthread": nthread,
+                    "mjx_impl": mjx_impl,
+                    "shard": bool(shard),
+                }
+                if progress is not None:
+                    progress(case)
+                row = run_child(case, "row") if isolate else _row_from_case(case)
+                rows.append(row)
+    return {"machine": machine_info(), "rows": rows}
+
+
+def _row_from_case(case: dict) -> dict:
+    return bench_row(
+        case["robot"],
+        case["backend"],
+        case["batch"],
+        case["seconds"],
+        repeats=case.get("repeats", 3),
+        nthread=case.get("nthread"),
+        mjx_impl=case.get("mjx_impl"),
+        shard=case.get("shard", False),
+    )
+
+
+# --- memory: peak per process, short vs long episodes -----------------------------------
+
+
+def memory_case(robot: str, backend: str, batch: int, seconds: float, **kw) -> dict:
+    """One rollout of ``seconds`` without recording; peak memory of this process after."""
+    from cpgjax.engine import Engine, resolve_backend
+
+    backend = resolve_backend(backend)
+    if backend == "mjx":
+        import_mjx()
+    engine = Engine(robot, backend, seconds=seconds, **kw)
+    try:
+        before = peak_host_mb()
+        t0 = time.perf_counter()
+        engine.rollout(random_thetas(engine.n_params, batch))
+        wall = time.perf_counter() - t0
+    finally:
+        engine.close()
+    return {
+        "robot": engine.robot.name,
+        "backend": backend,
+        "batch": int(batch),
+        "seconds": float(seconds),
+        "control_steps": int(engine.n_steps),
+        "wall_s": round(wall, 3),
+        "peak_host_mb_before_rollout": before,
+        "peak_host_mb": peak_host_mb(),
+        "peak_device_mb": peak_device_mb(),
+    }
+
+
+def memory_rows(robots, backends, batch: int, seconds_list=(2.0, 20.0), progress=None) -> dict:
+    """Peak memory of a 2 s vs a 20 s episode (default), each in a fresh process so that
+    ``ru_maxrss`` is that run's own peak. Flat memory = the long episode's peak is close to
+    the short one's."""
+    rows = []
+    for robot in robots:
+        for backend in backends:
+            for seconds in seconds_list:
+                case = {"robot": robot, "backend": backend, "batch": batch, "seconds": seconds}
+                if progress is not None:
+                    progress(case)
+                rows.append(run_child(case, "memory"))
+    return {"machine": machine_info(), "rows": rows}
+
+
+def run_child(case: dict, mode: str) -> dict:
+    """Run one case in a fresh Python process; returns its JSON row."""
+    cmd = [sys.executable, "-m", "cpgjax.bench", "--child", json.dumps({"mode": mode, **case})]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["(no output)"]
+        raise RuntimeError(f"benchmark child failed for {case}: {tail[0]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _child_main(spec: str) -> None:
+    case = json.loads(spec)
+    mode = case.pop("mode")
+    if mode == "memory":
+        row = memory_case(case["robot"], case["backend"], case["batch"], case["seconds"])
+    elif mode == "row":
+        row = _row_from_case(case)
+    else:
+        raise ValueError(f"unknown child mode {mode!r}")
+    sys.stdout.write(json.dumps(row) + "\n")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "--child":
+        _child_main(sys.argv[2])
+    else:
+        sys.exit("usage: python -m cpgjax.bench --child '<json case>' (use `cpgjax bench`)")
