@@ -1,0 +1,643 @@
+"""Robot specs: ``robots/<name>/robot.toml`` + an MJCF file -> a validated :class:`Robot`.
+
+A spec says which MJCF joints the controller of :mod:`cpgjax.controller` drives, through which
+position actuators, clocked by which CPG cell of which gait, with which learned-weight row,
+offset and scale; which joints follow another joint's DMP output (paper section 3.1: the NAO's
+elbows follow the shoulder pitch); the posture keyframe an episode starts from; the torso body
+whose pose the rewards read (paper section 3: the forward distance D and the spine-line angle);
+and the reward kind. The field reference is ``robots/README.md``.
+
+The engine needs nothing robot-specific beyond a :class:`Robot`: the torso carries the free
+joint and is the root body, so its pose is ``qpos[0:7]`` (:func:`torso_pose`); the controller's
+targets (DMP joints first, then followers, in the order of :func:`controller.make_params`) are
+scattered into the keyframe's ``ctrl`` at :attr:`Robot.ctrl_index`; every actuator not named
+in the spec keeps its keyframe ctrl (held); the physics steps ``n_substeps`` =
+round(control_dt / timestep) times per control step.
+
+Every problem with a spec is a ``ValueError`` (``FileNotFoundError`` for a missing file) whose
+first line names the file, the field and what exists, so that ``cpgjax`` can print it as one
+line.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from cpgjax import controller, dmp
+from cpgjax.gaits import GAITS, Gait, get_gait
+
+#: Folder of the bundled robots: ``robots/<name>/robot.toml``.
+ROBOTS_DIR = Path(__file__).resolve().parents[1] / "robots"
+SPEC_FILE = "robot.toml"
+REWARD_KINDS = ("crawl", "gallop")
+
+_TOP_KEYS = {
+    "name",
+    "description",
+    "mjcf",
+    "keyframe",
+    "torso_body",
+    "spine_axis",
+    "forward_axis",
+    "control_dt",
+    "episode_seconds",
+    "gait",
+    "reward",
+    "joints",
+    "followers",
+}
+_GAIT_KEYS = {"name", "ascending_freq", "descending_freq"}
+_REWARD_KEYS = {"kind", "target_spine_angle"}
+_JOINT_KEYS = {"joint", "actuator", "cell", "weights", "offset", "scale"}
+_FOLLOWER_KEYS = {"actuator", "leader", "gain", "offset"}
+
+
+# --- pose helpers (numpy and jax) ----------------------------------------------------------
+
+
+def _xp(*xs):
+    return jnp if any(isinstance(x, jax.Array) for x in xs) else np
+
+
+def torso_pose(qpos):
+    """Torso position (..., 3) and unit quaternion w, x, y, z (..., 4) from ``qpos[..., 0:7]``.
+
+    Valid for any :class:`Robot`: the torso is the free-joint root (checked on load).
+    """
+    return qpos[..., 0:3], qpos[..., 3:7]
+
+
+def rotate(quat_wxyz, vec):
+    """Rotate ``vec`` (..., 3) by unit quaternions (..., 4) in w, x, y, z order."""
+    xp = _xp(quat_wxyz, vec)
+    quat_wxyz = xp.asarray(quat_wxyz)
+    vec = xp.asarray(vec, dtype=quat_wxyz.dtype)
+    w = quat_wxyz[..., :1]
+    u = quat_wxyz[..., 1:]
+    t = 2.0 * xp.cross(u, vec)
+    return vec + w * t + xp.cross(u, t)
+
+
+def spine_angle(quat_wxyz, spine_axis):
+    """Spine-line angle (rad): between the torso's spine axis (torso-local, hips -> shoulders)
+    and the world vertical, ``arccos(clip(R(quat) spine_axis . [0, 0, 1]))`` (paper section 3.1;
+    DESIGN section 4: 1.05 rad <-> the paper's "30 deg"). Broadcasts over leading axes."""
+    xp = _xp(quat_wxyz, spine_axis)
+    axis = xp.asarray(spine_axis)
+    axis = axis / xp.linalg.norm(axis)
+    up = rotate(quat_wxyz, xp.broadcast_to(axis, xp.shape(quat_wxyz)[:-1] + (3,)))[..., 2]
+    return xp.arccos(xp.clip(up, -1.0, 1.0))
+
+
+def tilt_angle(quat_wxyz, quat0_wxyz):
+    """Angle (rad) by which the torso's up direction at ``quat0`` has tilted away from the world
+    vertical at ``quat`` (0 at the keyframe; heading changes do not count; pi = upside down)."""
+    xp = _xp(quat_wxyz, quat0_wxyz)
+    q0 = xp.asarray(quat0_wxyz)
+    conj = q0 * xp.asarray([1.0, -1.0, -1.0, -1.0], dtype=q0.dtype)
+    up_local = rotate(conj, xp.asarray([0.0, 0.0, 1.0], dtype=q0.dtype))
+    up = rotate(quat_wxyz, xp.broadcast_to(up_local, xp.shape(quat_wxyz)[:-1] + (3,)))[..., 2]
+    return xp.arccos(xp.clip(up, -1.0, 1.0))
+
+
+# --- the robot -----------------------------------------------------------------------------
+
+
+def list_robots() -> list[str]:
+    """Names of the bundled robots (folders of ``robots/`` holding a ``robot.toml``)."""
+    if not ROBOTS_DIR.is_dir():
+        return []
+    return sorted(p.name for p in ROBOTS_DIR.iterdir() if (p / SPEC_FILE).is_file())
+
+
+def _readonly(a, dtype=None) -> np.ndarray:
+    a = np.array(a, dtype=dtype)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """A validated robot: its spec, compiled MuJoCo model, keyframe state and controller map.
+
+    Arrays are read-only. ``ctrl_index[k]`` is the actuator id receiving controller target
+    ``k`` (DMP joints first, then followers, the order of :func:`controller.make_params` and of
+    ``ControllerOutput.targets``).
+    """
+
+    name: str
+    spec: dict = field(repr=False)
+    model: mujoco.MjModel = field(repr=False)
+    keyframe_id: int
+    qpos0: np.ndarray = field(repr=False)
+    qvel0: np.ndarray = field(repr=False)
+    ctrl0: np.ndarray = field(repr=False)
+    act0: np.ndarray = field(repr=False)  # (na,) keyframe actuator activations (filters)
+    ctrl_index: np.ndarray
+    torso_body_id: int
+    spine_axis: np.ndarray | None
+    forward_axis: np.ndarray
+    control_dt: float
+    n_substeps: int
+    episode_seconds: float
+    gait: Gait = field(repr=False)
+    ascending_freq: float
+    descending_freq: float
+    reward_kind: str
+    target_spine_angle: float | None
+    learned_rows: tuple[str, ...]
+    joint_names: tuple[str, ...]
+    # The controller map in the order of controller.make_params (0-based cells, row indices).
+    joint_cell: tuple[int, ...] = field(repr=False)
+    weight_row: tuple[int, ...] = field(repr=False)
+    offset: tuple[float, ...] = field(repr=False)
+    scale: tuple[float, ...] = field(repr=False)
+    follower_names: tuple[str, ...] = field(repr=False)  # follower actuator names
+    follower_leader: tuple[int, ...] = field(repr=False)
+    follower_gain: tuple[float, ...] = field(repr=False)
+    follower_offset: tuple[float, ...] = field(repr=False)
+    spec_path: Path | None = field(default=None, repr=False)
+    mjcf_path: Path | None = field(default=None, repr=False)
+
+    # -- derived sizes --------------------------------------------------------------------
+    @property
+    def timestep(self) -> float:
+        return float(self.model.opt.timestep)
+
+    @property
+    def controller_substeps(self) -> int:
+        """RK4 substeps per control step (:func:`controller.substeps_for`)."""
+        return controller.substeps_for(self.control_dt)
+
+    @property
+    def n_targets(self) -> int:
+        """J + F: controller targets per control step."""
+        return len(self.ctrl_index)
+
+    @property
+    def target_names(self) -> tuple[str, ...]:
+        """Actuator names of the controller targets, in ``ctrl_index`` order."""
+        return tuple(
+            mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, int(i))
+            for i in self.ctrl_index
+        )
+
+    def n_params(self, n_basis: int = dmp.N_BASIS) -> int:
+        """Policy size P = learned rows x basis functions (crawl: 4 x 50 = 200)."""
+        return len(self.learned_rows) * int(n_basis)
+
+    def n_steps(self, seconds: float | None = None) -> int:
+        """Control steps in an episode of ``seconds`` (default: the spec's episode_seconds)."""
+        s = self.episode_seconds if seconds is None else float(seconds)
+        if not (s > 0 and math.isfinite(s)):
+            raise ValueError(f"episode length must be a positive number of seconds, got {s}")
+        return max(1, int(round(s / self.control_dt)))
+
+    def initial_phases(self) -> np.ndarray:
+        """The gait's locked phases (rad, cell 1 = 0): the CPG starts already phase-locked."""
+        return np.asarray(self.gait.target_phases(), np.float64)
+
+    def controller_params(
+        self,
+        amp_mode: str = "unit",
+        n_basis: int = dmp.N_BASIS,
+        ascending_freq: float | None = None,
+        descending_freq: float | None = None,
+        dtype=jnp.float32,
+    ) -> controller.ControllerParams:
+        """Controller parameters for this robot (:func:`controller.make_params`); the
+        frequencies default to the spec's ``[gait]`` values."""
+        asc = self.ascending_freq if ascending_freq is None else float(ascending_freq)
+        if descending_freq is not None:
+            desc = float(descending_freq)
+        elif ascending_freq is not None:
+            desc = asc
+        else:
+            desc = self.descending_freq
+        return controller.make_params(
+            self.gait,
+            self.joint_cell,
+            self.weight_row,
+            self.offset,
+            self.scale,
+            follower_leader=self.follower_leader,
+            follower_gain=self.follower_gain,
+            follower_offset=self.follower_offset,
+            ascending_freq=asc,
+            descending_freq=desc,
+            n_basis=n_basis,
+            amp_mode=amp_mode,
+            dtype=dtype,
+        )
+
+    def controller_init(self, params: controller.ControllerParams) -> controller.ControllerState:
+        """Controller start state: CPG at :meth:`initial_phases`, DMPs at rest (y = 0)."""
+        return controller.init_state(params, self.initial_phases())
+
+    def make_data(self) -> mujoco.MjData:
+        """A fresh ``MjData`` reset to the keyframe (qpos, qvel, act, ctrl) with derived
+        quantities. Resetting qpos/qvel/ctrl alone leaves ``act`` at 0, which is wrong for
+        actuators with dynamics (the GhostDog's filtered hip servos): use this or set
+        ``data.act[:] = robot.act0`` too."""
+        data = mujoco.MjData(self.model)
+        mujoco.mj_resetDataKeyframe(self.model, data, self.keyframe_id)
+        mujoco.mj_forward(self.model, data)
+        return data
+
+    def ctrl_from_targets(self, targets):
+        """Full ctrl (..., nu) from controller targets (..., J + F): the keyframe ctrl with the
+        targets scattered in at ``ctrl_index`` (numpy or jax)."""
+        xp = _xp(targets)
+        targets = xp.asarray(targets)
+        base = xp.broadcast_to(
+            xp.asarray(self.ctrl0, dtype=targets.dtype), targets.shape[:-1] + (self.model.nu,)
+        )
+        if xp is np:
+            out = np.array(base)
+            out[..., self.ctrl_index] = targets
+            return out
+        return base.at[..., self.ctrl_index].set(targets)
+
+    def torso_height(self, qpos):
+        return torso_pose(qpos)[0][..., 2]
+
+    def forward_distance(self, qpos_start, qpos_end):
+        """Torso displacement along ``forward_axis`` (m) between two states (the paper's D)."""
+        xp = _xp(qpos_start, qpos_end)
+        delta = torso_pose(qpos_end)[0] - torso_pose(qpos_start)[0]
+        return delta @ xp.asarray(self.forward_axis, dtype=delta.dtype)
+
+    def spine_angle(self, qpos):
+        """Spine-line angle (rad) of states ``qpos`` (..., nq); needs ``spine_axis``."""
+        if self.spine_axis is None:
+            raise ValueError(f"robot {self.name!r} has no spine_axis in its spec")
+        return spine_angle(torso_pose(qpos)[1], self.spine_axis)
+
+    list_robots = staticmethod(list_robots)
+
+
+# --- loading and validation ----------------------------------------------------------------
+
+
+def resolve_spec(name_or_path: str | Path) -> Path:
+    """A robot name (folder of ``robots/``) or a path to a ``robot.toml`` (or its folder)."""
+    p = Path(name_or_path).expanduser()
+    looks_like_path = p.suffix == ".toml" or len(p.parts) > 1 or str(name_or_path).startswith(".")
+    if looks_like_path or p.exists():
+        if p.is_dir():
+            p = p / SPEC_FILE
+        if not p.is_file():
+            raise FileNotFoundError(f"robot spec {p} does not exist")
+        return p
+    bundled = ROBOTS_DIR / str(name_or_path) / SPEC_FILE
+    if bundled.is_file():
+        return bundled
+    raise ValueError(
+        f"unknown robot {str(name_or_path)!r}; bundled robots: {', '.join(list_robots()) or '-'}"
+        " (or give the path of a robot.toml)"
+    )
+
+
+def _names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
+    return [mujoco.mj_id2name(model, obj, i) or f"#{i}" for i in range(count)]
+
+
+def _one_line(text: str) -> str:
+    return "; ".join(line.strip() for line in str(text).splitlines() if line.strip())
+
+
+class _Checker:
+    """Field readers that raise ValueError naming the spec file and the field."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def fail(self, msg: str):
+        raise ValueError(f"{self.path}: {msg}")
+
+    def unknown_keys(self, table: dict, allowed: set[str], where: str):
+        extra = sorted(set(table) - allowed)
+        if extra:
+            self.fail(
+                f"unknown field(s) {', '.join(extra)} in {where}; "
+                f"allowed: {', '.join(sorted(allowed))}"
+            )
+
+    def get(self, table: dict, key: str, kind, where: str, default: Any = ...):
+        if key not in table:
+            if default is ...:
+                self.fail(f"{where} is missing the required field {key!r}")
+            return default
+        value = table[key]
+        if kind is float:
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                self.fail(f"{where}.{key} must be a number, got {value!r}")
+            value = float(value)
+            if not math.isfinite(value):
+                self.fail(f"{where}.{key} must be finite, got {value!r}")
+            return value
+        if kind is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                self.fail(f"{where}.{key} must be an integer, got {value!r}")
+            return value
+        if kind is str:
+            if not isinstance(value, str) or not value:
+                self.fail(f"{where}.{key} must be a non-empty string, got {value!r}")
+            return value
+        if kind == "vec3":
+            ok = (
+                isinstance(value, list)
+                and len(value) == 3
+                and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+            )
+            if not ok:
+                self.fail(f"{where}.{key} must be a list of 3 numbers, got {value!r}")
+            v = np.asarray(value, np.float64)
+            n = float(np.linalg.norm(v))
+            if not (n > 0 and math.isfinite(n)):
+                self.fail(f"{where}.{key} must be a non-zero finite vector, got {value!r}")
+            return v / n
+        if kind is dict:
+            if not isinstance(value, dict):
+                self.fail(f"{where}.{key} must be a table [{key}], got {value!r}")
+            return value
+        if kind is list:
+            if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+                self.fail(f"{key} must be an array of tables [[{key}]], got {value!r}")
+            return value
+        raise AssertionError(kind)
+
+
+def load_spec(path: Path) -> dict:
+    """Parse a robot.toml; malformed TOML raises ValueError naming the file and line."""
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: malformed TOML: {_one_line(exc)}") from None
+
+
+def load_model(mjcf: Path, spec_path: Path | None = None) -> mujoco.MjModel:
+    """Compile an MJCF file; MuJoCo's error message becomes a one-line ValueError."""
+    where = f"{spec_path}: " if spec_path else ""
+    if not mjcf.is_file():
+        raise FileNotFoundError(f"{where}MJCF file {mjcf} does not exist")
+    try:
+        return mujoco.MjModel.from_xml_path(str(mjcf))
+    except ValueError as exc:
+        raise ValueError(f"{where}MuJoCo cannot load {mjcf}: {_one_line(exc)}") from None
+
+
+def load_robot(name_or_path: str | Path) -> Robot:
+    """Load and validate a robot by bundled name (``"nao"``, ``"ghostdog"``) or spec path."""
+    path = resolve_spec(name_or_path).resolve()
+    spec = load_spec(path)
+    ck = _Checker(path)
+    ck.unknown_keys(spec, _TOP_KEYS, "the top level")
+
+    name = ck.get(spec, "name", str, "robot")
+    mjcf = path.parent / ck.get(spec, "mjcf", str, "robot")
+    model = load_model(mjcf, path)
+    m = model
+
+    # keyframe
+    key_name = ck.get(spec, "keyframe", str, "robot")
+    key_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, key_name)
+    if key_id < 0:
+        ck.fail(
+            f"keyframe {key_name!r} is not in {mjcf.name}; keyframes: "
+            f"{', '.join(_names(m, mujoco.mjtObj.mjOBJ_KEY, m.nkey)) or 'none'}"
+        )
+
+    # torso: the free-joint root body, qpos[0:7]
+    torso_name = ck.get(spec, "torso_body", str, "robot")
+    torso_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, torso_name)
+    if torso_id < 0:
+        ck.fail(
+            f"torso_body {torso_name!r} is not a body of {mjcf.name}; bodies: "
+            f"{', '.join(_names(m, mujoco.mjtObj.mjOBJ_BODY, m.nbody)[1:])}"
+        )
+    free = [j for j in range(m.njnt) if int(m.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_FREE)]
+    jadr = int(m.body_jntadr[torso_id])
+    is_root = (
+        m.body_parentid[torso_id] == 0
+        and m.body_jntnum[torso_id] == 1
+        and jadr >= 0
+        and int(m.jnt_type[jadr]) == int(mujoco.mjtJoint.mjJNT_FREE)
+        and m.jnt_qposadr[jadr] == 0
+        and len(free) == 1
+    )
+    if not is_root:
+        free_bodies = [
+            mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.jnt_bodyid[j]) for j in free
+        ]
+        ck.fail(
+            f"torso_body {torso_name!r} is not the free-joint root body (it must be a child of "
+            f"the world whose only joint is the model's single freejoint, first in qpos); "
+            f"bodies with a free joint: {', '.join(map(str, free_bodies)) or 'none'}"
+        )
+
+    spine_axis = ck.get(spec, "spine_axis", "vec3", "robot", None)
+    forward_axis = ck.get(spec, "forward_axis", "vec3", "robot", np.array([1.0, 0.0, 0.0]))
+
+    # timing
+    control_dt = ck.get(spec, "control_dt", float, "robot")
+    ts = float(m.opt.timestep)
+    if control_dt <= 0:
+        ck.fail(f"control_dt must be positive, got {control_dt}")
+    n_sub = int(round(control_dt / ts))
+    if n_sub < 1 or abs(n_sub * ts - control_dt) > 1e-9 * max(1.0, control_dt):
+        ck.fail(
+            f"control_dt {control_dt:g} s is not a whole multiple of the MJCF timestep {ts:g} s "
+            f"(nearest multiples: {max(1, n_sub) * ts:g}, {(max(1, n_sub) + 1) * ts:g})"
+        )
+    episode_seconds = ck.get(spec, "episode_seconds", float, "robot", 10.0)
+    if episode_seconds <= 0:
+        ck.fail(f"episode_seconds must be positive, got {episode_seconds}")
+
+    # gait
+    gt = ck.get(spec, "gait", dict, "robot")
+    ck.unknown_keys(gt, _GAIT_KEYS, "[gait]")
+    gait_name = ck.get(gt, "name", str, "[gait]")
+    if gait_name not in GAITS:
+        ck.fail(f"[gait] name {gait_name!r} is not a known gait; gaits: {', '.join(sorted(GAITS))}")
+    gait = get_gait(gait_name)
+    asc = ck.get(gt, "ascending_freq", float, "[gait]", 1.0)
+    desc = ck.get(gt, "descending_freq", float, "[gait]", asc)
+    if asc <= 0 or desc <= 0:
+        ck.fail(f"[gait] frequencies must be positive (Hz), got {asc} and {desc}")
+
+    # reward
+    rw = ck.get(spec, "reward", dict, "robot")
+    ck.unknown_keys(rw, _REWARD_KEYS, "[reward]")
+    kind = ck.get(rw, "kind", str, "[reward]")
+    if kind not in REWARD_KINDS:
+        ck.fail(f"[reward] kind {kind!r} is not known; kinds: {', '.join(REWARD_KINDS)}")
+    target_spine = None
+    if kind == "crawl":
+        target_spine = ck.get(rw, "target_spine_angle", float, "[reward]")
+        if spine_axis is None:
+            ck.fail("[reward] kind 'crawl' needs spine_axis (torso-local hips -> shoulders)")
+        if not 0.0 <= target_spine <= math.pi:
+            ck.fail(f"[reward] target_spine_angle must be in [0, pi] rad, got {target_spine}")
+    elif "target_spine_angle" in rw:
+        target_spine = ck.get(rw, "target_spine_angle", float, "[reward]")
+
+    # joints
+    joint_names = _names(m, mujoco.mjtObj.mjOBJ_JOINT, m.njnt)
+    one_dof = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+    hinge_like = [joint_names[j] for j in range(m.njnt) if int(m.jnt_type[j]) in one_dof]
+    act_names = _names(m, mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu)
+
+    def actuator(entry: dict, where: str) -> int:
+        a = ck.get(entry, "actuator", str, where)
+        aid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
+        if aid < 0:
+            ck.fail(
+                f"{where} actuator {a!r} is not in {mjcf.name}; actuators: "
+                f"{', '.join(act_names) or 'none'}"
+            )
+        return aid
+
+    joints = ck.get(spec, "joints", list, "robot")
+    if not joints:
+        ck.fail("[[joints]] is empty; a controller needs at least one joint")
+    used_act: dict[int, str] = {}
+    j_names, j_act, j_cell, j_row, j_off, j_scale = [], [], [], [], [], []
+    rows: list[str] = []
+    for k, entry in enumerate(joints):
+        where = f"[[joints]] #{k + 1}"
+        ck.unknown_keys(entry, _JOINT_KEYS, where)
+        jn = ck.get(entry, "joint", str, where)
+        jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, jn)
+        if jid < 0 or jn not in hinge_like:
+            ck.fail(
+                f"{where} joint {jn!r} is not a hinge/slide joint of {mjcf.name}; joints: "
+                f"{', '.join(hinge_like)}"
+            )
+        if jn in j_names:
+            ck.fail(f"{where} joint {jn!r} is listed twice in [[joints]]")
+        where = f"[[joints]] {jn!r}"
+        aid = actuator(entry, where)
+        on_joint = int(m.actuator_trntype[aid]) == int(mujoco.mjtTrn.mjTRN_JOINT)
+        if not on_joint or m.actuator_trnid[aid, 0] != jid:
+            driven = joint_names[m.actuator_trnid[aid, 0]] if on_joint else "no joint"
+            ck.fail(f"{where} actuator {act_names[aid]!r} drives {driven!r}, not {jn!r}")
+        if aid in used_act:
+            ck.fail(f"{where} actuator {act_names[aid]!r} is already used by {used_act[aid]}")
+        used_act[aid] = where
+        cell = ck.get(entry, "cell", int, where)
+        if not 1 <= cell <= gait.n_cells:
+            ck.fail(
+                f"{where} cell {cell} is out of range: gait {gait.name!r} has cells "
+                f"1..{gait.n_cells}"
+            )
+        row = ck.get(entry, "weights", str, where, None)
+        if row is not None and row not in rows:
+            rows.append(row)
+        offset = ck.get(entry, "offset", float, where)
+        scale = ck.get(entry, "scale", float, where)
+        if m.actuator_ctrllimited[aid]:
+            lo, hi = m.actuator_ctrlrange[aid]
+            if not lo - 1e-9 <= offset <= hi + 1e-9:
+                ck.fail(
+                    f"{where} offset {offset:g} is outside actuator {act_names[aid]!r} ctrlrange "
+                    f"[{lo:.4g}, {hi:.4g}]"
+                )
+        j_names.append(jn)
+        j_act.append(aid)
+        j_cell.append(cell - 1)
+        j_row.append(-1 if row is None else rows.index(row))
+        j_off.append(offset)
+        j_scale.append(scale)
+
+    followers = ck.get(spec, "followers", list, "robot", [])
+    f_names, f_act, f_leader, f_gain, f_off = [], [], [], [], []
+    for k, entry in enumerate(followers):
+        where = f"[[followers]] #{k + 1}"
+        ck.unknown_keys(entry, _FOLLOWER_KEYS, where)
+        aid = actuator(entry, where)
+        where = f"[[followers]] {act_names[aid]!r}"
+        if aid in used_act:
+            ck.fail(f"{where}: actuator {act_names[aid]!r} is already used by {used_act[aid]}")
+        used_act[aid] = where
+        leader = ck.get(entry, "leader", str, where)
+        if leader not in j_names:
+            ck.fail(
+                f"{where} leader {leader!r} is not a joint of [[joints]]; "
+                f"joints: {', '.join(j_names)}"
+            )
+        offset = ck.get(entry, "offset", float, where)
+        if m.actuator_ctrllimited[aid]:
+            lo, hi = m.actuator_ctrlrange[aid]
+            if not lo - 1e-9 <= offset <= hi + 1e-9:
+                ck.fail(
+                    f"{where} offset {offset:g} is outside the actuator's ctrlrange "
+                    f"[{lo:.4g}, {hi:.4g}]"
+                )
+        f_names.append(act_names[aid])
+        f_act.append(aid)
+        f_leader.append(j_names.index(leader))
+        f_gain.append(ck.get(entry, "gain", float, where))
+        f_off.append(offset)
+
+    # Every entry is validated; let the controller validate the assembled map once too.
+    try:
+        controller.make_params(
+            gait,
+            j_cell,
+            j_row,
+            j_off,
+            j_scale,
+            follower_leader=f_leader,
+            follower_gain=f_gain,
+            follower_offset=f_off,
+            ascending_freq=asc,
+            descending_freq=desc,
+        )
+    except ValueError as exc:
+        ck.fail(f"invalid controller map: {exc}")
+
+    return Robot(
+        name=name,
+        spec=spec,
+        model=model,
+        keyframe_id=int(key_id),
+        qpos0=_readonly(m.key_qpos[key_id]),
+        qvel0=_readonly(m.key_qvel[key_id]),
+        ctrl0=_readonly(m.key_ctrl[key_id]),
+        act0=_readonly(m.key_act[key_id]),
+        ctrl_index=_readonly(j_act + f_act, np.int32),
+        torso_body_id=int(torso_id),
+        spine_axis=None if spine_axis is None else _readonly(spine_axis),
+        forward_axis=_readonly(forward_axis),
+        control_dt=float(control_dt),
+        n_substeps=n_sub,
+        episode_seconds=float(episode_seconds),
+        gait=gait,
+        ascending_freq=float(asc),
+        descending_freq=float(desc),
+        reward_kind=kind,
+        target_spine_angle=target_spine,
+        learned_rows=tuple(rows),
+        joint_names=tuple(j_names),
+        joint_cell=tuple(j_cell),
+        weight_row=tuple(j_row),
+        offset=tuple(j_off),
+        scale=tuple(j_scale),
+        follower_names=tuple(f_names),
+        follower_leader=tuple(f_leader),
+        follower_gain=tuple(f_gain),
+        follower_offset=tuple(f_off),
+        spec_path=path,
+        mjcf_path=mjcf.resolve(),
+    )
