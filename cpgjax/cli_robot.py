@@ -1,0 +1,162 @@
+"""``cpgjax robot ...``: list, check and render robots (``robots/<name>/robot.toml``).
+
+Registered by :mod:`cpgjax.cli` as the sub-app ``robot``. Nothing heavy is imported at module
+import time: ``cpgjax.cli`` imports this module while it is itself being imported, and MuJoCo
+must not be imported before the GL backend is settled (``MUJOCO_GL``: the user's value, else
+the package default of :mod:`cpgjax`; :func:`cpgjax.robot_check.gl_fallback`).
+"""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Robots: list the bundled ones, check a spec in MuJoCo and MJX, render pictures.",
+    pretty_exceptions_enable=False,
+)
+
+#: Hold-check pass marks used by the human-readable verdict (the JSON has the raw figures).
+MAX_HEIGHT_DRIFT_M = 0.01
+MAX_SPINE_DRIFT_RAD = 0.02
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool) or v is None:
+        return str(v)
+    if isinstance(v, float):
+        return f"{v:.4g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.2e}"
+    if isinstance(v, dict):
+        return ", ".join(f"{k}={_fmt(x)}" for k, x in v.items())
+    if isinstance(v, list):
+        return ", ".join(map(str, v))
+    return str(v)
+
+
+def verdict(result: dict) -> tuple[bool, list[str]]:
+    """(ok, reasons) for a :func:`cpgjax.robot_check.check_robot` result."""
+    bad = []
+    if not result.get("nan_free", False):
+        bad.append("NaN in the hold")
+    if result.get("torso_height_drift_m", 0.0) > MAX_HEIGHT_DRIFT_M:
+        bad.append(f"torso height drifts {result['torso_height_drift_m']:.3g} m in C")
+    if result.get("torso_height_drift_mjx_m", 0.0) > MAX_HEIGHT_DRIFT_M:
+        bad.append(f"torso height drifts {result['torso_height_drift_mjx_m']:.3g} m in MJX")
+    s0, s1 = result.get("spine_angle_rad"), result.get("spine_angle_end_rad")
+    if s0 is not None and s1 is not None and abs(s1 - s0) > MAX_SPINE_DRIFT_RAD:
+        bad.append(f"spine angle drifts from {s0:.4f} to {s1:.4f} rad")
+    if result.get("baseline_fell"):
+        bad.append("the unlearned gait falls")
+    if result.get("baseline_nan_free") is False:
+        bad.append("NaN in the unlearned gait")
+    return not bad, bad
+
+
+@app.command("list")
+def list_cmd(as_json: bool = typer.Option(False, "--json", help="print one JSON object")):
+    """List the bundled robots (folders of robots/ with a robot.toml)."""
+    from cpgjax.cli import emit_json
+    from cpgjax.robot import ROBOTS_DIR, list_robots
+
+    names = list_robots()
+    if as_json:
+        emit_json({"robots_dir": str(ROBOTS_DIR), "robots": names})
+    else:
+        typer.echo("\n".join(names))
+
+
+@app.command()
+def check(
+    robot: str = typer.Argument(..., help="bundled robot name (nao, ghostdog) or robot.toml path"),
+    seconds: float = typer.Option(5.0, help="hold the keyframe this long (simulated s)"),
+    gait: bool = typer.Option(
+        False, "--gait", help="also run the unlearned gait for one episode (baseline distance)"
+    ),
+    compare_steps: int = typer.Option(200, help="physics steps for the MJX-vs-C comparison"),
+    mjx: bool = typer.Option(True, "--mjx/--no-mjx", help="also run MJX"),
+    mjx_budget: float = typer.Option(
+        60.0, help="wall-clock seconds MJX may spend on the hold (CPU MJX is ~2 k steps/s)"
+    ),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+):
+    """Load a robot in MuJoCo and MJX, hold its keyframe ctrl, compare MJX with C."""
+    from cpgjax.cli import user_errors
+
+    user_errors(_check)(robot, seconds, gait, compare_steps, mjx, mjx_budget, as_json)
+
+
+def _check(robot, seconds, gait, compare_steps, mjx, mjx_budget, as_json):
+    from cpgjax.cli import emit_json
+    from cpgjax.robot_check import check_robot
+
+    result = check_robot(
+        robot,
+        seconds=seconds,
+        compare_steps=compare_steps,
+        mjx=mjx,
+        mjx_budget_s=mjx_budget,
+        gait=gait,
+    )
+    ok, reasons = verdict(result)
+    result["ok"] = ok
+    result["problems"] = reasons
+    if as_json:
+        emit_json(result)
+    else:
+        from rich.console import Console
+        from rich.table import Table
+
+        table = Table(title=f"robot {result['robot']}: keyframe {result['keyframe']!r} held")
+        table.add_column("figure")
+        table.add_column("value", justify="right")
+        for k, v in result.items():
+            if k in ("ok", "problems"):
+                continue
+            table.add_row(k, _fmt(v))
+        console = Console()
+        console.print(table)
+        if not result.get("mjx_full_span", True):
+            console.print(
+                f"note: MJX covered {result['mjx_seconds']:.3g} s of the {result['seconds']:.3g} s "
+                f"hold within its {mjx_budget:g} s budget"
+            )
+        console.print("OK" if ok else "PROBLEMS: " + "; ".join(reasons))
+    if not ok:
+        raise typer.Exit(1)
+
+
+@app.command()
+def render(
+    robot: str = typer.Argument(..., help="bundled robot name (nao, ghostdog) or robot.toml path"),
+    out: str = typer.Option("runs/pictures", "--out", help="folder for the PNG files"),
+    width: int = typer.Option(640, help="image width (px)"),
+    height: int = typer.Option(480, help="image height (px)"),
+    seconds: float = typer.Option(None, help="unlearned-gait span; the picture is at its middle"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+):
+    """Write <name>_keyframe.png and <name>_gait.png (unlearned gait, mid-episode)."""
+    from cpgjax.cli import user_errors
+
+    user_errors(_render)(robot, out, width, height, seconds, as_json)
+
+
+def _render(robot, out, width, height, seconds, as_json):
+    from cpgjax.cli import UserError, emit_json
+    from cpgjax.robot_check import gl_fallback
+
+    gl_fallback()  # before anything imports mujoco
+    from cpgjax.render import RenderUnavailable
+    from cpgjax.robot_check import render_robot
+
+    try:
+        result = render_robot(robot, out, width=width, height=height, gait_seconds=seconds)
+    except RenderUnavailable as exc:  # no GL: a setup problem, not a bug
+        raise UserError(
+            f"{exc}; or install libegl1-mesa and set MUJOCO_GL=egl (set MUJOCO_GL before "
+            "MuJoCo is imported)"
+        ) from None
+    if as_json:
+        emit_json(result)
+    else:
+        typer.echo(f"wrote {result['keyframe_png']} and {result['gait_png']}")

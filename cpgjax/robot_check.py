@@ -1,0 +1,444 @@
+"""Robot checks: hold the keyframe in MuJoCo (C) and MJX, compare them, run the unlearned gait.
+
+``cpgjax robot check NAME`` is a thin wrapper over :func:`check_robot` and
+:func:`baseline_rollout`; pictures are in :mod:`cpgjax.render`.
+
+* **Hold.** From the keyframe, every actuator holds its keyframe ctrl for ``seconds``; the
+  check reports NaNs, the drift of the torso height and the spine-line angle (paper section
+  3.1) in native MuJoCo, and the same in MJX (``jit(lax.scan(mjx.step))``) over the span that
+  fits the MJX time budget (MJX on a CPU runs at ~1-2 k steps/s, DESIGN section 6).
+* **MJX vs C.** ``max |qpos_mjx - qpos_c|`` after ``compare_steps`` physics steps from the
+  keyframe under the same held controls. MJX runs in JAX's default float32 unless
+  ``jax_enable_x64`` is on; the result says which.
+* **Unlearned gait.** :func:`baseline_rollout` runs the paper's controller with all learned
+  weights at zero (f = 0, the pure CPG-clocked DMP output, paper Fig. 5 "pre-learning"),
+  scattered into the keyframe ctrl at ``Robot.ctrl_index``, and steps native MuJoCo
+  ``n_substeps`` per control step.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cpgjax.robot import Robot, load_robot, spine_angle, tilt_angle, torso_pose
+
+#: A rollout "fell" if the torso dropped below this fraction of its keyframe height ...
+FALL_HEIGHT_FRACTION = 0.5
+#: ... or its keyframe "up" direction tilted by more than this (rad; pi = upside down).
+FALL_TILT_RAD = 1.0
+
+
+def _as_robot(robot: Robot | str | Path) -> Robot:
+    return robot if isinstance(robot, Robot) else load_robot(robot)
+
+
+def import_mjx():
+    """``mujoco.mjx``, importing it quietly (mujoco-mjx 3.17 prints 'Failed to import warp'
+    on stdout when MuJoCo Warp is absent, which would corrupt ``--json`` output)."""
+    if "mujoco.mjx" in sys.modules:
+        return sys.modules["mujoco.mjx"]
+    with contextlib.redirect_stdout(io.StringIO()):
+        from mujoco import mjx
+    return mjx
+
+
+# --- the unlearned gait --------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Rollout:
+    """A native MuJoCo rollout at the control rate (T control steps, T + 1 states)."""
+
+    robot: str
+    seconds: float
+    distance_m: float  # torso displacement along forward_axis (the paper's D)
+    lateral_m: float  # |displacement| perpendicular to forward_axis, horizontal
+    nan_free: bool
+    fell: bool
+    min_torso_height_m: float
+    max_tilt_rad: float
+    mean_spine_angle_rad: float | None
+    time: np.ndarray = field(repr=False)  # (T + 1,) s
+    qpos: np.ndarray = field(repr=False)  # (T + 1, nq)
+    targets: np.ndarray = field(repr=False)  # (T, J + F) controller targets, rad
+    ctrl: np.ndarray = field(repr=False)  # (T, nu) applied ctrl
+    torso_height: np.ndarray = field(repr=False)  # (T + 1,)
+    spine_angle: np.ndarray | None = field(repr=False)  # (T + 1,) or None
+    tilt: np.ndarray = field(repr=False)  # (T + 1,)
+
+    def summary(self) -> dict:
+        return {
+            "baseline_seconds": self.seconds,
+            "baseline_distance_m": self.distance_m,
+            "baseline_lateral_m": self.lateral_m,
+            "baseline_nan_free": self.nan_free,
+            "baseline_fell": self.fell,
+            "baseline_min_torso_height_m": self.min_torso_height_m,
+            "baseline_max_tilt_rad": self.max_tilt_rad,
+            "baseline_mean_spine_angle_rad": self.mean_spine_angle_rad,
+        }
+
+
+def controller_targets(
+    robot: Robot,
+    seconds: float | None = None,
+    weights=None,
+    *,
+    amp_mode: str = "unit",
+    ascending_freq: float | None = None,
+    descending_freq: float | None = None,
+) -> np.ndarray:
+    """Controller targets (T, J + F) at ``control_dt`` for one episode; ``weights`` (L, N)
+    default to zeros (the unlearned baseline)."""
+    import jax
+    import jax.numpy as jnp
+
+    from cpgjax import controller
+
+    params = robot.controller_params(
+        amp_mode=amp_mode, ascending_freq=ascending_freq, descending_freq=descending_freq
+    )
+    state = robot.controller_init(params)
+    n_basis = int(params.dmp.centers.shape[0])
+    if weights is None:
+        weights = jnp.zeros((len(robot.learned_rows), n_basis), params.dmp.alpha.dtype)
+    run = jax.jit(controller.rollout, static_argnums=(3, 4, 5))
+    _, out = run(
+        params, state, weights, robot.control_dt, robot.n_steps(seconds), robot.controller_substeps
+    )
+    return np.asarray(out.targets, np.float64)
+
+
+def simulate_targets(robot: Robot, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Step native MuJoCo from the keyframe: control step t holds ``ctrl_from_targets(
+    targets[t])`` for ``n_substeps`` physics steps. Returns qpos (T + 1, nq) and ctrl (T, nu)."""
+    import mujoco
+
+    m = robot.model
+    d = robot.make_data()
+    ctrl = robot.ctrl_from_targets(np.asarray(targets, np.float64))
+    qpos = np.empty((len(ctrl) + 1, m.nq))
+    qpos[0] = d.qpos
+    for t in range(len(ctrl)):
+        d.ctrl[:] = ctrl[t]
+        mujoco.mj_step(m, d, nstep=robot.n_substeps)
+        qpos[t + 1] = d.qpos
+    return qpos, ctrl
+
+
+def summarize(robot: Robot, qpos: np.ndarray, targets: np.ndarray, ctrl: np.ndarray) -> Rollout:
+    """Distance, fall and posture figures of a rollout's states."""
+    pos, quat = torso_pose(qpos)
+    nan_free = bool(np.isfinite(qpos).all())
+    height = pos[:, 2]
+    tilt = tilt_angle(quat, robot.qpos0[3:7])
+    delta = pos[-1] - pos[0]
+    fwd = robot.forward_axis
+    distance = float(delta @ fwd)
+    side = delta - distance * fwd
+    side[2] = 0.0
+    spine = None if robot.spine_axis is None else spine_angle(quat, robot.spine_axis)
+    h0 = float(robot.qpos0[2])
+    fell = (
+        not nan_free
+        or float(np.nanmin(height)) < FALL_HEIGHT_FRACTION * h0
+        or float(np.nanmax(tilt)) > FALL_TILT_RAD
+    )
+    return Rollout(
+        robot=robot.name,
+        seconds=float(len(targets) * robot.control_dt),
+        distance_m=distance,
+        lateral_m=float(np.linalg.norm(side)),
+        nan_free=nan_free,
+        fell=bool(fell),
+        min_torso_height_m=float(np.nanmin(height)),
+        max_tilt_rad=float(np.nanmax(tilt)),
+        mean_spine_angle_rad=None if spine is None else float(np.nanmean(spine[1:])),
+        time=np.arange(len(qpos)) * robot.control_dt,
+        qpos=qpos,
+        targets=np.asarray(targets),
+        ctrl=ctrl,
+        torso_height=height,
+        spine_angle=spine,
+        tilt=tilt,
+    )
+
+
+def baseline_rollout(robot: Robot | str | Path, seconds: float | None = 10.0, **kw) -> Rollout:
+    """The unlearned gait (all learned weights 0) for ``seconds`` (default 10 s; None = the
+    spec's episode) in native MuJoCo. Keyword arguments go to :func:`controller_targets`."""
+    robot = _as_robot(robot)
+    targets = controller_targets(robot, seconds, **kw)
+    qpos, ctrl = simulate_targets(robot, targets)
+    return summarize(robot, qpos, targets, ctrl)
+
+
+# --- holding the keyframe in C and MJX -----------------------------------------------------
+
+
+def _contacts_summary(robot: Robot) -> dict:
+    import mujoco
+
+    m = robot.model
+    floor_pairs = 0
+    touching = []
+    for g in range(m.ngeom):
+        if m.geom_bodyid[g] == 0:
+            continue
+        for f in range(m.ngeom):
+            if m.geom_bodyid[f] != 0:
+                continue
+            if (m.geom_contype[g] & m.geom_conaffinity[f]) or (
+                m.geom_contype[f] & m.geom_conaffinity[g]
+            ):
+                floor_pairs += 1
+                touching.append(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}")
+    self_pairs = 0
+    for a in range(m.ngeom):
+        for b in range(a + 1, m.ngeom):
+            if m.geom_bodyid[a] == 0 or m.geom_bodyid[b] == 0:
+                continue
+            if (m.geom_contype[a] & m.geom_conaffinity[b]) or (
+                m.geom_contype[b] & m.geom_conaffinity[a]
+            ):
+                self_pairs += 1
+    return {
+        "floor_pairs": floor_pairs + m.npair,
+        "robot_robot_pairs": self_pairs,
+        "floor_geoms": sorted(set(touching)),
+    }
+
+
+def check_robot(
+    robot: Robot | str | Path,
+    *,
+    seconds: float = 5.0,
+    compare_steps: int = 200,
+    mjx: bool = True,
+    mjx_budget_s: float = 60.0,
+    gait: bool = False,
+) -> dict:
+    """Hold the keyframe for ``seconds`` in C MuJoCo and MJX and report (JSON-ready dict).
+
+    MJX runs in chunks of ``compare_steps`` steps (one compilation) until it has covered
+    ``seconds`` or spent ``mjx_budget_s`` wall-clock seconds; ``mjx_full_span`` says which.
+    ``gait=True`` adds the unlearned-gait figures of :func:`baseline_rollout` over the spec's
+    episode and ``mjx_vs_c_gait_max_qpos_err``, the MJX-vs-C error after ``compare_steps``
+    physics steps of that gait's controls (the same compiled MJX chunk).
+
+    ``hold_max_ctrl_minus_qpos_rad`` is the static deflection of the position servos under
+    load at the end of the hold (|ctrl - joint angle|, joint-driven actuators).
+    """
+    import mujoco
+
+    robot = _as_robot(robot)
+    if not (seconds > 0 and math.isfinite(seconds)):
+        raise ValueError(f"--seconds must be positive, got {seconds}")
+    if compare_steps < 1:
+        raise ValueError(f"compare_steps must be >= 1, got {compare_steps}")
+    m = robot.model
+    n_hold = max(1, int(round(seconds / m.opt.timestep)))
+    spine_of = (lambda q: None) if robot.spine_axis is None else robot.spine_angle
+
+    # --- native MuJoCo ---
+    d = robot.make_data()
+    h0 = float(d.qpos[2])
+    spine0 = spine_of(d.qpos)
+    ncon0 = int(d.ncon)
+    z = np.empty(n_hold + 1)
+    z[0] = h0
+    q_cmp = None
+    t0 = time.perf_counter()
+    for k in range(n_hold):
+        mujoco.mj_step(m, d)
+        z[k + 1] = d.qpos[2]
+        if k + 1 == compare_steps:
+            q_cmp = d.qpos.copy()
+    native_rate = n_hold / (time.perf_counter() - t0)
+    if q_cmp is None:  # hold shorter than the comparison: extend C to compare_steps
+        dc = robot.make_data()
+        mujoco.mj_step(m, dc, nstep=compare_steps)
+        q_cmp = dc.qpos.copy()
+    c_nan_free = bool(np.isfinite(d.qpos).all() and np.isfinite(z).all())
+    on_joint = np.flatnonzero(m.actuator_trntype == int(mujoco.mjtTrn.mjTRN_JOINT))
+    joint_q = d.qpos[m.jnt_qposadr[m.actuator_trnid[on_joint, 0]]]
+    ctrl_err = np.abs(d.ctrl[on_joint] - joint_q)
+    result: dict = {
+        "robot": robot.name,
+        "spec": str(robot.spec_path) if robot.spec_path else None,
+        "mjcf": str(robot.mjcf_path) if robot.mjcf_path else None,
+        "keyframe": mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_KEY, robot.keyframe_id),
+        "dof": int(m.nv),
+        "nq": int(m.nq),
+        "nu": int(m.nu),
+        "mass_kg": float(m.body_subtreemass[robot.torso_body_id]),
+        "timestep_s": float(m.opt.timestep),
+        "control_dt_s": robot.control_dt,
+        "n_substeps": robot.n_substeps,
+        "seconds": n_hold * float(m.opt.timestep),
+        "contacts": {"active_at_keyframe": ncon0, "active_after_hold": int(d.ncon)}
+        | _contacts_summary(robot),
+        "torso_height_m": h0,
+        "torso_height_drift_m": float(np.nanmax(np.abs(z - h0))),
+        "spine_angle_rad": spine0,
+        "spine_angle_end_rad": spine_of(d.qpos),
+        "hold_max_actuator_force": float(np.abs(d.actuator_force).max()) if m.nu else 0.0,
+        "hold_max_ctrl_minus_qpos_rad": float(ctrl_err.max()) if ctrl_err.size else 0.0,
+        "native_steps_per_s": native_rate,
+        "nan_free_c": c_nan_free,
+    }
+
+    base = baseline_rollout(robot, seconds=robot.episode_seconds) if gait else None
+    gait_ref = None
+    if base is not None:
+        # C reference of the first compare_steps physics steps of the unlearned gait.
+        per_step = np.repeat(base.ctrl, robot.n_substeps, axis=0)[:compare_steps]
+        dg = robot.make_data()
+        for u in per_step:
+            dg.ctrl[:] = u
+            mujoco.mj_step(m, dg)
+        gait_ref = (per_step, dg.qpos.copy())
+
+    # --- MJX ---
+    if mjx:
+        result |= _check_mjx(robot, n_hold, compare_steps, q_cmp, mjx_budget_s, spine_of, gait_ref)
+        result["nan_free"] = c_nan_free and result["nan_free_mjx"]
+    else:
+        result["nan_free"] = c_nan_free
+    if base is not None:
+        result |= base.summary()
+    return result
+
+
+def _check_mjx(robot, n_hold, compare_steps, q_cmp, budget_s, spine_of, gait_ref=None) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    mjx = import_mjx()
+    m = robot.model
+    d = robot.make_data()
+    mx = mjx.put_model(m)
+    dx0 = mjx.put_data(m, d)
+
+    def chunk(dx, ctrl):  # ctrl: (compare_steps, nu), one row per physics step
+        def body(dx, u):
+            dx = mjx.step(mx, dx.replace(ctrl=u))
+            return dx, dx.qpos
+
+        return jax.lax.scan(body, dx, ctrl)
+
+    hold = jnp.broadcast_to(jnp.asarray(d.ctrl, dx0.qpos.dtype), (compare_steps, m.nu))
+    t0 = time.perf_counter()
+    run = jax.jit(chunk).lower(dx0, hold).compile()
+    compile_s = time.perf_counter() - t0
+    zs, done, chunks = [np.asarray([d.qpos[2]])], 0, 0
+    q_at_cmp, final_q = None, np.asarray(d.qpos)
+    dx = dx0
+    t0 = time.perf_counter()
+    while done < max(n_hold, compare_steps):
+        dx, qs = run(dx, hold)
+        qs = np.asarray(jax.block_until_ready(qs), np.float64)
+        chunks += 1
+        if q_at_cmp is None:
+            q_at_cmp = qs[-1]
+        take = min(compare_steps, max(n_hold - done, 0))
+        if take:
+            zs.append(qs[:take, 2])
+            final_q = qs[take - 1]
+        done += compare_steps
+        elapsed = time.perf_counter() - t0
+        if elapsed * (chunks + 1) / chunks > budget_s and done < n_hold:
+            break
+    run_s = time.perf_counter() - t0
+    z = np.concatenate(zs)
+    h0 = float(d.qpos[2])
+    n_ok = min(done, n_hold)
+    ncon = int(np.asarray(dx.contact.dist).shape[0])
+    extra = {}
+    if gait_ref is not None:
+        per_step, q_ref = gait_ref
+        _, qs = run(dx0, jnp.asarray(per_step, dx0.qpos.dtype))
+        extra["mjx_vs_c_gait_max_qpos_err"] = float(np.abs(np.asarray(qs[-1]) - q_ref).max())
+    return {
+        "mjx_dtype": str(jnp.asarray(dx.qpos).dtype),
+        "mjx_contacts": ncon,
+        "mjx_compile_s": compile_s,
+        "mjx_steps_per_s": chunks * compare_steps / run_s,
+        "mjx_seconds": n_ok * float(m.opt.timestep),
+        "mjx_full_span": bool(done >= n_hold),
+        "mjx_vs_c_steps": compare_steps,
+        "mjx_vs_c_max_qpos_err": float(np.abs(q_at_cmp - q_cmp).max()),
+        "nan_free_mjx": bool(np.isfinite(z).all() and np.isfinite(final_q).all()),
+        "torso_height_drift_mjx_m": float(np.nanmax(np.abs(z - h0))),
+        "spine_angle_end_mjx_rad": spine_of(final_q),
+    } | extra
+
+
+# --- pictures ------------------------------------------------------------------------------
+
+
+def gl_fallback() -> str | None:
+    """If ``MUJOCO_GL`` names OSMesa but libOSMesa is missing while libEGL is present (and
+    MuJoCo is not imported yet), switch it to EGL; returns the value in effect. A backend
+    whose library is present, or one the user chose that works, is left alone."""
+    import ctypes.util
+    import os
+
+    gl = os.environ.get("MUJOCO_GL")
+    if gl == "osmesa" and "mujoco" not in sys.modules:
+        if not ctypes.util.find_library("OSMesa") and ctypes.util.find_library("EGL"):
+            os.environ["MUJOCO_GL"] = gl = "egl"
+    return gl
+
+
+def render_robot(
+    robot: Robot | str | Path,
+    out_dir: str | Path,
+    *,
+    width: int = 640,
+    height: int = 480,
+    gait_seconds: float | None = None,
+) -> dict:
+    """Write ``<name>_keyframe.png`` (the keyframe) and ``<name>_gait.png`` (the unlearned gait
+    half-way through ``gait_seconds``, default the spec's episode) with
+    :func:`cpgjax.render.snapshot` (the MJCF's ``track`` camera). Raises
+    :class:`cpgjax.render.RenderUnavailable` when no offscreen GL context can start."""
+    import os
+
+    from cpgjax import render
+
+    robot = _as_robot(robot)
+    vis = robot.model.vis.global_
+    if width > vis.offwidth or height > vis.offheight:
+        raise ValueError(
+            f"{width}x{height} px exceeds the model's offscreen buffer {vis.offwidth}x"
+            f"{vis.offheight} (MJCF <visual><global offwidth=... offheight=...>)"
+        )
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    seconds = robot.episode_seconds if gait_seconds is None else float(gait_seconds)
+    base = baseline_rollout(robot, seconds=seconds)
+    mid = len(base.qpos) // 2
+    key = render.snapshot(
+        robot, robot.qpos0, out / f"{robot.name}_keyframe.png", height=height, width=width
+    )
+    gait = render.snapshot(
+        robot, base.qpos[mid], out / f"{robot.name}_gait.png", height=height, width=width
+    )
+    return {
+        "robot": robot.name,
+        "keyframe_png": str(key),
+        "gait_png": str(gait),
+        "gait_time_s": float(base.time[mid]),
+        "mujoco_gl": os.environ.get("MUJOCO_GL"),
+        "baseline_distance_m": base.distance_m,
+        "baseline_fell": base.fell,
+    }
