@@ -224,12 +224,19 @@ def register(app: typer.Typer) -> None:
         seconds: float = typer.Option(None, help="episode length (default 10 s)"),
         quick: bool = typer.Option(False, help="CPU-sized: fewer trials, shorter episodes"),
         only: list[str] = typer.Option(None, help="run only these experiments"),
+        video: bool = typer.Option(True, help="render a video per run"),
     ):
         """Every experiment of the paper's section 3, as few batched jobs; writes report.md."""
         from cpgjax.paper import run_paper
 
         report = run_paper(
-            out, backend=backend, trials=trials, seconds=seconds, quick=quick, only=only or None
+            out,
+            backend=backend,
+            trials=trials,
+            seconds=seconds,
+            quick=quick,
+            only=only or None,
+            video=video,
         )
         typer.echo(f"report: {report}")
 

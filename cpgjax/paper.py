@@ -344,6 +344,7 @@ def run_paper(
     quick: bool = False,
     only: list[str] | None = None,
     progress: bool = True,
+    video: bool = True,
 ) -> Path:
     """Run the experiments (all, or ``only``) and write ``out/report.md``; return its path."""
     only = list(only or EXPERIMENTS)
@@ -353,7 +354,9 @@ def run_paper(
     if quick:
         trials = trials or 10
         seconds = seconds or 4.0
-    settings = Settings(backend=backend, trials=trials or 100, seconds=seconds, progress=progress)
+    settings = Settings(
+        backend=backend, trials=trials or 100, seconds=seconds, progress=progress, video=video
+    )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary_path = out / "summary.json"
