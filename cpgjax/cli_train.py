@@ -83,6 +83,7 @@ def register(app: typer.Typer) -> None:
         target_spine_angle: float = typer.Option(None, help="crawl posture target x0 (rad)"),
         checkpoint_every: int = typer.Option(None, help="checkpoint every K trials"),
         video: bool = typer.Option(True, help="render video.mp4"),
+        figures: bool = typer.Option(True, help="write the figures (returns, limit cycles, ...)"),
         as_json: bool = typer.Option(False, "--json", help="print results.json to stdout"),
     ):
         """Learn a gait; write results.json, figures, video, params and checkpoints to --out."""
@@ -111,6 +112,7 @@ def register(app: typer.Typer) -> None:
                 out,
                 resume=resume,
                 video=video,
+                figures=figures,
                 progress=sys.stderr.isatty() or not as_json,
             )
         except Interrupted as exc:
