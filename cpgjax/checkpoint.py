@@ -6,10 +6,16 @@ histories, plus ``run.json`` naming the config and the runs, so a mismatched res
 refused with a clear message instead of silently mixing two experiments. orbax writes each
 step to a temporary directory and renames it on completion, so an interrupted save never
 leaves a half-written step behind; older steps are pruned (``max_to_keep``).
+
+``digests.json`` holds the SHA-256 of every file of every kept step, written (atomically) once
+orbax has finished the step. A resume checks the latest step against it *before* orbax reads
+it, so a corrupted step is refused with one clear message (orbax's own failure on corrupt data
+surfaces from its background threads, after the fact, as a cascade of tracebacks).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -19,6 +25,16 @@ import numpy as np
 from cpgjax.io import atomic_write_text
 
 HISTORY_KEYS = ("mean_return", "accepted", "delta", "value", "stopped")
+DIGESTS = "digests.json"
+
+
+def step_digest(step_dir: Path) -> dict[str, str]:
+    """{relative path: sha256} of every file of an orbax step directory."""
+    return {
+        str(p.relative_to(step_dir)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(step_dir.rglob("*"))
+        if p.is_file()
+    }
 
 
 def _manager(directory: Path, max_to_keep: int = 3):
@@ -91,6 +107,32 @@ class RunCheckpointer:
         )
         self.manager.save(trial, args=ocp.args.StandardSave(tree), force=True)
         self.manager.wait_until_finished()
+        digests = self._digests()
+        digests[str(trial)] = step_digest(self.dir / "steps" / str(trial))
+        kept = {str(s) for s in self.manager.all_steps()}
+        digests = {k: v for k, v in digests.items() if k in kept}
+        atomic_write_text(self.dir / DIGESTS, json.dumps(digests, indent=1))
+
+    def _digests(self) -> dict:
+        try:
+            return json.loads((self.dir / DIGESTS).read_text())
+        except (OSError, ValueError):  # none yet, or unreadable: verify nothing
+            return {}
+
+    def verify(self, step: int) -> None:
+        """Refuse a step whose files differ from the digests written when it was saved."""
+        want = self._digests().get(str(step))
+        if want is None:  # saved before digests existed, or killed before they were written
+            return
+        step_dir = self.dir / "steps" / str(step)
+        have = step_digest(step_dir)
+        bad = sorted(k for k in want if have.get(k) != want[k])
+        if bad:
+            what = "missing" if bad[0] not in have else "changed since it was written"
+            raise ValueError(
+                f"checkpoint {step_dir} is corrupt or incomplete ({bad[0]} {what}); delete that "
+                "directory to resume from the previous step"
+            )
 
     def latest_trial(self) -> int | None:
         return self.manager.latest_step()
@@ -102,6 +144,7 @@ class RunCheckpointer:
         step = self.manager.latest_step()
         if step is None:
             return None
+        self.verify(step)
         n_runs = len(self.meta["runs"])
         like = {
             "states": states_like,
