@@ -251,6 +251,20 @@ class Engine:
             ),
         )
 
+    def initial_data(self):
+        """MjData of this engine's model at the robot's keyframe: qpos, qvel, actuator
+        activations (the GhostDog's filtered servos have state) and ctrl."""
+        import mujoco
+
+        data = mujoco.MjData(self.model)
+        data.qpos[:] = self.robot.qpos0
+        data.qvel[:] = self.robot.qvel0
+        if self.model.na:
+            data.act[:] = self.robot.act0
+        data.ctrl[:] = self.robot.ctrl0
+        mujoco.mj_forward(self.model, data)
+        return data
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.close()
@@ -283,17 +297,12 @@ class Engine:
         key = ("mjx", record)
         if key in self._cache:
             return self._cache[key]
-        import mujoco
         from mujoco import mjx
 
         model = self.model
         kw = {} if self.mjx_impl is None else {"impl": self.mjx_impl}
         mjx_model = mjx.put_model(model, **kw)
-        data = mujoco.MjData(model)
-        data.qpos[:] = self.robot.qpos0
-        data.qvel[:] = self.robot.qvel0
-        data.ctrl[:] = self.robot.ctrl0
-        mujoco.mj_forward(model, data)
+        data = self.initial_data()
         data0 = mjx.put_data(model, data, **kw)
         params, dt, sub = self.ctrl_params, self.robot.control_dt, self.substeps
         n_sub, n_steps = self.robot.n_substeps, self.n_steps
@@ -356,11 +365,7 @@ class Engine:
         n_sub = self.robot.n_substeps
         pool = self._pool_obj()
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-        data = mujoco.MjData(model)
-        data.qpos[:] = self.robot.qpos0
-        data.qvel[:] = self.robot.qvel0
-        data.ctrl[:] = self.robot.ctrl0
-        mujoco.mj_forward(model, data)
+        data = self.initial_data()
         nstate = mujoco.mj_stateSize(model, spec)
         state0 = np.empty(nstate)
         mujoco.mj_getState(model, data, state0, spec)
