@@ -56,6 +56,10 @@ class Settings:
     seconds: float | None = None  # None: the robot specs' 10 s
     progress: bool = True
     video: bool = True
+    # eNAC runs use the paper's own features (Algorithm 2.2.3: Psi_h = sigma^2 G eps_h): with
+    # the textbook natural-gradient features at alpha = 0.1 the step is 1e-3 grad J and the
+    # crawl barely moves in 100 trials (measured); the lr sweep runs both.
+    enac_feature: str = "paper"
 
     def config(self, **kw) -> TrainConfig:
         return TrainConfig(backend=self.backend, n_trials=self.trials, seconds=self.seconds, **kw)
@@ -78,7 +82,9 @@ def _train(settings: Settings, out: Path, seeds, cfg: TrainConfig, grid=None) ->
 
 
 def reshaping(settings: Settings, out: Path) -> dict:
-    cfg = settings.config(task="crawl", learner="enac", target_spine_angle=1.05)
+    cfg = settings.config(
+        task="crawl", learner="enac", feature=settings.enac_feature, target_spine_angle=1.05
+    )
     res = _train(settings, out / "reshaping", [0, 1, 2], cfg)
     return {"results": res, "dir": "reshaping"}
 
@@ -100,7 +106,9 @@ def roll_centres(engine: Engine, thetas: np.ndarray) -> dict[str, list[float]]:
 def posture(settings: Settings, out: Path) -> dict:
     parts = {}
     for x0 in (1.03, 1.08):
-        cfg = settings.config(task="crawl", learner="enac", target_spine_angle=x0)
+        cfg = settings.config(
+            task="crawl", learner="enac", feature=settings.enac_feature, target_spine_angle=x0
+        )
         d = out / f"posture_x0_{x0:g}"
         res = _train(settings, d, [10, 11], cfg)
         engine = make_engine(cfg)
@@ -276,7 +284,8 @@ def gallop(settings: Settings, out: Path) -> dict:
 
     parts = {}
     for learner in ("enac", "power"):
-        cfg = settings.config(task="gallop", learner=learner)
+        feature = settings.enac_feature if learner == "enac" else "natural"
+        cfg = settings.config(task="gallop", learner=learner, feature=feature)
         res = _train(settings, out / f"gallop_{learner}", [0, 1, 2], cfg)
         engine = make_engine(cfg)
         with np.load(out / f"gallop_{learner}" / "params.npz") as z:
@@ -290,12 +299,7 @@ def gallop(settings: Settings, out: Path) -> dict:
             "stance_swing_after": gait[1:],
         }
     plots.plot_returns(
-        {
-            "eNAC": np.asarray(parts["enac"]["results"]["returns"], float).T,
-            "PoWER": _pad(parts["power"]["results"]["returns"]),
-        }
-        if False
-        else {k: _pad(parts[k]["results"]["returns"]) for k in ("enac", "power")},
+        {k: _pad(parts[k]["results"]["returns"]) for k in ("enac", "power")},
         out / "gallop_returns.png",
         title="GhostDog gallop: eNAC vs PoWER under Cacla (cf. paper Fig. 12)",
     )
