@@ -42,6 +42,7 @@ rollout's return is the reward's ``floor`` and its distance and angle are report
 from __future__ import annotations
 
 import atexit
+import copy
 import math
 import os
 from typing import NamedTuple
@@ -310,7 +311,7 @@ class Engine:
         index = self._ctrl_index
         spine = None if self._spine is None else jnp.asarray(self._spine, jnp.float32)
         forward = jnp.asarray(self._forward, jnp.float32)
-        max_speed, reward = self.max_speed, self.reward
+        max_speed = self.max_speed
         cstate0 = self.ctrl_state0
 
         def episode(theta):
@@ -333,11 +334,12 @@ class Engine:
             init = (cstate0, data0, jnp.zeros(()), jnp.zeros((), bool))
             (_, d, angle_sum, diverged), rec = jax.lax.scan(body, init, None, length=n_steps)
             distance = jnp.dot(d.qpos[0:3] - data0.qpos[0:3], forward)
-            ret, distance, angle, diverged = _finish(reward, distance, angle_sum, n_steps, diverged)
             traj = None
             if record:
                 traj = {"y": rec[0], "y_dot": rec[1], "targets": rec[2], "qpos": rec[3]}
-            return RolloutResult(ret, distance, angle, diverged, traj)
+            # The reward is applied outside the compiled episode (finish_raw), so one
+            # compilation serves every reward (e.g. the posture test's two x0).
+            return distance, angle_sum, diverged, traj
 
         fn = jax.jit(jax.vmap(episode))
         self._cache[key] = fn
@@ -348,7 +350,30 @@ class Engine:
             from cpgjax.sharding import sharded_rollout
 
             return sharded_rollout(self, thetas, record=record)
-        return self._mjx_fn(record)(thetas)
+        return self.finish_raw(self._mjx_fn(record)(thetas))
+
+    def finish_raw(self, raw) -> RolloutResult:
+        """Rewards of the compiled MJX episode's raw outputs (distance, angle sum,
+        diverged, trajectories)."""
+        distance, angle_sum, diverged, traj = raw
+        ret, distance, angle, diverged = _finish(
+            self.reward, distance, angle_sum, self.n_steps, diverged
+        )
+        return RolloutResult(ret, distance, angle, diverged, traj)
+
+    def twin(self, backend: str) -> Engine:
+        """The same robot, controller, episode and reward on another backend (own caches)."""
+        twin = copy.copy(self)
+        twin.backend = resolve_backend(backend)
+        twin._cache, twin._pool = {}, None
+        return twin
+
+    def with_reward(self, reward: rewards.Reward) -> Engine:
+        """This engine with another reward, sharing its compiled functions and threads
+        (rewards are applied after the physics, outside every compiled function)."""
+        twin = copy.copy(self)
+        twin.reward = reward
+        return twin
 
     # -- native backend -----------------------------------------------------------------
 

@@ -65,6 +65,33 @@ class Settings:
         return TrainConfig(backend=self.backend, n_trials=self.trials, seconds=self.seconds, **kw)
 
 
+_ENGINES: dict = {}
+
+
+def engine_for(cfg: TrainConfig) -> Engine:
+    """One engine per (robot, backend, episode, DMP settings), re-rewarded per job: rewards
+    are applied outside the compiled episode, so the posture test's two x0 and the
+    reshaping test share one compilation per batch shape."""
+    from cpgjax import rewards
+    from cpgjax.engine import default_reward
+
+    key = (
+        cfg.task,
+        cfg.backend,
+        cfg.seconds,
+        cfg.amp_mode,
+        cfg.n_basis,
+        cfg.ascending_freq,
+        cfg.descending_freq,
+    )
+    if key not in _ENGINES:
+        _ENGINES[key] = make_engine(cfg.replace(target_spine_angle=None))
+    base = _ENGINES[key]
+    if cfg.target_spine_angle is not None:
+        return base.with_reward(rewards.crawl(cfg.target_spine_angle))
+    return base.with_reward(default_reward(base.robot))
+
+
 def _train(settings: Settings, out: Path, seeds, cfg: TrainConfig, grid=None) -> dict:
     resume = (out / "checkpoints" / "run.json").exists()
     return train_run(
@@ -75,6 +102,7 @@ def _train(settings: Settings, out: Path, seeds, cfg: TrainConfig, grid=None) ->
         progress=settings.progress,
         video=settings.video,
         grid=grid,
+        engine=engine_for(cfg),
     )
 
 
@@ -111,11 +139,11 @@ def posture(settings: Settings, out: Path) -> dict:
         )
         d = out / f"posture_x0_{x0:g}"
         res = _train(settings, d, [10, 11], cfg)
-        engine = make_engine(cfg)
+        engine = engine_for(cfg).twin("native")
         with np.load(d / "params.npz") as z:
             centres = roll_centres(engine, z["thetas"])
         parts[f"{x0:g}"] = {"results": res, "centres": centres, "dir": d.name}
-    _posture_figure(parts, out)
+    _posture_figure(parts, out, settings.seconds)
     names = list(parts["1.03"]["centres"])
     shift = {
         n: float(np.mean(parts["1.03"]["centres"][n]) - np.mean(parts["1.08"]["centres"][n]))
@@ -124,15 +152,14 @@ def posture(settings: Settings, out: Path) -> dict:
     return {"parts": parts, "centre_shift_1.03_minus_1.08": shift}
 
 
-def _posture_figure(parts: dict, out: Path) -> None:
+def _posture_figure(parts: dict, out: Path, seconds: float | None) -> None:
     """Limit cycles of both postures on shared axes (paper Fig. 8)."""
     from cpgjax import plots
 
     curves = {}
     for x0, p in parts.items():
         curves[x0] = p
-    cfg = TrainConfig(task="crawl", backend="native", seconds=None)
-    engine = make_engine(cfg)
+    engine = engine_for(TrainConfig(task="crawl", backend="native", seconds=seconds))
     before = engine.rollout(np.zeros((1, engine.n_params), np.float32), record=True)
     from cpgjax.runs import learned_joint_columns
 
@@ -287,7 +314,7 @@ def gallop(settings: Settings, out: Path) -> dict:
         feature = settings.enac_feature if learner == "enac" else "natural"
         cfg = settings.config(task="gallop", learner=learner, feature=feature)
         res = _train(settings, out / f"gallop_{learner}", [0, 1, 2], cfg)
-        engine = make_engine(cfg)
+        engine = engine_for(cfg).twin("native")
         with np.load(out / f"gallop_{learner}" / "params.npz") as z:
             r = engine.rollout(np.concatenate([z["theta0"][None], z["thetas"]]), record=True)
         q = np.asarray(r.trajectories["qpos"])
@@ -325,7 +352,12 @@ def lr_sweep(settings: Settings, out: Path) -> dict:
     for feature in ("natural", "paper"):
         cfg = settings.config(task="gallop", learner="enac", feature=feature)
         parts[feature] = run_sweep(
-            cfg, grid, [0, 1, 2, 3, 4], out / f"lr_sweep_{feature}", progress=settings.progress
+            cfg,
+            grid,
+            [0, 1, 2, 3, 4],
+            out / f"lr_sweep_{feature}",
+            progress=settings.progress,
+            engine=engine_for(cfg),
         )
     return parts
 

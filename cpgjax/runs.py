@@ -137,7 +137,12 @@ def train_run(
 
 
 def evaluate(engine: Engine, thetas: np.ndarray, record: bool = True):
-    """Rollouts of given thetas (R, P) with trajectories."""
+    """Rollouts of given thetas (R, P) with trajectories, on native MuJoCo: replaying a few
+    episodes needs no GPU, and a recording MJX episode of a new batch shape would cost a
+    compilation per run. (The two backends agree to ~1e-5 except where a grazing contact
+    sends them apart; see robots/README.md.)"""
+    if engine.backend != "native":
+        engine = engine.twin("native")
     return engine.rollout(np.asarray(thetas, np.float32), record=record)
 
 
@@ -157,6 +162,7 @@ def write_results(
         "robot": engine.robot.name,
         "learner": cfg.learner,
         "backend": engine.backend,
+        "evaluated_on": "native",
         "seeds": seeds,
         "runs": result.hypers,
         "config": cfg.to_dict(),

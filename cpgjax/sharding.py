@@ -128,5 +128,5 @@ def sharded_rollout(engine, thetas, *, record: bool = False, devices=None):
     key = ("mjx-sharded", record, tuple(int(d.id) for d in mesh.devices.flat))
     if key not in engine._cache:
         engine._cache[key] = shard_fn(engine._mjx_fn(record), mesh)
-    res = shard_call(engine._cache[key], mesh, flat)
-    return jax.tree_util.tree_map(lambda x: x.reshape(lead + x.shape[1:]), res)
+    res = engine.finish_raw(shard_call(engine._cache[key], mesh, flat))
+    return jax.tree_util.tree_map(lambda x: np.asarray(x).reshape(lead + x.shape[1:]), res)

@@ -223,6 +223,10 @@ class Trainer:
         self._tell = jax.jit(jax.vmap(self.learner.tell))
         self._init = jax.jit(jax.vmap(self.learner.init, in_axes=(None, 0, None)))
 
+    def learner_rollouts(self) -> int:
+        """H, the rollouts per trial."""
+        return int(self.config.n_rollouts)
+
     def physics_steps_per_episode(self) -> int:
         return self.engine.n_steps * self.engine.robot.n_substeps
 
@@ -275,7 +279,10 @@ class Trainer:
         restored = None
         if ckpt is not None and resume:  # a corrupt step fails here too, before any physics
             restored = ckpt.restore_latest(self._init(theta0, hypers, jnp.float32(0.0)), keys)
-        r0 = float(np.asarray(self.engine.rollout(theta0[None]).ret)[0])
+        # The unperturbed theta0's return, rolled out in the trials' batch shape so the
+        # engine compiles once for the whole run.
+        batch0 = jnp.broadcast_to(theta0, (n_runs, self.learner_rollouts(), self.n_params))
+        r0 = float(np.asarray(self.engine.rollout(batch0).ret).reshape(-1)[0])
         states = self._init(theta0, hypers, jnp.float32(r0))
         if restored is not None:
             start_trial, states, keys, history, physics_steps = restored
