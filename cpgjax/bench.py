@@ -216,9 +216,12 @@ def bench_row(
     nthread: int | None = None,
     mjx_impl: str | None = None,
     shard: bool = False,
+    raw: bool = True,
     seed: int = 0,
 ) -> dict:
-    """Time engine and raw physics for one case; returns a row (see :data:`ROW_FIELDS`)."""
+    """Time engine and raw physics for one case; returns a row (see :data:`ROW_FIELDS`).
+    ``raw=False`` times the engine alone (raw steps/s and ratio are None): one compilation
+    fewer per case, for scaling sweeps on a GPU."""
     import jax
 
     from cpgjax.engine import Engine, resolve_backend
@@ -242,30 +245,35 @@ def bench_row(
             jax.block_until_ready(engine.rollout(thetas).ret)
 
         first = _timed(run_engine)
-        ctrl, _ = engine.controls(thetas)
-        ctrl = np.repeat(ctrl, n_sub, axis=1)
-        make_raw = raw_mjx if backend == "mjx" else raw_native
-        run_raw, close_raw = make_raw(engine, ctrl)
+        run_raw, close_raw = (lambda: None), (lambda: None)
+        if raw:
+            ctrl, _ = engine.controls(thetas)
+            ctrl = np.repeat(ctrl, n_sub, axis=1)
+            make_raw = raw_mjx if backend == "mjx" else raw_native
+            run_raw, close_raw = make_raw(engine, ctrl)
+            del ctrl
         try:
-            raw_first = _timed(run_raw)
+            raw_first = _timed(run_raw) if raw else None
             eng_t, raw_t = [], []
             for _ in range(repeats):  # alternate, so both see the same machine load
                 eng_t.append(_timed(run_engine))
-                raw_t.append(_timed(run_raw))
+                if raw:
+                    raw_t.append(_timed(run_raw))
         finally:
             close_raw()
     finally:
         engine.close()
-    best_e, best_r = min(eng_t), min(raw_t)
-    eng_sps, raw_sps = steps / best_e, steps / best_r
+    best_e = min(eng_t)
+    eng_sps = steps / best_e
+    raw_sps = steps / min(raw_t) if raw else None
     return {
         "robot": engine.robot.name,
         "backend": backend + ("-sharded" if shard and backend == "mjx" else ""),
         "batch": int(batch),
         "seconds": float(seconds),
         "engine_steps_per_s": round(eng_sps, 1),
-        "raw_steps_per_s": round(raw_sps, 1),
-        "ratio": round(eng_sps / raw_sps, 4),
+        "raw_steps_per_s": None if raw_sps is None else round(raw_sps, 1),
+        "ratio": None if raw_sps is None else round(eng_sps / raw_sps, 4),
         "compile_s": round(max(0.0, first - best_e), 3),
         "peak_host_mb": peak_host_mb(),
         "peak_device_mb": peak_device_mb(),
@@ -274,7 +282,7 @@ def bench_row(
         "engine_s": [round(t, 4) for t in eng_t],
         "raw_s": [round(t, 4) for t in raw_t],
         "engine_first_s": round(first, 3),
-        "raw_first_s": round(raw_first, 3),
+        "raw_first_s": None if raw_first is None else round(raw_first, 3),
         "nthread": engine.nthread if backend == "native" else None,
         "devices": len(jax.devices()) if shard and backend == "mjx" else 1,
         "mjx_impl": mjx_impl,
@@ -291,10 +299,14 @@ def run_bench(
     nthread: int | None = None,
     mjx_impl: str | None = None,
     shard: bool = False,
+    raw: bool = True,
     isolate: bool = False,
     progress=None,
+    partial=None,
 ) -> dict:
-    """Every (robot, backend, batch) row; ``isolate`` runs each in its own process."""
+    """Every (robot, backend, batch) row; ``isolate`` runs each in its own process;
+    ``partial(doc)`` is called with the document so far after every row."""
+    machine = machine_info()
     rows = []
     for robot in robots:
         for backend in backends:
@@ -308,12 +320,29 @@ def run_bench(
                     "nthread": nthread,
                     "mjx_impl": mjx_impl,
                     "shard": bool(shard),
+                    "raw": bool(raw),
                 }
                 if progress is not None:
                     progress(case)
                 row = run_child(case, "row") if isolate else _row_from_case(case)
                 rows.append(row)
-    return {"machine": machine_info(), "rows": rows}
+                if partial is not None:
+                    partial({"machine": machine, "rows": rows})
+    return {"machine": machine, "rows": rows}
+
+
+def write_partial(path):
+    """A ``partial`` callback writing the document so far to ``path`` (atomically)."""
+    from pathlib import Path
+
+    path = Path(path)
+
+    def write(doc):
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(doc, indent=2) + "\n")
+        tmp.replace(path)
+
+    return write
 
 
 def _row_from_case(case: dict) -> dict:
@@ -326,6 +355,7 @@ def _row_from_case(case: dict) -> dict:
         nthread=case.get("nthread"),
         mjx_impl=case.get("mjx_impl"),
         shard=case.get("shard", False),
+        raw=case.get("raw", True),
     )
 
 

@@ -52,6 +52,7 @@ def bench(
     nthread: int = typer.Option(None, help="native threads (default: all cores)"),
     impl: str = typer.Option(None, help="MJX implementation for put_model (e.g. warp)"),
     shard: bool = typer.Option(False, help="MJX: shard the batch over all devices"),
+    raw: bool = typer.Option(True, help="also time the raw physics baseline (--no-raw: skip)"),
     isolate: bool = typer.Option(False, help="run every case in its own process"),
     memory: bool = typer.Option(
         False,
@@ -60,6 +61,9 @@ def bench(
     ),
     memory_seconds: list[float] = typer.Option(
         None, "--memory-seconds", help="episode lengths for --memory (default: 2 20)"
+    ),
+    partial: str = typer.Option(
+        None, help="also rewrite this JSON file after every row (survives a cut-short run)"
     ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON document"),
 ):
@@ -106,8 +110,10 @@ def bench(
                 nthread=nthread,
                 mjx_impl=impl,
                 shard=shard,
+                raw=raw,
                 isolate=isolate,
                 progress=progress,
+                partial=None if partial is None else B.write_partial(partial),
             )
         if as_json:
             emit_json(result)
@@ -167,8 +173,8 @@ def _print_table(result: dict, memory: bool) -> None:
                 str(r["batch"]),
                 f"{r['seconds']:g}",
                 f"{r['engine_steps_per_s']:,.0f}",
-                f"{r['raw_steps_per_s']:,.0f}",
-                f"{r['ratio']:.3f}",
+                _fmt(r["raw_steps_per_s"], ",.0f"),
+                _fmt(r["ratio"], ".3f"),
                 f"{r['compile_s']:.2f}",
                 _fmt(r["peak_host_mb"], ".0f"),
                 _fmt(r["peak_device_mb"], ".0f"),

@@ -78,6 +78,16 @@ def test_bench_native_json_fields():
         assert row["physics_steps"] > 0
 
 
+def test_bench_engine_only_has_null_raw_fields():
+    doc = bench_json(
+        "--robot", "ghostdog", "--backend", "native", "--batch", "2", "--seconds", "0.2",
+        "--repeats", "1", "--no-raw",
+    )  # fmt: skip
+    (row,) = doc["rows"]
+    assert row["engine_steps_per_s"] > 0
+    assert row["raw_steps_per_s"] is None and row["ratio"] is None
+
+
 def test_bench_rejects_bad_input():
     result = runner.invoke(app, ["bench", "--backend", "gpu", "--json"])
     assert result.exit_code == 2
