@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 Array = jax.Array
 State = Any
@@ -50,10 +51,15 @@ class Learner(NamedTuple):
 
 
 def check_positive(name: str, value: float) -> float:
-    """Refuse a non-positive or non-finite factory setting with a one-line message."""
+    """Refuse a non-positive or non-finite factory setting with a one-line message (also one
+    that overflows or underflows to 0 in float32, the dtype the traced hyperparameters get)."""
     v = float(value)
     if not math.isfinite(v) or v <= 0.0:
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    with np.errstate(over="ignore"):
+        v32 = np.float32(v)
+    if not (np.isfinite(v32) and v32 >= np.finfo(np.float32).tiny):
+        raise ValueError(f"{name} = {value!r} is out of float32 range (about 1.2e-38 to 3.4e38)")
     return v
 
 
