@@ -12,9 +12,12 @@ function of that shape to the engine. Both work on NumPy and JAX arrays.
 D is the torso's forward displacement (m) over the episode and x_mean the episode-average
 spine-line angle (rad) between the torso's hips->shoulders axis and the world vertical.
 
-A diverged rollout (NaN/inf or exploding state) gets the reward's ``floor``: the infimum of
-the reward (-1 per exp(.)-1 term), so learners rank it below every real rollout and PoWER's
-clipped weights give it zero weight.
+A diverged rollout gets the reward's ``floor``: the infimum of the reward (-1 per exp(.)-1
+term: -1 for the gallop, -2 for the crawl), so learners rank it below every real rollout and
+PoWER's clipped (or shifted) weights give it zero weight. "Diverged" is decided by the engine
+(:mod:`cpgjax.engine`): a non-finite or exploding state, a non-finite or huge joint target, a
+rollout MuJoCo stopped as unstable, or a non-finite return. The floor is finite, so a learner
+never sees a NaN or infinite return from the engine.
 """
 
 from __future__ import annotations
