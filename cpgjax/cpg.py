@@ -109,8 +109,7 @@ def validate_params(params: CPGParams) -> None:
     for name, v in (("ascending_freq", asc), ("descending_freq", desc)):
         if not np.all(np.isfinite(v)) or np.any(v <= 0):
             raise ValueError(
-                f"{name} must be a positive frequency in Hz, got {v.tolist()}; "
-                "use e.g. ascending_freq=1.0"
+                f"{name} must be a positive frequency in Hz, got {v.tolist()}; use e.g. {name}=1.0"
             )
     if not np.all(np.isfinite(rate)) or np.any(rate <= 0):
         raise ValueError(f"convergence_rate must be positive (paper: 50), got {rate.tolist()}")
