@@ -1,0 +1,161 @@
+"""Rollout engine: native vs MJX agreement, batching, no recompilation, rewards.
+
+MJX on a CPU is ~70x slower than native MuJoCo (DESIGN section 6) and compiles for ~30 s,
+so the MJX engines are module-scoped and their episodes short.
+"""
+
+import numpy as np
+import pytest
+
+from cpgjax import rewards
+from cpgjax.engine import Engine, quat_rotate, resolve_backend, spine_angle
+from cpgjax.robot import load_robot
+
+ROBOTS = ("ghostdog", "nao")
+AGREE_SECONDS = 2.0
+
+
+@pytest.fixture(scope="module")
+def robots():
+    return {name: load_robot(name) for name in ROBOTS}
+
+
+@pytest.fixture(scope="module")
+def thetas(robots):
+    rng = np.random.RandomState(0)
+    out = {}
+    for name, r in robots.items():
+        p = r.n_params()
+        out[name] = np.stack([np.zeros(p), 0.3 * rng.randn(p), -0.3 * rng.randn(p)]).astype(
+            np.float32
+        )
+    return out
+
+
+@pytest.fixture(scope="module")
+def agreement(robots):
+    """Returns of both backends on 8 parameter sets (theta = 0 and 7 draws of 0.3 N(0, 1))
+    over a 2 s episode."""
+    out = {}
+    for name, robot in robots.items():
+        rng = np.random.RandomState(0)
+        th = np.concatenate([np.zeros((1, robot.n_params())), 0.3 * rng.randn(7, robot.n_params())])
+        th = th.astype(np.float32)
+        nat = Engine(robot, "native", seconds=AGREE_SECONDS).rollout(th)
+        mjx = Engine(robot, "mjx", seconds=AGREE_SECONDS).rollout(th)
+        out[name] = (nat, mjx)
+    return out
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_backends_agree(agreement, name):
+    nat, mjx = agreement[name]
+    assert not nat.diverged.any() and not mjx.diverged.any()
+    rel = np.abs(nat.ret - mjx.ret) / np.maximum(np.abs(nat.ret), 1e-3)
+    # Measured (2 s, NAO): 7 of 8 sets agree to < 2e-5 relative, one to 1.8e-2. Both backends
+    # run the same float32 controller and solver settings; where they part it is at a grazing
+    # contact (a swing knee brushing the floor), where a 1e-7 difference in a target decides
+    # whether the contact happens (robots/README.md). Other draws can part by more.
+    assert np.median(rel) < 1e-4, rel
+    assert rel.max() < 0.02, (nat.ret, mjx.ret)
+    np.testing.assert_allclose(nat.distance, mjx.distance, atol=0.01)
+    np.testing.assert_allclose(nat.spine_angle, mjx.spine_angle, atol=0.01)
+
+
+@pytest.fixture(scope="module")
+def native_gallop(robots):
+    return Engine(robots["ghostdog"], "native", seconds=1.0)
+
+
+def test_batched_equals_loop_native(native_gallop, thetas):
+    batched = native_gallop.rollout(thetas["ghostdog"])
+    for i, th in enumerate(thetas["ghostdog"]):
+        single = native_gallop.rollout(th[None])
+        # equal up to float32 rounding of the batched controller (measured 1e-7 relative)
+        np.testing.assert_allclose(single.ret[0], batched.ret[i], rtol=1e-5)
+        np.testing.assert_allclose(single.distance[0], batched.distance[i], rtol=1e-5, atol=1e-6)
+
+
+def test_leading_axes_are_preserved(native_gallop, thetas):
+    th = np.stack([thetas["ghostdog"], thetas["ghostdog"][::-1]])  # (2 runs, 3 rollouts, P)
+    res = native_gallop.rollout(th)
+    assert res.ret.shape == (2, 3)
+    np.testing.assert_array_equal(res.ret[0], res.ret[1][::-1])
+
+
+def test_no_recompilation_across_trials(native_gallop, thetas):
+    rng = np.random.RandomState(1)
+    native_gallop.rollout(thetas["ghostdog"])
+    fn = native_gallop._controls_fn(native_gallop.segment_steps)
+    size = fn._cache_size()
+    for _ in range(3):  # new parameters each "trial": traced, not static
+        native_gallop.rollout((0.2 * rng.randn(*thetas["ghostdog"].shape)).astype(np.float32))
+    assert fn._cache_size() == size  # no new compilation for new parameter values
+
+
+@pytest.fixture(scope="module")
+def mjx_gallop(robots):
+    return Engine(robots["ghostdog"], "mjx", seconds=0.2)
+
+
+def test_mjx_batched_equals_loop_and_compiles_once(mjx_gallop, thetas):
+    batched = mjx_gallop.rollout(thetas["ghostdog"])
+    fn = mjx_gallop._mjx_fn(False)
+    size = fn._cache_size()
+    singles = [mjx_gallop.rollout(th[None]).ret[0] for th in thetas["ghostdog"]]
+    np.testing.assert_allclose(singles, batched.ret, rtol=1e-5, atol=1e-6)
+    mjx_gallop.rollout(thetas["ghostdog"] * 0.5)
+    assert fn._cache_size() == size + 1  # only the batch-1 shape was new
+
+
+def test_record_gives_trajectories(native_gallop, thetas):
+    res = native_gallop.rollout(thetas["ghostdog"][:2], record=True)
+    t = native_gallop.n_steps
+    assert res.trajectories["y"].shape == (2, t, 4)
+    assert res.trajectories["qpos"].shape == (2, t, native_gallop.robot.model.nq)
+    # the controller's targets are offset + scale * y for the DMP joints
+    r = native_gallop.robot
+    np.testing.assert_allclose(
+        res.trajectories["targets"][..., :4],
+        np.asarray(r.offset) + np.asarray(r.scale) * res.trajectories["y"],
+        rtol=1e-5,
+        atol=1e-6,
+    )
+
+
+def test_wrong_parameter_shape_is_refused(native_gallop):
+    with pytest.raises(ValueError, match=r"thetas must have shape \(\.\.\., 100\)"):
+        native_gallop.rollout(np.zeros((3, 7)))
+
+
+def test_backend_names():
+    assert resolve_backend("auto") == "native"  # no accelerator in CI
+    with pytest.raises(ValueError, match="unknown backend 'cuda'"):
+        resolve_backend("cuda")
+
+
+def test_feedback_controllers_are_refused_on_native(robots):
+    with pytest.raises(ValueError, match="only valid for open-loop controllers"):
+        Engine(robots["ghostdog"], "native", feedback=True)
+
+
+def test_rewards_match_equation_8():
+    m = rewards.EpisodeMetrics(distance=np.asarray(0.5), spine_angle=np.asarray(1.07))
+    crawl = rewards.crawl(1.05)
+    e = np.exp(-(0.02**2) / (2 * 0.02**2))
+    assert float(crawl(m)) == pytest.approx(np.expm1(0.25) + np.expm1(e), rel=1e-4)
+    assert float(rewards.gallop()(m)) == pytest.approx(np.expm1(0.25), rel=1e-6)
+    assert float(crawl(m._replace(spine_angle=np.asarray(1.05)))) == pytest.approx(
+        np.expm1(0.25) + np.expm1(1.0), rel=1e-6
+    )
+    assert crawl.floor == -2.0 and rewards.gallop().floor == -1.0
+
+
+def test_spine_angle_geometry():
+    # rotating the torso's z axis by 60 deg about y tilts it 60 deg from vertical
+    a = np.deg2rad(60) / 2
+    q = np.asarray([np.cos(a), 0.0, np.sin(a), 0.0], np.float32)
+    assert float(spine_angle(q, np.asarray([0, 0, 1.0]))) == pytest.approx(np.deg2rad(60), 1e-5)
+    np.testing.assert_allclose(
+        quat_rotate(q, np.asarray([0, 0, 1.0])), [np.sin(2 * a), 0, np.cos(2 * a)], atol=1e-6
+    )

@@ -1,0 +1,66 @@
+"""`cpgjax paper` machinery at toy size: every experiment runs end to end and the report
+carries our numbers beside the paper's statements."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cpgjax import paper
+from cpgjax.robot import load_robot
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    path = paper.run_paper(
+        out, backend="native", trials=1, seconds=0.3, progress=False, video=False
+    )
+    return out, path.read_text(), json.loads((out / "summary.json").read_text())
+
+
+@pytest.mark.slow
+def test_every_experiment_reports(report):
+    out, text, summary = report
+    for name in paper.EXPERIMENTS:
+        assert f"## {name}" in text
+        assert paper.PAPER[name] in text
+        assert summary[name]["wall_s"] > 0
+    assert (out / "gallop_returns.png").stat().st_size > 5000
+    assert (out / "posture_limit_cycles.png").stat().st_size > 5000
+    t = summary["transfer"]["result"]
+    assert len(t["sets"]) == 7  # 3 reshaping + 2 x 2 posture runs
+    assert set(t["variants"]) == {
+        "as learned",
+        "CPG frequency x2",
+        "frequency x2, pitch amplitude 70 %",
+    }
+    sweep = summary["lr_sweep"]["result"]
+    assert [s["lr"] for s in sweep["natural"]["summary"]] == [0.1, 0.2, 0.3, 0.4, 0.5]
+    assert "| paper | 0.5 | 5 |" in text
+
+
+def test_perturbed_robot_changes_the_simulator():
+    robot = load_robot("nao")
+    p = paper.perturbed_robot(robot)
+    assert p.model.opt.timestep == pytest.approx(robot.model.opt.timestep / 2)
+    assert p.n_substeps == 2 * robot.n_substeps
+    np.testing.assert_allclose(p.model.body_mass, 1.1 * robot.model.body_mass)
+    # the original model is untouched
+    assert robot.model.opt.timestep == pytest.approx(0.005)
+
+
+def test_stance_swing_of_a_scripted_hop():
+    robot = load_robot("ghostdog")
+    q = np.tile(robot.qpos0, (100, 1))
+    q[20:30, 2] += 0.2  # airborne for 10 control steps between two stances
+    q[60:75, 2] += 0.2
+    gait = paper.stance_swing(robot, q)
+    dt = robot.control_dt
+    assert gait["foot_rl"]["swing_s"] == pytest.approx(12.5 * dt)
+    assert gait["foot_rl"]["stance_s"] == pytest.approx(30 * dt)
+
+
+def test_unknown_experiment_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="unknown experiment"):
+        paper.run_paper(tmp_path, only=["canter"])
