@@ -36,6 +36,8 @@ import time
 
 import numpy as np
 
+from cpgjax.engine import import_mjx
+
 ROW_FIELDS = (
     "robot",
     "backend",
@@ -113,16 +115,6 @@ def peak_device_mb() -> float | None:
         if stats and "peak_bytes_in_use" in stats:
             peaks.append(stats["peak_bytes_in_use"])
     return round(max(peaks) / 2**20, 1) if peaks else None
-
-
-def import_mjx():
-    """Import ``mujoco.mjx`` with its import-time prints (``Failed to import warp: ...``, on
-    stdout) sent to stderr, so that ``--json`` keeps stdout one JSON document."""
-    import contextlib
-
-    with contextlib.redirect_stdout(sys.stderr):
-        from mujoco import mjx
-    return mjx
 
 
 # --- raw baselines ----------------------------------------------------------------------

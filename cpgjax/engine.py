@@ -42,9 +42,11 @@ rollout's return is the reward's ``floor`` and its distance and angle are report
 from __future__ import annotations
 
 import atexit
+import contextlib
 import copy
 import math
 import os
+import sys
 from typing import NamedTuple
 
 import jax
@@ -70,6 +72,17 @@ class RolloutResult(NamedTuple):
     spine_angle: Array  # episode-average spine-line angle, rad (0 without a spine axis)
     diverged: Array  # bool
     trajectories: dict | None = None  # only with record=True; arrays (..., T, ...)
+
+
+def import_mjx():
+    """``mujoco.mjx``, with its import-time prints (mujoco-mjx 3.17 says "Failed to import
+    warp" on stdout when MuJoCo Warp is absent) sent to stderr, so that ``--json`` output
+    stays one JSON document on stdout."""
+    if "mujoco.mjx" in sys.modules:
+        return sys.modules["mujoco.mjx"]
+    with contextlib.redirect_stdout(sys.stderr):
+        mjx = import_mjx()
+    return mjx
 
 
 def accelerator_available() -> bool:

@@ -18,8 +18,6 @@
 
 from __future__ import annotations
 
-import contextlib
-import io
 import math
 import sys
 import time
@@ -28,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cpgjax.engine import import_mjx
 from cpgjax.robot import Robot, load_robot, spine_angle, tilt_angle, torso_pose
 
 #: A rollout "fell" if the torso dropped below this fraction of its keyframe height ...
@@ -38,16 +37,6 @@ FALL_TILT_RAD = 1.0
 
 def _as_robot(robot: Robot | str | Path) -> Robot:
     return robot if isinstance(robot, Robot) else load_robot(robot)
-
-
-def import_mjx():
-    """``mujoco.mjx``, importing it quietly (mujoco-mjx 3.17 prints 'Failed to import warp'
-    on stdout when MuJoCo Warp is absent, which would corrupt ``--json`` output)."""
-    if "mujoco.mjx" in sys.modules:
-        return sys.modules["mujoco.mjx"]
-    with contextlib.redirect_stdout(io.StringIO()):
-        from mujoco import mjx
-    return mjx
 
 
 # --- the unlearned gait --------------------------------------------------------------------
