@@ -81,7 +81,7 @@ def import_mjx():
     if "mujoco.mjx" in sys.modules:
         return sys.modules["mujoco.mjx"]
     with contextlib.redirect_stdout(sys.stderr):
-        mjx = import_mjx()
+        from mujoco import mjx
     return mjx
 
 
@@ -311,7 +311,7 @@ class Engine:
         key = ("mjx", record)
         if key in self._cache:
             return self._cache[key]
-        from mujoco import mjx
+        mjx = import_mjx()
 
         model = self.model
         kw = {} if self.mjx_impl is None else {"impl": self.mjx_impl}
