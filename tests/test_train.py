@@ -51,9 +51,11 @@ def test_batched_runs_equal_separate_runs(short_engine):
     for point in grid:
         for seed in (0, 1):
             single = trainer.run(seeds=(seed,), grid=[point])
+            # a run that stops early (Cacla) is masked in the batch: same history while it ran
+            n = single.n_trials_run
             np.testing.assert_allclose(
                 single.history["mean_return"][:, 0],
-                batch.history["mean_return"][:, k],
+                batch.history["mean_return"][:n, k],
                 rtol=1e-6,
             )
             np.testing.assert_allclose(single.thetas[0], batch.thetas[k], rtol=1e-6, atol=1e-7)
@@ -61,7 +63,8 @@ def test_batched_runs_equal_separate_runs(short_engine):
 
 
 def test_different_seeds_differ_same_seed_repeats(short_engine):
-    cfg = TrainConfig(task="gallop", learner="power", n_trials=3, seconds=0.5)
+    # eNAC: PoWER's clipped weights are all zero while 0.5 s returns are still negative
+    cfg = TrainConfig(task="gallop", learner="enac", feature="paper", n_trials=3, seconds=0.5)
     trainer = Trainer(cfg, short_engine)
     a = trainer.run(seeds=(0, 1))
     b = trainer.run(seeds=(0, 1))
