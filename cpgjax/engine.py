@@ -100,26 +100,34 @@ def resolve_backend(backend: str) -> str:
 # --- small pure helpers shared by both backends ------------------------------------------
 
 
+def _xp(x):
+    """NumPy for NumPy inputs (the native backend, no JAX dispatch), jax.numpy otherwise."""
+    return np if isinstance(x, np.ndarray) else jnp
+
+
 def quat_rotate(quat, vec):
     """Rotate ``vec`` (3,) by unit quaternions ``quat`` (..., 4) in MuJoCo's (w, x, y, z)."""
+    xp = _xp(quat)
     w = quat[..., :1]
     u = quat[..., 1:]
-    v = jnp.broadcast_to(jnp.asarray(vec, quat.dtype), u.shape)
-    t = 2.0 * jnp.cross(u, v)
-    return v + w * t + jnp.cross(u, t)
+    v = xp.broadcast_to(xp.asarray(vec, quat.dtype), u.shape)
+    t = 2.0 * xp.cross(u, v)
+    return v + w * t + xp.cross(u, t)
 
 
 def spine_angle(quat, spine_axis):
     """Angle (rad) between the torso's spine axis (torso frame) and the world vertical."""
+    xp = _xp(quat)
     axis_world = quat_rotate(quat, spine_axis)
-    cos = axis_world[..., 2] / jnp.linalg.norm(axis_world, axis=-1)
-    return jnp.arccos(jnp.clip(cos, -1.0, 1.0))
+    cos = axis_world[..., 2] / xp.linalg.norm(axis_world, axis=-1)
+    return xp.arccos(xp.clip(cos, -1.0, 1.0))
 
 
 def _unstable(qpos, qvel, max_speed):
-    finite = jnp.all(jnp.isfinite(qpos), axis=-1) & jnp.all(jnp.isfinite(qvel), axis=-1)
-    fast = jnp.any(jnp.abs(qvel) > max_speed, axis=-1)
-    far = (jnp.abs(qpos[..., 0]) > 1e3) | (jnp.abs(qpos[..., 1]) > 1e3) | (qpos[..., 2] > 1e2)
+    xp = _xp(qpos)
+    finite = xp.all(xp.isfinite(qpos), axis=-1) & xp.all(xp.isfinite(qvel), axis=-1)
+    fast = xp.any(xp.abs(qvel) > max_speed, axis=-1)
+    far = (xp.abs(qpos[..., 0]) > 1e3) | (xp.abs(qpos[..., 1]) > 1e3) | (qpos[..., 2] > 1e2)
     return (~finite) | fast | far
 
 
@@ -374,6 +382,12 @@ class Engine:
         )
         return RolloutResult(ret, distance, angle, diverged, traj)
 
+    def _affine_controls(self) -> _AffineControls:
+        """The controller's targets as an affine function of theta (built once)."""
+        if "affine" not in self._cache:
+            self._cache["affine"] = _AffineControls.build(self)
+        return self._cache["affine"]
+
     def twin(self, backend: str) -> Engine:
         """The same robot, controller, episode and reward on another backend (own caches)."""
         twin = copy.copy(self)
@@ -419,17 +433,24 @@ class Engine:
         recs = []
         done = 0
         seg_len = lambda start: min(self.segment_steps, self.n_steps - start)  # noqa: E731
-        pending = self._controls_fn(seg_len(0))(cstate, thetas)
+        affine = None if record else self._affine_controls()
+        if affine is None:
+            pending = self._controls_fn(seg_len(0))(cstate, thetas)
+        else:
+            weights = affine.row_weights(np.asarray(thetas, np.float64))
         while done < self.n_steps:
             seg = seg_len(done)
-            cstate, out = pending
-            if done + seg < self.n_steps:
-                # JAX dispatches asynchronously: the next segment's controls (they depend on
-                # the controller state only, never on the physics) are computed while the C
-                # threads step this segment.
-                pending = self._controls_fn(seg_len(done + seg))(cstate, thetas)
+            if affine is not None:
+                targets = affine.targets(weights, done, done + seg)
+            else:
+                cstate, out = pending
+                if done + seg < self.n_steps:
+                    # JAX dispatches asynchronously: the next segment's controls (they depend
+                    # on the controller state only, never on the physics) are computed while
+                    # the C threads step this segment.
+                    pending = self._controls_fn(seg_len(done + seg))(cstate, thetas)
+                targets = np.asarray(out.targets, np.float64)
             index = np.asarray(self._ctrl_index)
-            targets = np.asarray(out.targets, np.float64)
             bad = ~(np.abs(targets) <= MAX_CTRL)  # never hand MuJoCo a NaN/huge ctrl
             diverged |= bad.any(axis=(1, 2))
             ctrl = np.broadcast_to(self._ctrl0, (batch, seg, model.nu)).copy()
@@ -447,7 +468,8 @@ class Engine:
             bad = np.asarray(_unstable(qpos, qvel, self.max_speed)).any(axis=1)
             diverged |= bad
             if self._spine is not None:
-                ang = np.asarray(spine_angle(jnp.asarray(qpos[..., 3:7]), self._spine))
+                with np.errstate(invalid="ignore"):  # a NaN state is flagged, not averaged
+                    ang = spine_angle(qpos[..., 3:7], self._spine)
                 angle_sum += np.where(np.isfinite(ang), ang, 0.0).sum(axis=1)
             if record:
                 recs.append((out.y, out.y_dot, out.targets, qpos))
@@ -468,6 +490,57 @@ class Engine:
             cat = lambda i: np.concatenate([np.asarray(r[i]) for r in recs], axis=1)  # noqa: E731
             traj = {"y": cat(0), "y_dot": cat(1), "targets": cat(2), "qpos": cat(3)}
         return RolloutResult(ret, distance, angle, diverged, traj)
+
+
+class _AffineControls(NamedTuple):
+    """Joint targets as an affine function of the DMP weights: target_k(t) = f0[t, k] +
+    sum_n jac[t, k, n] w[row_k, n].
+
+    Exact, not an approximation: the CPG does not depend on theta, the DMP (paper Eq. 1) is a
+    linear ODE driven by a forcing term linear in its weights, RK4 is linear on a linear
+    system, and targets (and followers) are affine in the DMP outputs. Each target reads one
+    learned row (a follower its leader's), so the Jacobian is (T, K, N), not (T, K, P).
+    Built from N + 1 controller rollouts (theta = 0 and one unit weight per basis function in
+    every row); afterwards the native backend's controls for any batch are one einsum instead
+    of a JAX scan per call (which cost 20-45 % of the physics time at batch 10 on 2 cores).
+    Agrees with the scan to float32 rounding (tests/test_engine.py).
+    """
+
+    f0: np.ndarray  # (T, K) targets at theta = 0
+    jac: np.ndarray  # (T, K, N) d target / d weight of the target's row
+    rows: np.ndarray  # (K,) learned row of each target, -1 = none
+    n_rows: int
+    n_basis: int
+
+    @classmethod
+    def build(cls, engine: Engine) -> _AffineControls:
+        n_basis = engine.n_basis
+        n_rows = engine.n_params // n_basis
+        probes = np.zeros((n_basis + 1, n_rows, n_basis), np.float32)
+        probes[1:, :, :] = np.eye(n_basis, dtype=np.float32)[:, None, :]
+        fn = engine._controls_fn(engine.n_steps)
+        _, out = fn(
+            engine.ctrl_state0_batched(n_basis + 1),
+            jnp.asarray(probes.reshape(n_basis + 1, -1)),
+        )
+        t = np.asarray(out.targets, np.float64)  # (N + 1, T, K)
+        params = engine.ctrl_params
+        rows = np.asarray(params.weight_row)
+        rows = np.concatenate([rows, rows[np.asarray(params.follower_leader)]])
+        jac = np.moveaxis(t[1:] - t[0], 0, -1)  # (T, K, N)
+        jac[:, rows < 0, :] = 0.0
+        return cls(t[0], np.ascontiguousarray(jac), rows, n_rows, n_basis)
+
+    def row_weights(self, thetas: np.ndarray) -> np.ndarray:
+        """(B, K, N) weights read by each target (zeros for unlearned ones)."""
+        w = thetas.reshape(thetas.shape[0], self.n_rows, self.n_basis)
+        w = np.concatenate([w, np.zeros_like(w[:, :1])], axis=1)
+        return w[:, np.where(self.rows >= 0, self.rows, self.n_rows)]
+
+    def targets(self, weights: np.ndarray, start: int, stop: int) -> np.ndarray:
+        """(B, stop - start, K) targets of control steps start..stop-1."""
+        jac = self.jac[start:stop]
+        return self.f0[start:stop] + np.einsum("tkn,bkn->btk", jac, weights)
 
 
 class _NativePool:

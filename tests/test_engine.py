@@ -159,3 +159,14 @@ def test_spine_angle_geometry():
     np.testing.assert_allclose(
         quat_rotate(q, np.asarray([0, 0, 1.0])), [np.sin(2 * a), 0, np.cos(2 * a)], atol=1e-6
     )
+
+
+def test_affine_controls_equal_the_controller_scan(robots):
+    """The native backend's affine controls (f0 + J w) match the CPG + DMP scan."""
+    for name, robot in robots.items():
+        engine = Engine(robot, "native", seconds=1.0)
+        th = (0.5 * np.random.RandomState(2).randn(3, engine.n_params)).astype(np.float32)
+        ctrl, out = engine.controls(th)
+        affine = engine._affine_controls()
+        got = affine.targets(affine.row_weights(th.astype(np.float64)), 0, engine.n_steps)
+        np.testing.assert_allclose(got, np.asarray(out.targets), atol=2e-5, err_msg=name)
