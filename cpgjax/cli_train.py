@@ -185,8 +185,8 @@ def register(app: typer.Typer) -> None:
     @user_errors
     def demo(
         out: Path = typer.Option(Path("runs/demo"), help="output directory (replaced)"),
-        trials: int = typer.Option(40, help="trial budget"),
-        seeds: int = typer.Option(2),
+        trials: int = typer.Option(100, help="trial budget"),
+        seeds: int = typer.Option(3),
         learner: str = typer.Option("power"),
         backend: str = typer.Option("auto"),
     ):
@@ -210,7 +210,8 @@ def register(app: typer.Typer) -> None:
         typer.echo(
             f"\ndistance in 10 s: {results['distance_before'][best]:.2f} m before learning, "
             f"{results['distance_after'][best]:.2f} m after (best seed)\n"
-            f"figures: {out}/returns.png {out}/limit_cycles.png {out}/snapshots.png"
+            f"figures: {out}/returns.png {out}/progress.png {out}/limit_cycles.png "
+            f"{out}/snapshots.png"
         )
         if "video" in results["figures"]:
             typer.echo(f"video:   {out}/video.mp4")

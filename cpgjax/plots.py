@@ -106,6 +106,29 @@ def plot_limit_cycles(
     return _save(fig, path)
 
 
+def plot_progress(
+    times: np.ndarray, rows: dict[str, np.ndarray], path: str | Path, *, title: str
+) -> Path:
+    """Forward torso position against time, one line per labelled rollout."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 3.8), dpi=120)
+    for i, (label, x) in enumerate(rows.items()):
+        ax.plot(
+            times,
+            x,
+            lw=2 if i == 0 else 1.4,
+            color="tab:blue" if i == 0 else f"C{i + 2}",
+            label=label,
+        )
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("forward position of the torso (m)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def plot_bars(values: dict[str, float], path: str | Path, *, title: str, ylabel: str) -> Path:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 3.6), dpi=120)

@@ -247,6 +247,22 @@ def write_figures(engine: Engine, results: dict, before, after, out: Path, *, vi
             title=f"{results['robot']}: limit cycles of the learned joints",
         ).name
     )
+    qb_all = np.asarray(before.trajectories["qpos"])
+    qa_all = np.asarray(after.trajectories["qpos"])
+    fwd = np.asarray(engine.robot.forward_axis, float)
+    x0 = np.asarray(engine.robot.qpos0[:3]) @ fwd
+    times = engine.robot.control_dt * np.arange(1, qb_all.shape[1] + 1)
+    progress = {"before learning": qb_all[0, :, :3] @ fwd - x0}
+    for i, s in enumerate(results["seeds"]):
+        progress[f"after, seed {s}"] = qa_all[i, :, :3] @ fwd - x0
+    figs["progress"] = str(
+        plots.plot_progress(
+            times,
+            progress,
+            out / "progress.png",
+            title=f"{results['robot']}: forward progress before vs after learning",
+        ).name
+    )
     from cpgjax import render
 
     try:
