@@ -6,6 +6,7 @@ An output directory holds, for one batch of seeds of one task and learner:
 results.json       task, learner, backend, seeds, per-seed trial-by-trial mean ``returns``,
                    ``accepted_updates``, distances and spine angles before/after, timing
 returns.png        mean and spread over seeds of the trial returns (paper Figs. 6/12)
+progress.png       forward torso position against time, before vs after learning
 limit_cycles.png   y against dy/dt of each learned joint, before vs after (Figs. 7/8/11)
 snapshots.png      a filmstrip of the learned gait (and the baseline above it)
 video.mp4          the learned gait of the best seed, offscreen MuJoCo render

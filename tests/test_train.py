@@ -146,7 +146,7 @@ def test_cli_train_writes_artefacts(cli_run):
     assert results["seeds"] == [0, 1] and len(results["returns"]) == 2
     assert len(results["returns"][0]) == 3
     assert results["spine_angle_after"] == [None, None]  # the GhostDog has no spine axis
-    for name in ("returns.png", "limit_cycles.png", "snapshots.png"):
+    for name in ("returns.png", "progress.png", "limit_cycles.png", "snapshots.png"):
         data = (out / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, name
     assert (out / "video.mp4").stat().st_size > 10_000
