@@ -95,6 +95,19 @@ def check_theta(theta: Array) -> Array:
 # ---------------------------------------------------------------------------- helpers
 
 
+def gaussian_ask(n_rollouts: int):
+    """The time-invariant exploration of paper section 2.2.3 shared by eNAC and PoWER:
+    ``ask(key, state, hyper) -> (theta + eps, state)`` with eps ~ N(0, sigma^2 I), one row
+    per rollout; the state is unchanged (tell recovers eps as population - theta)."""
+
+    def ask(key: Array, state: State, hyper: Hyper) -> tuple[Array, State]:
+        theta = state.theta
+        eps = hyper.sigma * jax.random.normal(key, (n_rollouts, theta.shape[0]), theta.dtype)
+        return theta[None, :] + eps, state
+
+    return ask
+
+
 def current_theta(state: State) -> Array:
     """The policy parameters of a learner state (unwraps gates such as Cacla's ``inner``)."""
     while not hasattr(state, "theta"):

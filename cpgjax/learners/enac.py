@@ -67,6 +67,7 @@ from cpgjax.learners.base import (
     check_n_rollouts,
     check_positive,
     check_theta,
+    gaussian_ask,
     scalar,
 )
 
@@ -189,10 +190,7 @@ def enac(
             )
         return EnacState(theta=theta, opt_state=with_lr(tx.init(theta), hyper.lr))
 
-    def ask(key: Array, state: EnacState, hyper: EnacHyper) -> tuple[Array, EnacState]:
-        theta = state.theta
-        eps = hyper.sigma * jax.random.normal(key, (n_rollouts, theta.shape[0]), theta.dtype)
-        return theta[None, :] + eps, state
+    ask = gaussian_ask(n_rollouts)
 
     def tell(
         population: Array, returns: Array, state: EnacState, hyper: EnacHyper

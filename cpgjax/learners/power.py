@@ -43,6 +43,7 @@ from cpgjax.learners.base import (
     check_n_rollouts,
     check_positive,
     check_theta,
+    gaussian_ask,
     scalar,
 )
 
@@ -101,10 +102,7 @@ def power(
             mem_valid=jnp.zeros((memory,), bool),
         )
 
-    def ask(key: Array, state: PowerState, hyper: PowerHyper) -> tuple[Array, PowerState]:
-        theta = state.theta
-        eps = hyper.sigma * jax.random.normal(key, (n_rollouts, theta.shape[0]), theta.dtype)
-        return theta[None, :] + eps, state
+    ask = gaussian_ask(n_rollouts)
 
     def tell(
         population: Array, returns: Array, state: PowerState, hyper: PowerHyper
