@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import signal
 import sys
 from pathlib import Path
@@ -248,4 +247,4 @@ def register(app: typer.Typer) -> None:
 if hasattr(signal, "SIGPIPE"):
     signal.signal(signal.SIGPIPE, signal.SIG_DFL)
 
-__all__ = ["register", "json"]
+__all__ = ["register"]

@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cpgjax import controller
 from cpgjax import learners as L
 from cpgjax.dmp import AMP_MODES
 from cpgjax.engine import BACKENDS, Engine
@@ -154,10 +155,12 @@ def make_learner(config: TrainConfig, engine: Engine | None = None) -> L.Learner
         if config.feature == "paper":
             if engine is None:
                 raise ValueError("eNAC feature='paper' needs the engine's basis Gram matrix")
-            e = engine
             gram = np.asarray(
-                __import__("cpgjax.controller", fromlist=["x"]).basis_gram(
-                    e.ctrl_params, e.ctrl_state0, e.robot.control_dt, e.n_steps
+                controller.basis_gram(
+                    engine.ctrl_params,
+                    engine.ctrl_state0,
+                    engine.robot.control_dt,
+                    engine.n_steps,
                 )
             )
         inner = L.enac(
