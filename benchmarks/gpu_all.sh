@@ -7,7 +7,7 @@ export PYTHONPATH=/tmp/site:$PWD MUJOCO_GL=disabled PYTHONUNBUFFERED=1 PYTHON=py
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.log"
 t0=$(date +%s)
 timeout --signal=INT --kill-after=15 "${PAPER_TIMEOUT:-300}" python3 -m cpgjax.cli paper \
-  --out runs/paper --backend mjx --no-video ${PAPER_ARGS:-} > "$OUT/paper.log" 2>&1
+  --out runs/paper --backend mjx --no-video --no-checkpoints ${PAPER_ARGS:-} > "$OUT/paper.log" 2>&1
 echo "paper exit $? after $(($(date +%s) - t0)) s" | tee -a "$OUT/gpu.log"
 tar czf "$OUT/paper.tgz" --exclude=checkpoints runs/paper
 OUT=/tmp/bench_out SUITE_BUDGET_S=${SUITE_BUDGET_S:-200} bash benchmarks/gpu_suite.sh \

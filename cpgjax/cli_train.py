@@ -227,6 +227,7 @@ def register(app: typer.Typer) -> None:
         quick: bool = typer.Option(False, help="CPU-sized: fewer trials, shorter episodes"),
         only: list[str] = typer.Option(None, help="run only these experiments"),
         video: bool = typer.Option(True, help="render a video per run"),
+        checkpoints: bool = typer.Option(True, help="orbax checkpoints (needed for resume)"),
     ):
         """Every experiment of the paper's section 3, as few batched jobs; writes report.md."""
         from cpgjax.paper import run_paper
@@ -239,6 +240,7 @@ def register(app: typer.Typer) -> None:
             quick=quick,
             only=only or None,
             video=video,
+            checkpoints=checkpoints,
         )
         typer.echo(f"report: {report}")
 

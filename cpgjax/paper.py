@@ -60,6 +60,7 @@ class Settings:
     # the textbook natural-gradient features at alpha = 0.1 the step is 1e-3 grad J and the
     # crawl barely moves in 100 trials (measured); the lr sweep runs both.
     enac_feature: str = "paper"
+    checkpoints: bool = True  # False: no orbax (e.g. a GPU image without it), no resume
 
     def config(self, **kw) -> TrainConfig:
         return TrainConfig(backend=self.backend, n_trials=self.trials, seconds=self.seconds, **kw)
@@ -103,6 +104,7 @@ def _train(settings: Settings, out: Path, seeds, cfg: TrainConfig, grid=None) ->
         video=settings.video,
         grid=grid,
         engine=engine_for(cfg),
+        checkpoints=settings.checkpoints,
     )
 
 
@@ -381,6 +383,7 @@ def run_paper(
     only: list[str] | None = None,
     progress: bool = True,
     video: bool = True,
+    checkpoints: bool = True,
 ) -> Path:
     """Run the experiments (all, or ``only``) and write ``out/report.md``; return its path."""
     only = list(only or EXPERIMENTS)
@@ -391,7 +394,12 @@ def run_paper(
         trials = trials or 10
         seconds = seconds or 4.0
     settings = Settings(
-        backend=backend, trials=trials or 100, seconds=seconds, progress=progress, video=video
+        backend=backend,
+        trials=trials or 100,
+        seconds=seconds,
+        progress=progress,
+        video=video,
+        checkpoints=checkpoints,
     )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

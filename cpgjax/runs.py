@@ -108,8 +108,10 @@ def train_run(
     video: bool = True,
     engine: Engine | None = None,
     grid=None,
+    checkpoints: bool = True,
 ) -> dict:
-    """Train ``seeds`` as one batch and write every artefact to ``out``; return results."""
+    """Train ``seeds`` as one batch and write every artefact to ``out``; return results.
+    ``checkpoints=False`` skips orbax (no resume) for machines without it."""
     out = Path(out)
     seeds = [int(s) for s in seeds]
     if not seeds:
@@ -125,7 +127,7 @@ def train_run(
                 seeds,
                 grid,
                 callback=bar.update if bar else None,
-                checkpoint_dir=out / "checkpoints",
+                checkpoint_dir=out / "checkpoints" if checkpoints else None,
                 resume=resume,
                 should_stop=flag,
             )
