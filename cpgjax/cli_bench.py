@@ -135,50 +135,35 @@ def _print_table(result: dict, memory: bool) -> None:
     console = Console()
     if not console.is_terminal:
         console = Console(width=max(console.width, 140))
+    # (header, row key, format) of each column; the two modes share the leading four
+    lead = [
+        ("robot", "robot", "s"),
+        ("backend", "backend", "s"),
+        ("batch", "batch", "d"),
+        ("seconds", "seconds", "g"),
+    ]
     if memory:
-        table = Table(title="peak memory per process, no recording")
-        cols = ("robot", "backend", "batch", "seconds", "wall s", "host MB", "device MB")
-        for c in cols:
-            table.add_column(c, justify="right")
-        for r in result["rows"]:
-            table.add_row(
-                r["robot"],
-                r["backend"],
-                str(r["batch"]),
-                f"{r['seconds']:g}",
-                f"{r['wall_s']:.2f}",
-                _fmt(r["peak_host_mb"], ".1f"),
-                _fmt(r["peak_device_mb"], ".1f"),
-            )
+        title = "peak memory per process, no recording"
+        cols = lead + [
+            ("wall s", "wall_s", ".2f"),
+            ("host MB", "peak_host_mb", ".1f"),
+            ("device MB", "peak_device_mb", ".1f"),
+        ]
     else:
-        table = Table(title="physics steps/s: engine vs raw (best of repeats)")
-        cols = (
-            "robot",
-            "backend",
-            "batch",
-            "seconds",
-            "engine steps/s",
-            "raw steps/s",
-            "ratio",
-            "compile s",
-            "host MB",
-            "device MB",
-        )
-        for c in cols:
-            table.add_column(c, justify="right")
-        for r in result["rows"]:
-            table.add_row(
-                r["robot"],
-                r["backend"],
-                str(r["batch"]),
-                f"{r['seconds']:g}",
-                f"{r['engine_steps_per_s']:,.0f}",
-                _fmt(r["raw_steps_per_s"], ",.0f"),
-                _fmt(r["ratio"], ".3f"),
-                f"{r['compile_s']:.2f}",
-                _fmt(r["peak_host_mb"], ".0f"),
-                _fmt(r["peak_device_mb"], ".0f"),
-            )
+        title = "physics steps/s: engine vs raw (best of repeats)"
+        cols = lead + [
+            ("engine steps/s", "engine_steps_per_s", ",.0f"),
+            ("raw steps/s", "raw_steps_per_s", ",.0f"),
+            ("ratio", "ratio", ".3f"),
+            ("compile s", "compile_s", ".2f"),
+            ("host MB", "peak_host_mb", ".0f"),
+            ("device MB", "peak_device_mb", ".0f"),
+        ]
+    table = Table(title=title)
+    for header, _, _ in cols:
+        table.add_column(header, justify="right")
+    for r in result["rows"]:
+        table.add_row(*(_fmt(r[key], fmt) for _, key, fmt in cols))
     console.print(table)
     console.print(
         f"{m['cpu']}, {m['cores']} cores, load {m['loadavg_at_start']}; jax {m['jax']} "

@@ -408,8 +408,7 @@ def test_cli_check_ghostdog_json():
 @pytest.mark.slow
 def test_cli_render_writes_pngs(tmp_path):
     out = _cli("render", "ghostdog", "--out", str(tmp_path), "--width", "160", "--height", "120")
-    if out.returncode == 2 and "offscreen rendering" in out.stderr:
-        pytest.skip(out.stderr.strip())
+    # No skip: `make setup` installs OSMesa, and tests/test_train.py needs rendering too.
     assert out.returncode == 0, out.stderr
     import imageio.v3 as iio
 
