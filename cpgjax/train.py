@@ -224,7 +224,7 @@ class Trainer:
         self.n_params = self.engine.n_params
         self._ask = jax.jit(jax.vmap(self.learner.ask))
         self._tell = jax.jit(jax.vmap(self.learner.tell))
-        self._init = jax.jit(jax.vmap(self.learner.init, in_axes=(None, 0, None)))
+        self._init = jax.jit(jax.vmap(self.learner.init, in_axes=(0, None, 0, None)))
 
     def learner_rollouts(self) -> int:
         """H, the rollouts per trial."""
@@ -281,12 +281,14 @@ class Trainer:
         keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
         restored = None
         if ckpt is not None and resume:  # a corrupt step fails here too, before any physics
-            restored = ckpt.restore_latest(self._init(theta0, hypers, jnp.float32(0.0)), keys)
+            restored = ckpt.restore_latest(
+                self._init(_init_keys(keys), theta0, hypers, jnp.float32(0.0)), keys
+            )
         # The unperturbed theta0's return, rolled out in the trials' batch shape so the
         # engine compiles once for the whole run.
         batch0 = jnp.broadcast_to(theta0, (n_runs, self.learner_rollouts(), self.n_params))
         r0 = float(np.asarray(self.engine.rollout(batch0).ret).reshape(-1)[0])
-        states = self._init(theta0, hypers, jnp.float32(r0))
+        states = self._init(_init_keys(keys), theta0, hypers, jnp.float32(r0))
         if restored is not None:
             start_trial, states, keys, history, physics_steps = restored
         best = np.full(n_runs, -np.inf)
@@ -349,6 +351,11 @@ class Trainer:
             wall_s=wall,
             physics_steps=physics_steps,
         )
+
+
+def _init_keys(keys):
+    """Per-run keys for ``init``, folded off the run keys so the trials' keys stay as they were."""
+    return jax.vmap(lambda k: jax.random.fold_in(k, 0x1417))(keys)
 
 
 def _split(keys):

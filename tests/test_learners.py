@@ -30,6 +30,7 @@ from cpgjax.learners.enac import enac_features, solve_regression
 
 SIGMA = 0.1
 H = 10
+KEY0 = jax.random.key(0)  # init key (eNAC, PoWER and the gate start deterministically)
 
 
 def shifted_quadratic(p: int, c: float = 30.0):
@@ -50,7 +51,7 @@ def progress(objective, target, p, theta_returns):
 
 def one_tell(learner, objective, key, theta, hyper=None):
     hyper = learner.default_hyper if hyper is None else hyper
-    state = learner.init(theta, hyper)
+    state = learner.init(KEY0, theta, hyper, 0.0)
     population, state = learner.ask(key, state, hyper)
     returns = jax.vmap(objective)(population)
     new_state, metrics = learner.tell(population, returns, state, hyper)
@@ -100,7 +101,7 @@ def test_bad_settings_are_refused(build, match):
 def test_paper_gram_must_match_theta():
     learner = enac(feature="paper", gram=np.eye(4))
     with pytest.raises(ValueError, match=r"gram has shape \(4, 4\), expected \(5, 5\)"):
-        learner.init(jnp.zeros(5), learner.default_hyper)
+        learner.init(KEY0, jnp.zeros(5), learner.default_hyper, 0.0)
 
 
 def test_make_learner_names_and_gate_keywords():
@@ -127,7 +128,7 @@ def test_enac_matches_numpy_least_squares():
         for baseline in ("free", "joint"):
             learner = enac(n_rollouts=h, baseline=baseline)
             hyper = learner.default_hyper._replace(lr=jnp.float32(0.37))
-            state = learner.init(jnp.asarray(theta), learner.default_hyper)
+            state = learner.init(KEY0, jnp.asarray(theta), learner.default_hyper, 0.0)
             new, metrics = learner.tell(
                 jnp.asarray(theta + eps), jnp.asarray(returns), state, hyper
             )
@@ -280,7 +281,7 @@ def test_power_is_the_return_weighted_average(transform):
     theta = rng.standard_normal(p).astype(np.float32)
     pop = (theta + SIGMA * rng.standard_normal((H, p))).astype(np.float32)
     returns = rng.standard_normal(H).astype(np.float32)  # some negative
-    state = learner.init(jnp.asarray(theta), learner.default_hyper)
+    state = learner.init(KEY0, jnp.asarray(theta), learner.default_hyper, 0.0)
     new, metrics = learner.tell(
         jnp.asarray(pop), jnp.asarray(returns), state, learner.default_hyper
     )
@@ -302,7 +303,7 @@ def test_power_memory_importance_sampling():
     learner = power(memory=k, transform="shift")
     hyper = learner.default_hyper
     theta = np.zeros(p)
-    state = learner.init(jnp.zeros(p), hyper)
+    state = learner.init(KEY0, jnp.zeros(p), hyper, 0.0)
     seen_params, seen_returns = np.zeros((0, p)), np.zeros(0)
     for _ in range(3):
         pop = theta + SIGMA * rng.standard_normal((H, p))
@@ -325,7 +326,7 @@ def test_cacla_rejects_non_positive_delta_and_stops_after_patience():
     learner = cacla(enac(), beta=beta, patience=patience, delta_tol=0.0)
     hyper = learner.default_hyper
     theta0 = jnp.arange(p, dtype=jnp.float32)
-    state = learner.init(theta0, hyper, 8.0)
+    state = learner.init(KEY0, theta0, hyper, 8.0)
     value = 8.0
     for trial in range(1, patience + 1):
         pop, state = learner.ask(jax.random.key(trial), state, hyper)
@@ -342,7 +343,7 @@ def test_cacla_rejects_non_positive_delta_and_stops_after_patience():
     assert int(state.n_accepted) == 0 and int(state.trial) == patience
 
     # delta == 0 exactly is rejected too
-    state = learner.init(theta0, hyper, 0.5)
+    state = learner.init(KEY0, theta0, hyper, 0.5)
     pop, state = learner.ask(jax.random.key(0), state, hyper)
     state, m = learner.tell(pop, jnp.full(H, 0.5), state, hyper)
     assert float(m["delta"]) == 0.0 and not bool(m["accepted"])
@@ -355,7 +356,7 @@ def test_cacla_accepts_positive_delta_with_the_inner_update():
     inner = power()
     learner = cacla(inner, patience=3)
     hyper = learner.default_hyper
-    state = learner.init(jnp.zeros(p), hyper, -100.0)  # any trial beats V0
+    state = learner.init(KEY0, jnp.zeros(p), hyper, -100.0)  # any trial beats V0
     pop, state = learner.ask(jax.random.key(0), state, hyper)
     returns = jax.vmap(objective)(pop)
     proposed, _ = inner.tell(pop, returns, state.inner, hyper.inner)
@@ -376,7 +377,7 @@ def test_cacla_delta_tol_defaults():
         (cacla(power(), delta_tol=1e-4), True),
     ]:
         hyper = learner.default_hyper
-        state = learner.init(jnp.zeros(p), hyper, 1.0)
+        state = learner.init(KEY0, jnp.zeros(p), hyper, 1.0)
         pop, state = learner.ask(jax.random.key(0), state, hyper)
         returns = 1.0 + 5e-5 + 1e-3 * jnp.arange(H, dtype=jnp.float32) - 4.5e-3
         state, m = learner.tell(pop, returns, state, hyper)
@@ -391,7 +392,7 @@ def test_stopped_run_stays_frozen():
     for inner in (enac(), power(memory=4)):
         learner = cacla(inner, patience=2, delta_tol=0.0)
         hyper = learner.default_hyper
-        state = learner.init(jnp.zeros(p), hyper, 1e6)  # unreachable V: always rejected
+        state = learner.init(KEY0, jnp.zeros(p), hyper, 1e6)  # unreachable V: always rejected
         for i in range(2):
             pop, state = learner.ask(jax.random.key(i), state, hyper)
             state, _ = learner.tell(pop, jax.vmap(objective)(pop), state, hyper)
@@ -479,9 +480,7 @@ def _learners():
 
 
 def _init(learner, theta, hyper, r0=1.0):
-    if learner.name.startswith("cacla"):
-        return learner.init(theta, hyper, r0)
-    return learner.init(theta, hyper)
+    return learner.init(KEY0, theta, hyper, r0)
 
 
 def test_jit_matches_eager():
@@ -540,7 +539,7 @@ def test_states_round_trip_through_orbax(tmp_path):
         if learner.name.startswith("cacla"):
             state, _ = optimise(learner, objective, jax.random.key(0), jnp.zeros(p), None, 3)
         else:
-            state = learner.init(jnp.zeros(p), hyper)
+            state = learner.init(KEY0, jnp.zeros(p), hyper, 0.0)
             pop, state = learner.ask(jax.random.key(0), state, hyper)
             state, _ = learner.tell(pop, jax.vmap(objective)(pop), state, hyper)
         path = tmp_path / name
@@ -570,7 +569,7 @@ def _tell_all(theta, z, returns, sigma, lr):
         hyper = learner.default_hyper._replace(sigma=sigma)
         if name.startswith("enac"):
             hyper = hyper._replace(lr=lr)
-        state = learner.init(theta, hyper)
+        state = learner.init(KEY0, theta, hyper, 0.0)
         pop = theta + sigma * z
         for _ in range(2):  # twice, so PoWER's memory is used
             state, _ = learner.tell(pop, returns, state, hyper)

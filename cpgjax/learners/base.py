@@ -4,9 +4,15 @@ A learner is an evosax-style ``(init, ask, tell)`` triple of pure functions over
 state, shaped like an optax transformation (a NamedTuple of functions closing over its static
 settings):
 
-    state            = init(theta0 (P,), hyper)                 # cacla: init(theta0, hyper, R0)
+    state             = init(key, theta0 (P,), hyper, initial_return ())
     population, state = ask(key, state, hyper)                  # population (H, P)
     state, metrics    = tell(population, returns (H,), state, hyper)
+
+Every learner has the same ``init`` signature, so wrappers such as the Cacla gate compose
+without knowing what they wrap (as optax's ``chain`` does): ``key`` seeds a learner whose
+initial state is random (evosax strategies), ``initial_return`` is the return of the
+unperturbed ``theta0`` (the Cacla critic starts from it). A learner ignores what it does not
+need.
 
 *Static* settings (number of rollouts H, feature mode, memory size, optimiser factory, ...)
 are arguments of the factory and are closed over; *traced* hyperparameters (learning rate,
@@ -22,7 +28,6 @@ training loop lives elsewhere).
 
 from __future__ import annotations
 
-import inspect
 import math
 from collections.abc import Callable
 from functools import lru_cache
@@ -41,7 +46,7 @@ class Learner(NamedTuple):
     """A learner: a name, three pure functions and its default traced hyperparameters."""
 
     name: str
-    init: Callable[..., State]  # (theta (P,), hyper[, initial_return]) -> state
+    init: Callable[[Array, Array, Hyper, Array], State]  # (key, theta (P,), hyper, R0) -> state
     ask: Callable[[Array, State, Hyper], tuple[Array, State]]  # -> (population (H, P), state)
     tell: Callable[[Array, Array, State, Hyper], tuple[State, dict[str, Array]]]
     default_hyper: Any  # NamedTuple of scalar arrays (traced)
@@ -117,27 +122,15 @@ def current_theta(state: State) -> Array:
     return state.theta
 
 
-def takes_initial_return(learner: Learner) -> bool:
-    """True when ``learner.init`` needs the return of the unperturbed theta0 (Cacla)."""
-    try:
-        params = inspect.signature(learner.init).parameters.values()
-    except (TypeError, ValueError):  # pragma: no cover - builtins without signatures
-        return False
-    positional = [p for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
-    return len(positional) >= 3
-
-
 # ---------------------------------------------------------------------------- optimise
 
 
 @lru_cache(maxsize=64)
-def _compiled_run(init, ask, tell, needs_r0, objective, n_trials):
+def _compiled_run(init, ask, tell, objective, n_trials):
     def run(key, theta0, hyper):
         theta0 = jnp.asarray(theta0)
-        if needs_r0:
-            state = init(theta0, hyper, objective(theta0))
-        else:
-            state = init(theta0, hyper)
+        init_key, key = jax.random.split(key)
+        state = init(init_key, theta0, hyper, objective(theta0))
 
         def trial(state, key):
             population, state = ask(key, state, hyper)
@@ -164,8 +157,8 @@ def optimise(
     """Run ``n_trials`` ask/evaluate/tell trials of ``learner`` on a JAX objective.
 
     ``objective(theta (P,)) -> scalar`` is the return of one rollout; it must be a pure JAX
-    function (it is ``vmap``-ped over the population). A learner whose ``init`` takes a third
-    argument (Cacla) gets ``objective(theta0)`` as the return of the unperturbed start.
+    function (it is ``vmap``-ped over the population). ``init`` gets ``objective(theta0)`` as the
+    return of the unperturbed start.
     The run is one ``jit``-compiled ``lax.scan`` over trials (compiled once per
     learner/objective/``n_trials``, cached) and may itself be ``vmap``-ped over ``key`` and
     ``hyper``. Returns the final state and a dict of per-trial metrics, each of shape
@@ -179,7 +172,6 @@ def optimise(
         learner.init,
         learner.ask,
         learner.tell,
-        takes_initial_return(learner),
         objective,
         int(n_trials),
     )

@@ -7,8 +7,8 @@ form for episodic learning. Per trial, with R_bar the mean return of the H rollo
     V    <- V + beta delta             (the critic always learns)
     if delta > 0: theta <- inner update (eNAC / PoWER step), else theta is kept
 
-``V`` starts at the return of the unperturbed ``theta0`` (``init``'s third argument, supplied by
-the caller). ``beta`` is not given by the paper; default 0.5.
+``V`` starts at the return of the unperturbed ``theta0`` (``init``'s ``initial_return``, supplied
+by the caller). ``beta`` is not given by the paper; default 0.5.
 
 Termination ("until no update is executed"): the run stops once ``patience`` consecutive
 trials were rejected (``since_accept >= patience``). With ``delta_tol`` set it also stops when
@@ -92,8 +92,8 @@ def cacla(
     critic = check_choice("critic", critic, CRITICS)
     default_hyper = CaclaHyper(inner=inner.default_hyper, beta=scalar(beta_f))
 
-    def init(theta: Array, hyper: CaclaHyper, initial_return: Array) -> CaclaState:
-        inner_state = inner.init(theta, hyper.inner)
+    def init(key: Array, theta: Array, hyper: CaclaHyper, initial_return: Array) -> CaclaState:
+        inner_state = inner.init(key, theta, hyper.inner, initial_return)
         dtype = jnp.result_type(float)
         return CaclaState(
             inner=inner_state,

@@ -182,7 +182,8 @@ def enac(
         hp["learning_rate"] = jnp.asarray(lr_value, hp["learning_rate"].dtype)
         return opt_state._replace(hyperparams=hp)
 
-    def init(theta: Array, hyper: EnacHyper) -> EnacState:
+    def init(key: Array, theta: Array, hyper: EnacHyper, initial_return: Array) -> EnacState:
+        del key, initial_return  # deterministic start; the return level plays no role
         theta = check_theta(theta)
         if feature == "paper" and gram.shape != (theta.shape[0], theta.shape[0]):
             raise ValueError(

@@ -93,7 +93,8 @@ def power(
     memory = int(memory)
     default_hyper = PowerHyper(sigma=scalar(sigma))
 
-    def init(theta: Array, hyper: PowerHyper) -> PowerState:
+    def init(key: Array, theta: Array, hyper: PowerHyper, initial_return: Array) -> PowerState:
+        del key, initial_return  # deterministic start; the memory fills from the trials
         theta = check_theta(theta)
         return PowerState(
             theta=theta,
