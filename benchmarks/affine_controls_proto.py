@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpgjax import bench
-from cpgjax import engine as E
+from cpgjax.physics import engine as E
 
 _scan_fn = E.Engine._controls_fn
 _scan_state0 = E.Engine.ctrl_state0_batched

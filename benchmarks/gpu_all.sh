@@ -6,7 +6,7 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 export PYTHONPATH=/tmp/site:$PWD MUJOCO_GL=disabled PYTHONUNBUFFERED=1 PYTHON=python3
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.log"
 t0=$(date +%s)
-timeout --signal=INT --kill-after=15 "${PAPER_TIMEOUT:-300}" python3 -m cpgjax.cli paper \
+timeout --signal=INT --kill-after=15 "${PAPER_TIMEOUT:-300}" python3 -m cpgjax paper \
   --out runs/paper --backend mjx --no-video --no-checkpoints ${PAPER_ARGS:-} > "$OUT/paper.log" 2>&1
 echo "paper exit $? after $(($(date +%s) - t0)) s" | tee -a "$OUT/gpu.log"
 tar czf "$OUT/paper.tgz" --exclude=checkpoints runs/paper

@@ -25,7 +25,7 @@ OUT=${OUT:-./bench_out}
 BUDGET=${SUITE_BUDGET_S:-360}
 mkdir -p "$OUT"
 START=$(date +%s)
-BENCH=("$PY" -m cpgjax.cli bench --backend mjx --json)
+BENCH=("$PY" -m cpgjax bench --backend mjx --json)
 # batch lists and episode seconds of steps 1-4
 B_RATIO="10 4096 65536"
 B_SCALE="100 400 1024 8192 16384"
@@ -33,7 +33,7 @@ B_WARP="4096"
 B_SHARD="16384 65536"
 SECS=1
 if [[ "${SUITE_SMOKE:-0}" == 1 ]]; then
-  BENCH=("$PY" -m cpgjax.cli bench --backend native --json)
+  BENCH=("$PY" -m cpgjax bench --backend native --json)
   B_RATIO="2 3" B_SCALE="4" B_WARP="2" B_SHARD="2" SECS=0.1
 fi
 
@@ -91,7 +91,7 @@ else
   echo "[skip] warp: import warp / mujoco_warp failed" | tee -a "$OUT/suite.log"
 fi
 
-# 4. Multi-GPU: the batch sharded over every GPU (cpgjax.sharding); raw stays on one GPU, so
+# 4. Multi-GPU: the batch sharded over every GPU (cpgjax.physics.sharding); raw stays on one GPU, so
 #    its ratio is the speed-up over one device.
 if ((N_GPU > 1)); then
   # shellcheck disable=SC2086
@@ -127,7 +127,7 @@ PYEOF
 if [[ "${RUN_PAPER:-0}" == 1 ]]; then
   t0=$(date +%s)
   # shellcheck disable=SC2086
-  timeout --signal=INT "${PAPER_TIMEOUT_S:-540}" "$PY" -m cpgjax.cli paper \
+  timeout --signal=INT "${PAPER_TIMEOUT_S:-540}" "$PY" -m cpgjax paper \
     --out "$OUT/paper" ${PAPER_ARGS:---backend mjx} >"$OUT/paper.log" 2>&1
   rc=$?
   echo "paper rc=$rc wall_s=$(($(date +%s) - t0)) args=${PAPER_ARGS:---backend mjx}" |

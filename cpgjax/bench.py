@@ -3,7 +3,7 @@
 For each (robot, backend, batch) :func:`bench_row` times, in one process and on the same
 random thetas:
 
-* **engine**: :meth:`cpgjax.engine.Engine.rollout` (controller + physics + reward terms),
+* **engine**: :meth:`cpgjax.physics.engine.Engine.rollout` (controller + physics + reward terms),
   after a first call that compiles;
 * **raw**: the physics alone on the same controls. ``native``: ``mujoco.rollout.Rollout``
   (same ``nthread``) on :meth:`Engine.controls` held over the substeps, the whole episode in
@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from cpgjax.engine import import_mjx
+from cpgjax.physics.engine import import_mjx
 
 ROW_FIELDS = (
     "robot",
@@ -216,7 +216,7 @@ def bench_row(
     fewer per case, for scaling sweeps on a GPU."""
     import jax
 
-    from cpgjax.engine import Engine, resolve_backend
+    from cpgjax.physics.engine import Engine, resolve_backend
 
     backend = resolve_backend(backend)
     if backend == "mjx":
@@ -356,7 +356,7 @@ def _row_from_case(case: dict) -> dict:
 
 def memory_case(robot: str, backend: str, batch: int, seconds: float, **kw) -> dict:
     """One rollout of ``seconds`` without recording; peak memory of this process after."""
-    from cpgjax.engine import Engine, resolve_backend
+    from cpgjax.physics.engine import Engine, resolve_backend
 
     backend = resolve_backend(backend)
     if backend == "mjx":

@@ -1,4 +1,6 @@
-"""Atomic file output: write to a temporary file in the same directory, then rename.
+"""File output: atomic writes and the one JSON sanitiser.
+
+Atomic: write to a temporary file in the same directory, then rename.
 
 A crash or an interrupt mid-write leaves either the old file or the new one, never half of
 one. Used for every result file cpgjax writes.
@@ -7,9 +9,13 @@ one. Used for every result file cpgjax writes.
 from __future__ import annotations
 
 import contextlib
+import json
+import math
 import os
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 
 @contextlib.contextmanager
@@ -39,3 +45,24 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
+
+
+def jsonable(x):
+    """``x`` as plain JSON types: NumPy arrays and scalars become lists and numbers, mapping
+    keys become strings, and non-finite floats become ``None`` (JSON has no NaN or inf)."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, np.generic):
+        return jsonable(x.item())
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def dumps_json(obj, indent: int = 2) -> str:
+    """One JSON document of ``obj`` (through :func:`jsonable`); the one JSON writer of cpgjax."""
+    return json.dumps(jsonable(obj), indent=indent)

@@ -3,7 +3,7 @@
 import argparse
 from pathlib import Path
 
-from cpgjax.paper import Settings
+from cpgjax.experiments.paper import Settings
 
 
 def settings(description: str) -> tuple[Settings, Path]:

@@ -8,7 +8,7 @@ import json
 
 from _common import settings
 
-from cpgjax import paper
+from cpgjax.experiments import paper
 
 if __name__ == "__main__":
     s, out = settings(__doc__.split("\n\n")[0])

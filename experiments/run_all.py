@@ -5,7 +5,7 @@ Run: python experiments/run_all.py [--out runs/paper] [--backend auto] [--trials
 
 from _common import settings
 
-from cpgjax.paper import run_paper
+from cpgjax.experiments.paper import run_paper
 
 if __name__ == "__main__":
     s, out = settings(__doc__.splitlines()[0])

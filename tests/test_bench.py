@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from cpgjax.bench import ROW_FIELDS
 from cpgjax.cli import app
-from cpgjax.cli_bench import expand_multi
+from cpgjax.cli.bench import expand_multi
 
 runner = CliRunner()
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from cpgjax import controller, cpg, gaits
+from cpgjax.control import controller, cpg, gaits
 
 
 def single_cell(asc=1.0, desc=None, rate=50.0):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from cpgjax import controller, dmp, gaits
+from cpgjax.control import controller, dmp, gaits
 
 DT = 0.01  # default control step of the robots
 

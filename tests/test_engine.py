@@ -7,9 +7,9 @@ so the MJX engines are module-scoped and their episodes short.
 import numpy as np
 import pytest
 
-from cpgjax import rewards
-from cpgjax.engine import Engine, quat_rotate, resolve_backend, spine_angle
-from cpgjax.robot import load_robot
+from cpgjax.physics import rewards
+from cpgjax.physics.engine import Engine, quat_rotate, resolve_backend, spine_angle
+from cpgjax.physics.robot import load_robot
 
 ROBOTS = ("ghostdog", "nao")
 AGREE_SECONDS = 2.0

@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from cpgjax import gaits
-from cpgjax.gaits import element
+from cpgjax.control import gaits
+from cpgjax.control.gaits import element
 
 PI = math.pi
 
@@ -83,7 +83,7 @@ def test_unknown_gait_lists_library():
 @pytest.mark.parametrize("name", ["crawl", "gallop"])
 def test_cli_gait_json(name):
     out = subprocess.run(
-        [sys.executable, "-m", "cpgjax.cli", "gait", name, "--json"],
+        [sys.executable, "-m", "cpgjax", "gait", name, "--json"],
         capture_output=True,
         text=True,
         check=True,
@@ -95,7 +95,7 @@ def test_cli_gait_json(name):
 
 def test_cli_unknown_gait_is_one_line_exit_2():
     out = subprocess.run(
-        [sys.executable, "-m", "cpgjax.cli", "gait", "canter"], capture_output=True, text=True
+        [sys.executable, "-m", "cpgjax", "gait", "canter"], capture_output=True, text=True
     )
     assert out.returncode == 2
     assert out.stderr.strip().count("\n") == 0 and "unknown gait 'canter'" in out.stderr

@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from cpgjax import paper
-from cpgjax.robot import load_robot
+from cpgjax.experiments import paper
+from cpgjax.physics.robot import load_robot
 
 
 @pytest.fixture(scope="module")

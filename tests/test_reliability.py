@@ -29,11 +29,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cpgjax import controller, cpg, dmp, learners, rewards
-from cpgjax.engine import Engine
-from cpgjax.gaits import get_gait
+from cpgjax import learners
+from cpgjax.control import controller, cpg, dmp
+from cpgjax.control.gaits import get_gait
 from cpgjax.io import atomic_path, atomic_write_text
-from cpgjax.robot import load_robot
+from cpgjax.physics import rewards
+from cpgjax.physics.engine import Engine
+from cpgjax.physics.robot import load_robot
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 import reliability_table as RT  # noqa: E402
@@ -97,7 +99,7 @@ class Background:
         out = f"stopped-{sig.name}"
         run = self.work / out
         proc = subprocess.Popen(
-            [sys.executable, "-m", "cpgjax.cli", *BASE, "--out", out],
+            [sys.executable, "-m", "cpgjax", *BASE, "--out", out],
             cwd=self.work,
             env=self.env,
             stdout=subprocess.PIPE,
@@ -270,7 +272,8 @@ def test_a_diverged_rollout_among_the_h_leaves_theta_finite(native_wild):
     for name, gate in GATES.items():
         init, ask, tell = JITTED[name]
         hyper = gate.default_hyper
-        state = init(theta0, hyper, jnp.float32(-10.0))  # V below every return: delta > 0
+        # V below every return: delta > 0
+        state = init(jax.random.key(0), theta0, hyper, jnp.float32(-10.0))
         pop, state = ask(jax.random.PRNGKey(0), state, hyper)
         pop = np.array(pop)
         pop[3] = 1e6  # blows the physics up
@@ -463,7 +466,7 @@ def test_learner_state_stays_finite(name, lr, sigma, beta, theta_scale, returns,
     )
     theta0 = theta_scale * jax.random.normal(jax.random.PRNGKey(1), (GHOSTDOG.n_params(),))
     returns = jnp.asarray(returns, jnp.float32)
-    state = init(theta0, hyper, jnp.float32(r0))
+    state = init(jax.random.key(0), theta0, hyper, jnp.float32(r0))
     for k, rets in enumerate((returns, returns[::-1])):
         pop, state = ask(jax.random.PRNGKey(k), state, hyper)
         state, _ = tell(pop, rets, state, hyper)

@@ -18,9 +18,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from cpgjax import robot as robot_mod
-from cpgjax.robot import ROBOTS_DIR, list_robots, load_robot, spine_angle, torso_pose
-from cpgjax.robot_check import baseline_rollout, import_mjx
+from cpgjax.physics import robot as robot_mod
+from cpgjax.physics.check import baseline_rollout, import_mjx
+from cpgjax.physics.robot import ROBOTS_DIR, list_robots, load_robot, spine_angle, torso_pose
 
 ROBOTS = list_robots()
 N_MJX = 100  # physics steps per MJX comparison
@@ -366,7 +366,7 @@ scale = 0.1
 
 def _cli(*args):
     return subprocess.run(
-        [sys.executable, "-m", "cpgjax.cli", "robot", *args], capture_output=True, text=True
+        [sys.executable, "-m", "cpgjax", "robot", *args], capture_output=True, text=True
     )
 
 

@@ -1,4 +1,4 @@
-"""Tests of cpgjax.sharding: the batch split over devices gives the unsharded results.
+"""Tests of cpgjax.physics.sharding: the batch split over devices gives the unsharded results.
 
 Several devices on a CPU-only machine need ``XLA_FLAGS=--xla_force_host_platform_device_count``
 set before JAX initialises, so those tests run a fresh Python process.
@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cpgjax import sharding
+from cpgjax.physics import sharding
 
 N_DEVICES = 4
 
@@ -65,7 +65,7 @@ def test_shard_call_on_one_device_is_the_plain_call():
 
 
 def test_sharded_rollout_refuses_native():
-    from cpgjax.engine import Engine
+    from cpgjax.physics.engine import Engine
 
     engine = Engine("ghostdog", "native", seconds=0.05)
     with pytest.raises(ValueError, match="mjx"):
@@ -76,7 +76,7 @@ def test_batch_is_split_over_four_devices_and_padding_stripped():
     out = run_with_devices(
         """
         import json, jax, jax.numpy as jnp, numpy as np
-        from cpgjax import sharding
+        from cpgjax.physics import sharding
         mesh = sharding.batch_mesh()
         fn = sharding.shard_fn(jax.jit(lambda x: (jnp.sum(x, axis=-1), x * 3.0)), mesh)
         x = np.arange(14.0, dtype=np.float32).reshape(7, 2)   # 7 rows -> padded to 8
@@ -107,8 +107,8 @@ def test_sharded_mjx_rollout_equals_unsharded():
     out = run_with_devices(
         """
         import json, numpy as np
-        from cpgjax.engine import Engine
-        from cpgjax.sharding import sharded_rollout
+        from cpgjax.physics.engine import Engine
+        from cpgjax.physics.sharding import sharded_rollout
         rng = np.random.default_rng(3)
         engine = Engine("ghostdog", "mjx", seconds=0.1)
         thetas = (0.3 * rng.standard_normal((2, 3, engine.n_params))).astype(np.float32)

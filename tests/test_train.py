@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from cpgjax.train import TrainConfig, Trainer, make_engine
+from cpgjax.training.trainer import TrainConfig, Trainer, make_engine
 
 LEARN_SECONDS = 4.0
 LEARN_TRIALS = 30
@@ -101,7 +101,7 @@ def cli_run(tmp_path_factory):
     cmd = [
         sys.executable,
         "-m",
-        "cpgjax.cli",
+        "cpgjax",
         "train",
         "gallop",
         "--learner",
@@ -158,7 +158,7 @@ def test_cli_train_writes_artefacts(cli_run):
 def test_cli_refuses_a_used_out_dir(cli_run):
     out, _ = cli_run
     proc = subprocess.run(
-        [sys.executable, "-m", "cpgjax.cli", "train", "gallop", "--out", str(out)],
+        [sys.executable, "-m", "cpgjax", "train", "gallop", "--out", str(out)],
         capture_output=True,
         text=True,
     )
@@ -169,7 +169,7 @@ def test_cli_refuses_a_used_out_dir(cli_run):
 def test_cli_eval_replays(cli_run):
     out, results = cli_run
     proc = subprocess.run(
-        [sys.executable, "-m", "cpgjax.cli", "eval", str(out), "--json"],
+        [sys.executable, "-m", "cpgjax", "eval", str(out), "--json"],
         capture_output=True,
         text=True,
         timeout=300,
@@ -185,7 +185,7 @@ def test_cli_sweep(tmp_path):
         [
             sys.executable,
             "-m",
-            "cpgjax.cli",
+            "cpgjax",
             "sweep",
             "gallop",
             "--grid",

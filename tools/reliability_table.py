@@ -1,6 +1,6 @@
 """Run every bad input of the reliability checklist and write ``docs/reliability.md``.
 
-Each case is either a ``cpgjax`` command (run as ``python -m cpgjax.cli ...`` in a scratch
+Each case is either a ``cpgjax`` command (run as ``python -m cpgjax ...`` in a scratch
 directory of its own, so that paths in the messages are short) or a library call. For a
 command the table shows the exit status and the exact line printed on stderr; for a call the
 exception type and message. ``tests/test_reliability.py`` runs the same cases and asserts the
@@ -359,13 +359,13 @@ class LibCase:
 
 
 def _robot():
-    from cpgjax.robot import load_robot
+    from cpgjax.physics.robot import load_robot
 
     return load_robot("ghostdog")
 
 
 def _engine(**kw):
-    from cpgjax.engine import Engine
+    from cpgjax.physics.engine import Engine
 
     return Engine(_robot(), "native", seconds=0.1, **kw)
 
@@ -378,8 +378,8 @@ def _rollout_wrong_p(tmp):
 
 
 def _make_params(**kw):
-    from cpgjax import controller
-    from cpgjax.gaits import get_gait
+    from cpgjax.control import controller
+    from cpgjax.control.gaits import get_gait
 
     args = {
         "joint_cell": [0, 1, 2, 3],
@@ -392,22 +392,22 @@ def _make_params(**kw):
 
 
 def _bad_gait(tmp):
-    from cpgjax.gaits import custom_gait, element
+    from cpgjax.control.gaits import custom_gait, element
 
     els = [element((1, 2), (3, 4), 0.0), element((1, 3), (2, 4), 1.0), element((1, 4), (2, 3), 0)]
     return custom_gait("lopsided", 4, els)
 
 
 def _load_spec(tmp, *replace, xml=None):
-    from cpgjax.robot import load_robot
+    from cpgjax.physics.robot import load_robot
 
     _spec_copy(tmp, *replace, xml=xml)
     return load_robot(tmp / "dog" / "robot.toml")
 
 
 def _foreign_checkpoint(tmp):
-    from cpgjax.checkpoint import RunCheckpointer
-    from cpgjax.train import TrainConfig
+    from cpgjax.training.checkpoint import RunCheckpointer
+    from cpgjax.training.trainer import TrainConfig
 
     d = tmp / "checkpoints"
     runs = [{"seed": 0, "lr": 0.1, "sigma": 0.1, "beta": 0.5}]
@@ -416,7 +416,7 @@ def _foreign_checkpoint(tmp):
 
 
 def _config(**kw):
-    from cpgjax.train import TrainConfig
+    from cpgjax.training.trainer import TrainConfig
 
     return TrainConfig(**kw).validate()
 
@@ -502,7 +502,7 @@ LIB_CASES: list[LibCase] = [
     LibCase(
         "non-positive CPG frequency",
         "get_gait('crawl').cpg_params(ascending_freq=0.0)",
-        lambda t: _lib("cpgjax.gaits").get_gait("crawl").cpg_params(ascending_freq=0.0),
+        lambda t: _lib("cpgjax.control.gaits").get_gait("crawl").cpg_params(ascending_freq=0.0),
         ValueError,
         r"ascending_freq must be a positive frequency in Hz, got \[0\.0, 0\.0, 0\.0, 0\.0\]",
     ),
@@ -516,15 +516,16 @@ LIB_CASES: list[LibCase] = [
     LibCase(
         "non-positive convergence rate",
         "cpg.make_params(w, P, convergence_rate=0)",
-        lambda t: _lib("cpgjax.cpg").make_params([[0.0]], [[0.0]], convergence_rate=0.0),
+        lambda t: _lib("cpgjax.control.cpg").make_params([[0.0]], [[0.0]], convergence_rate=0.0),
         ValueError,
         r"convergence_rate must be positive \(paper: 50\)",
     ),
     LibCase(
         "CPG too stiff for the step",
         "cpg.check_step(cpg.make_params(w, P, convergence_rate=5000), 0.0025)",
-        lambda t: _lib("cpgjax.cpg").check_step(
-            _lib("cpgjax.cpg").make_params([[0.0]], [[0.0]], convergence_rate=5000.0), 0.0025
+        lambda t: _lib("cpgjax.control.cpg").check_step(
+            _lib("cpgjax.control.cpg").make_params([[0.0]], [[0.0]], convergence_rate=5000.0),
+            0.0025,
         ),
         ValueError,
         r"convergence_rate 5000 1/s is too stiff for RK4 steps of 0\.0025 s",
@@ -588,10 +589,13 @@ LIB_CASES: list[LibCase] = [
     LibCase(
         "gait pair coupled twice",
         "custom_gait('twice', 2, [((12),0), ((12),1)])",
-        lambda t: _lib("cpgjax.gaits").custom_gait(
+        lambda t: _lib("cpgjax.control.gaits").custom_gait(
             "twice",
             2,
-            [_lib("cpgjax.gaits").element((1, 2), 0.0), _lib("cpgjax.gaits").element((1, 2), 1.0)],
+            [
+                _lib("cpgjax.control.gaits").element((1, 2), 0.0),
+                _lib("cpgjax.control.gaits").element((1, 2), 1.0),
+            ],
         ),
         ValueError,
         r"cells 1 and 2 are coupled twice with different shifts",
@@ -606,7 +610,7 @@ LIB_CASES: list[LibCase] = [
     LibCase(
         "unknown backend",
         "Engine('ghostdog', backend='cuda')",
-        lambda t: _lib("cpgjax.engine").Engine(_robot(), "cuda"),
+        lambda t: _lib("cpgjax.physics.engine").Engine(_robot(), "cuda"),
         ValueError,
         r"unknown backend 'cuda'; use one of auto, mjx, native",
     ),
@@ -620,7 +624,7 @@ LIB_CASES: list[LibCase] = [
     LibCase(
         "bad grid string",
         "parse_grid(['lr:0.1'])",
-        lambda t: _lib("cpgjax.sweeps").parse_grid(["lr:0.1"]),
+        lambda t: _lib("cpgjax.experiments.sweeps").parse_grid(["lr:0.1"]),
         ValueError,
         r"--grid 'lr:0\.1' must look like KEY=V1,V2,\.\.\.",
     ),
@@ -639,9 +643,9 @@ def cli_env() -> dict:
 
 
 def cpgjax(argv, cwd, *, timeout=600, env=None) -> subprocess.CompletedProcess:
-    """Run ``python -m cpgjax.cli argv`` in ``cwd``."""
+    """Run ``python -m cpgjax argv`` in ``cwd``."""
     return subprocess.run(
-        [sys.executable, "-m", "cpgjax.cli", *argv],
+        [sys.executable, "-m", "cpgjax", *argv],
         cwd=cwd,
         capture_output=True,
         text=True,

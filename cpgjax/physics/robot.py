@@ -1,11 +1,11 @@
 """Robot specs: ``robots/<name>/robot.toml`` + an MJCF file -> a validated :class:`Robot`.
 
-A spec says which MJCF joints the controller of :mod:`cpgjax.controller` drives, through which
-position actuators, clocked by which CPG cell of which gait, with which learned-weight row,
-offset and scale; which joints follow another joint's DMP output (paper section 3.1: the NAO's
-elbows follow the shoulder pitch); the posture keyframe an episode starts from; the torso body
-whose pose the rewards read (paper section 3: the forward distance D and the spine-line angle);
-and the reward kind. The field reference is ``robots/README.md``.
+A spec says which MJCF joints the controller of :mod:`cpgjax.control.controller` drives, through
+which position actuators, clocked by which CPG cell of which gait, with which learned-weight
+row, offset and scale; which joints follow another joint's DMP output (paper section 3.1: the
+NAO's elbows follow the shoulder pitch); the posture keyframe an episode starts from; the torso
+body whose pose the rewards read (paper section 3: the forward distance D and the spine-line
+angle); and the reward kind. The field reference is ``robots/README.md``.
 
 The engine needs nothing robot-specific beyond a :class:`Robot`: the torso carries the free
 joint and is the root body, so its pose is ``qpos[0:7]`` (:func:`torso_pose`); the controller's
@@ -32,11 +32,11 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from cpgjax import controller, dmp
-from cpgjax.gaits import GAITS, Gait, get_gait
+from cpgjax.control import controller, dmp
+from cpgjax.control.gaits import GAITS, Gait, get_gait
 
 #: Folder of the bundled robots: ``robots/<name>/robot.toml``.
-ROBOTS_DIR = Path(__file__).resolve().parents[1] / "robots"
+ROBOTS_DIR = Path(__file__).resolve().parents[2] / "robots"
 SPEC_FILE = "robot.toml"
 REWARD_KINDS = ("crawl", "gallop")
 

@@ -3,7 +3,7 @@
 ``make_train(config) -> train(key)`` gives one run; :class:`Trainer` runs a *batch* of runs
 (seeds x a grid of traced hyperparameters) that share one compiled ask, one compiled tell
 and one engine call per trial: a trial asks every run for its H perturbed parameter vectors,
-rolls all ``runs x H`` episodes out in one :meth:`cpgjax.engine.Engine.rollout` call, and
+rolls all ``runs x H`` episodes out in one :meth:`cpgjax.physics.engine.Engine.rollout` call, and
 tells each run its returns. A run whose Cacla gate has stopped is masked by the gate (its
 state no longer changes), not recompiled; the loop ends when every run has stopped or the
 trial budget is spent.
@@ -21,7 +21,6 @@ latest one and ends bit-identical to an uninterrupted run on the native backend.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -32,11 +31,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpgjax import controller
 from cpgjax import learners as L
-from cpgjax.dmp import AMP_MODES
-from cpgjax.engine import BACKENDS, Engine
+from cpgjax.control import controller
+from cpgjax.control.dmp import AMP_MODES
 from cpgjax.learners.enac import FEATURES
+from cpgjax.physics.engine import BACKENDS, Engine
 
 #: Hyperparameters that are traced (vmappable in one batched job).
 TRACED_KEYS = ("lr", "sigma", "beta")
@@ -118,14 +117,14 @@ class TrainConfig:
 
 def robot_for_task(task: str):
     """Map a task name to a robot: crawl -> nao, gallop -> ghostdog, else a robot/spec."""
-    from cpgjax.robot import load_robot
+    from cpgjax.physics.robot import load_robot
 
     alias = {"crawl": "nao", "gallop": "ghostdog"}
     return load_robot(alias.get(task, task))
 
 
 def make_engine(config: TrainConfig, robot=None) -> Engine:
-    from cpgjax import rewards
+    from cpgjax.physics import rewards
 
     robot = robot if robot is not None else robot_for_task(config.task)
     reward = None
@@ -268,7 +267,7 @@ class Trainer:
         n_runs = len(runs)
         ckpt = None
         if checkpoint_dir is not None:  # refuse a foreign checkpoint before any simulation
-            from cpgjax import checkpoint as C
+            from cpgjax.training import checkpoint as C
 
             ckpt = C.RunCheckpointer(checkpoint_dir, cfg, runs)
         theta0 = jnp.zeros((self.n_params,), jnp.float32)
@@ -389,7 +388,3 @@ def summary(result: TrainResult) -> dict:
             }
         )
     return {"config": result.config.to_dict(), "runs": rows}
-
-
-def dumps(obj) -> str:
-    return json.dumps(obj, indent=2, default=float)

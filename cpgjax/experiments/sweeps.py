@@ -10,13 +10,12 @@ updates is a failure).
 from __future__ import annotations
 
 import itertools
-import json
 from pathlib import Path
 
 import numpy as np
 
-from cpgjax.io import atomic_write_text
-from cpgjax.train import TRACED_KEYS, TrainConfig, Trainer
+from cpgjax.io import atomic_write_text, dumps_json
+from cpgjax.training.trainer import TRACED_KEYS, TrainConfig, Trainer
 
 
 def parse_grid(items: list[str]) -> list[dict]:
@@ -64,7 +63,7 @@ def run_sweep(
     trainer = Trainer(config, engine)
     bar = None
     if progress:
-        from cpgjax.runs import _Progress
+        from cpgjax.experiments.runs import _Progress
 
         bar = _Progress(config.n_trials, len(grid) * len(seeds))
     try:
@@ -114,7 +113,7 @@ def run_sweep(
         "returns": hist.T.tolist(),
     }
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "sweep.json", json.dumps(table, indent=2))
+    atomic_write_text(out / "sweep.json", dumps_json(table))
     atomic_write_text(out / "sweep.md", sweep_markdown(table, keys))
     return table
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from cpgjax.cli import UserError, emit_json, user_errors
+from cpgjax.cli.common import UserError, emit_json, user_errors
 
 
 def _parse_seeds(seeds: int, seed: int) -> list[int]:
@@ -18,7 +18,7 @@ def _parse_seeds(seeds: int, seed: int) -> list[int]:
 
 
 def _config(task, learner, trials, backend, **kw):
-    from cpgjax.train import TrainConfig
+    from cpgjax.training.trainer import TrainConfig
 
     learner = learner.lower()
     if learner not in ("enac", "power"):
@@ -86,7 +86,7 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="print results.json to stdout"),
     ):
         """Learn a gait; write results.json, figures, video, params and checkpoints to --out."""
-        from cpgjax.runs import Interrupted, train_run
+        from cpgjax.experiments.runs import Interrupted, train_run
 
         cfg = _config(
             task,
@@ -139,7 +139,7 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json"),
     ):
         """Replay a run's learned parameters, print the gait's metrics, redo the figures."""
-        from cpgjax.runs import eval_run
+        from cpgjax.experiments.runs import eval_run
 
         results = eval_run(out, video=video, backend=backend)
         if as_json:
@@ -164,7 +164,7 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json"),
     ):
         """A hyperparameter grid x seeds as one batched job; writes sweep.json + sweep.md."""
-        from cpgjax.sweeps import parse_grid, run_sweep
+        from cpgjax.experiments.sweeps import parse_grid, run_sweep
 
         cfg = _config(task, learner, trials, backend, seconds=seconds)
         table = run_sweep(
@@ -192,7 +192,7 @@ def register(app: typer.Typer) -> None:
         """The main job: learn the GhostDog gallop in a few minutes; figures and video."""
         import shutil
 
-        from cpgjax.runs import train_run
+        from cpgjax.experiments.runs import train_run
 
         cfg = _config("gallop", learner, trials, backend)
         if out.exists():
@@ -230,7 +230,7 @@ def register(app: typer.Typer) -> None:
         checkpoints: bool = typer.Option(True, help="orbax checkpoints (needed for resume)"),
     ):
         """Every experiment of the paper's section 3, as few batched jobs; writes report.md."""
-        from cpgjax.paper import run_paper
+        from cpgjax.experiments.paper import run_paper
 
         report = run_paper(
             out,

@@ -15,9 +15,9 @@ spine-line angle (rad) between the torso's hips->shoulders axis and the world ve
 A diverged rollout gets the reward's ``floor``: the infimum of the reward (-1 per exp(.)-1
 term: -1 for the gallop, -2 for the crawl), so learners rank it below every real rollout and
 PoWER's clipped (or shifted) weights give it zero weight. "Diverged" is decided by the engine
-(:mod:`cpgjax.engine`): a non-finite or exploding state, a non-finite or huge joint target, a
-rollout MuJoCo stopped as unstable, or a non-finite return. The floor is finite, so a learner
-never sees a NaN or infinite return from the engine.
+(:mod:`cpgjax.physics.engine`): a non-finite or exploding state, a non-finite or huge joint
+target, a rollout MuJoCo stopped as unstable, or a non-finite return. The floor is finite, so a
+learner never sees a NaN or infinite return from the engine.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Spread the MJX rollout's batch over every device: one ``'batch'`` mesh axis.
 
-Every rollout of :meth:`cpgjax.engine.Engine.rollout` is independent (no cross-world
+Every rollout of :meth:`cpgjax.physics.engine.Engine.rollout` is independent (no cross-world
 collective), so multi-device is plain data parallelism: the flattened run axis (rollouts x
 seeds x hyperparameters, whatever leading axes ``thetas`` has) is split in equal slices, one
 per device, with ``jax.sharding``:

@@ -27,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cpgjax.engine import Engine
-from cpgjax.io import atomic_write_text
-from cpgjax.runs import train_run
-from cpgjax.train import TrainConfig, make_engine
+from cpgjax.experiments.runs import train_run
+from cpgjax.io import atomic_write_text, dumps_json, jsonable
+from cpgjax.physics.engine import Engine
+from cpgjax.training.trainer import TrainConfig, make_engine
 
 PAPER = {
     "reshaping": "Three independent runs converge with similar smooth reward curves (Fig. 6) "
@@ -73,8 +73,8 @@ def engine_for(cfg: TrainConfig) -> Engine:
     """One engine per (robot, backend, episode, DMP settings), re-rewarded per job: rewards
     are applied outside the compiled episode, so the posture test's two x0 and the
     reshaping test share one compilation per batch shape."""
-    from cpgjax import rewards
-    from cpgjax.engine import default_reward
+    from cpgjax.physics import rewards
+    from cpgjax.physics.engine import default_reward
 
     key = (
         cfg.task,
@@ -124,7 +124,7 @@ def reshaping(settings: Settings, out: Path) -> dict:
 
 def roll_centres(engine: Engine, thetas: np.ndarray) -> dict[str, list[float]]:
     """Centre (mean over the last 2 s) of each learned joint's DMP output y, per theta."""
-    from cpgjax.runs import learned_joint_columns
+    from cpgjax.experiments.runs import learned_joint_columns
 
     res = engine.rollout(np.asarray(thetas, np.float32), record=True)
     cols, names = learned_joint_columns(engine)
@@ -156,14 +156,14 @@ def posture(settings: Settings, out: Path) -> dict:
 
 def _posture_figure(parts: dict, out: Path, seconds: float | None) -> None:
     """Limit cycles of both postures on shared axes (paper Fig. 8)."""
-    from cpgjax import plots
+    from cpgjax.experiments import plots
 
     curves = {}
     for x0, p in parts.items():
         curves[x0] = p
     engine = engine_for(TrainConfig(task="crawl", backend="native", seconds=seconds))
     before = engine.rollout(np.zeros((1, engine.n_params), np.float32), record=True)
-    from cpgjax.runs import learned_joint_columns
+    from cpgjax.experiments.runs import learned_joint_columns
 
     cols, names = learned_joint_columns(engine)
     after, labels = [], []
@@ -213,7 +213,7 @@ def crawls(distance: float, angle: float, x0: float, diverged: bool) -> bool:
 
 
 def transfer(settings: Settings, out: Path) -> dict:
-    from cpgjax.robot import load_robot
+    from cpgjax.physics.robot import load_robot
 
     sets = []
     for d, x0 in (("reshaping", 1.05), ("posture_x0_1.03", 1.03), ("posture_x0_1.08", 1.08)):
@@ -309,7 +309,7 @@ def _run_lengths(mask):
 
 
 def gallop(settings: Settings, out: Path) -> dict:
-    from cpgjax import plots
+    from cpgjax.experiments import plots
 
     parts = {}
     for learner in ("enac", "power"):
@@ -347,7 +347,7 @@ def _pad(per_seed: list[list[float]]) -> np.ndarray:
 
 
 def lr_sweep(settings: Settings, out: Path) -> dict:
-    from cpgjax.sweeps import run_sweep
+    from cpgjax.experiments.sweeps import run_sweep
 
     grid = [{"lr": a} for a in (0.1, 0.2, 0.3, 0.4, 0.5)]
     parts = {}
@@ -410,22 +410,10 @@ def run_paper(
             continue
         t0 = time.perf_counter()
         res = RUNNERS[name](settings, out)
-        summary[name] = {"wall_s": time.perf_counter() - t0, "result": _jsonable(res)}
-        atomic_write_text(summary_path, json.dumps(summary, indent=2))
+        summary[name] = {"wall_s": time.perf_counter() - t0, "result": jsonable(res)}
+        atomic_write_text(summary_path, dumps_json(summary))
     summary["_settings"] = dataclasses.asdict(settings)
-    atomic_write_text(summary_path, json.dumps(summary, indent=2))
-    from cpgjax.report import write_report
+    atomic_write_text(summary_path, dumps_json(summary))
+    from cpgjax.experiments.report import write_report
 
     return write_report(out, summary)
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    return x

@@ -68,13 +68,13 @@ def bench(
     as_json: bool = typer.Option(False, "--json", help="print one JSON document"),
 ):
     """Physics steps/s through the engine and through bare MuJoCo/MJX on the same controls."""
-    from cpgjax.cli import emit_json, user_errors
+    from cpgjax.cli.common import emit_json, user_errors
 
     @user_errors
     def _run():
         from cpgjax import bench as B
-        from cpgjax.engine import BACKENDS
-        from cpgjax.robot import list_robots
+        from cpgjax.physics.engine import BACKENDS
+        from cpgjax.physics.robot import list_robots
 
         robots = list(robot) if robot else list_robots()
         backends = list(backend) if backend else ["auto"]

@@ -36,7 +36,7 @@ it: on a bad state MuJoCo warns and ``mujoco.rollout`` stops integrating, so the
 simulation time stops advancing; that is detected step by step. Bad targets are replaced by
 the keyframe ctrl before they reach MuJoCo, so they never crash or reset it. A diverged
 rollout's return is the reward's ``floor`` and its distance and angle are reported as 0 (see
-:mod:`cpgjax.rewards`); learners therefore only ever see finite returns.
+:mod:`cpgjax.physics.rewards`); learners therefore only ever see finite returns.
 """
 
 from __future__ import annotations
@@ -53,7 +53,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpgjax import controller, rewards
+from cpgjax.control import controller
+from cpgjax.physics import rewards
 
 Array = jax.Array
 
@@ -154,11 +155,11 @@ class Engine:
     """Batched episodes of one robot under the CPG-DMP controller.
 
     Args:
-        robot: a :class:`cpgjax.robot.Robot` (or a name/spec path for ``load_robot``).
+        robot: a :class:`cpgjax.physics.robot.Robot` (or a name/spec path for ``load_robot``).
         backend: ``"auto"``, ``"mjx"`` or ``"native"``.
         seconds: episode length (default: the robot spec's ``episode_seconds``).
-        reward: a :class:`cpgjax.rewards.Reward` (default: the robot spec's).
-        amp_mode, n_basis: DMP settings (see :mod:`cpgjax.dmp`).
+        reward: a :class:`cpgjax.physics.rewards.Reward` (default: the robot spec's).
+        amp_mode, n_basis: DMP settings (see :mod:`cpgjax.control.dmp`).
         ascending_freq, descending_freq: override the spec's CPG frequencies (Hz).
         nthread: native threads (default: all cores).
         segment_seconds: native backend's time segment (memory bound).
@@ -167,7 +168,7 @@ class Engine:
             native backend (the open-loop split would be wrong).
         model: optional MjModel replacing the robot's (e.g. a perturbed simulator).
         mjx_impl: MJX implementation passed to ``mjx.put_model`` (e.g. ``"warp"``).
-        shard: MJX backend only: split the batch over every device (:mod:`cpgjax.sharding`);
+        shard: MJX backend only: split the batch over every device (:mod:`cpgjax.physics.sharding`);
             ignored by the native backend, which is parallel over C threads.
     """
 
@@ -190,7 +191,7 @@ class Engine:
         mjx_impl: str | None = None,
         shard: bool = False,
     ):
-        from cpgjax.robot import Robot, load_robot
+        from cpgjax.physics.robot import Robot, load_robot
 
         if not isinstance(robot, Robot):
             robot = load_robot(robot)
@@ -368,7 +369,7 @@ class Engine:
 
     def _rollout_mjx(self, thetas, record):
         if self.shard:
-            from cpgjax.sharding import sharded_rollout
+            from cpgjax.physics.sharding import sharded_rollout
 
             return sharded_rollout(self, thetas, record=record)
         return self.finish_raw(self._mjx_fn(record)(thetas))

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cpgjax import cpg
+from cpgjax.control import cpg
 
 #: Phase shift of the paper's double-suspension gallop, in rad ("a is equal to 2").
 GALLOP_SHIFT = 2.0

@@ -3,7 +3,7 @@
 Registered by :mod:`cpgjax.cli` as the sub-app ``robot``. Nothing heavy is imported at module
 import time: ``cpgjax.cli`` imports this module while it is itself being imported, and MuJoCo
 must not be imported before the GL backend is settled (``MUJOCO_GL``: the user's value, else
-the package default of :mod:`cpgjax`; :func:`cpgjax.robot_check.gl_fallback`).
+the package default of :mod:`cpgjax`; :func:`cpgjax.physics.check.gl_fallback`).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def _fmt(v) -> str:
 
 
 def verdict(result: dict) -> tuple[bool, list[str]]:
-    """(ok, reasons) for a :func:`cpgjax.robot_check.check_robot` result."""
+    """(ok, reasons) for a :func:`cpgjax.physics.check.check_robot` result."""
     bad = []
     if not result.get("nan_free", False):
         bad.append("NaN in the hold")
@@ -56,8 +56,8 @@ def verdict(result: dict) -> tuple[bool, list[str]]:
 @app.command("list")
 def list_cmd(as_json: bool = typer.Option(False, "--json", help="print one JSON object")):
     """List the bundled robots (folders of robots/ with a robot.toml)."""
-    from cpgjax.cli import emit_json
-    from cpgjax.robot import ROBOTS_DIR, list_robots
+    from cpgjax.cli.common import emit_json
+    from cpgjax.physics.robot import ROBOTS_DIR, list_robots
 
     names = list_robots()
     if as_json:
@@ -81,14 +81,14 @@ def check(
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """Load a robot in MuJoCo and MJX, hold its keyframe ctrl, compare MJX with C."""
-    from cpgjax.cli import user_errors
+    from cpgjax.cli.common import user_errors
 
     user_errors(_check)(robot, seconds, gait, compare_steps, mjx, mjx_budget, as_json)
 
 
 def _check(robot, seconds, gait, compare_steps, mjx, mjx_budget, as_json):
-    from cpgjax.cli import emit_json
-    from cpgjax.robot_check import check_robot
+    from cpgjax.cli.common import emit_json
+    from cpgjax.physics.check import check_robot
 
     result = check_robot(
         robot,
@@ -136,18 +136,18 @@ def render(
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """Write <name>_keyframe.png and <name>_gait.png (unlearned gait, mid-episode)."""
-    from cpgjax.cli import user_errors
+    from cpgjax.cli.common import user_errors
 
     user_errors(_render)(robot, out, width, height, seconds, as_json)
 
 
 def _render(robot, out, width, height, seconds, as_json):
-    from cpgjax.cli import UserError, emit_json
-    from cpgjax.robot_check import gl_fallback
+    from cpgjax.cli.common import UserError, emit_json
+    from cpgjax.physics.check import gl_fallback
 
     gl_fallback()  # before anything imports mujoco
-    from cpgjax.render import RenderUnavailable
-    from cpgjax.robot_check import render_robot
+    from cpgjax.physics.check import render_robot
+    from cpgjax.physics.render import RenderUnavailable
 
     try:
         result = render_robot(robot, out, width=width, height=height, gait_seconds=seconds)

@@ -1,7 +1,7 @@
 """Robot checks: hold the keyframe in MuJoCo (C) and MJX, compare them, run the unlearned gait.
 
 ``cpgjax robot check NAME`` is a thin wrapper over :func:`check_robot` and
-:func:`baseline_rollout`; pictures are in :mod:`cpgjax.render`.
+:func:`baseline_rollout`; pictures are in :mod:`cpgjax.physics.render`.
 
 * **Hold.** From the keyframe, every actuator holds its keyframe ctrl for ``seconds``; the
   check reports NaNs, the drift of the torso height and the spine-line angle (paper section
@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cpgjax.engine import import_mjx
-from cpgjax.robot import Robot, load_robot, spine_angle, tilt_angle, torso_pose
+from cpgjax.physics.engine import import_mjx
+from cpgjax.physics.robot import Robot, load_robot, spine_angle, tilt_angle, torso_pose
 
 #: A rollout "fell" if the torso dropped below this fraction of its keyframe height ...
 FALL_HEIGHT_FRACTION = 0.5
@@ -90,7 +90,7 @@ def controller_targets(
     import jax
     import jax.numpy as jnp
 
-    from cpgjax import controller
+    from cpgjax.control import controller
 
     params = robot.controller_params(
         amp_mode=amp_mode, ascending_freq=ascending_freq, descending_freq=descending_freq
@@ -398,11 +398,11 @@ def render_robot(
 ) -> dict:
     """Write ``<name>_keyframe.png`` (the keyframe) and ``<name>_gait.png`` (the unlearned gait
     half-way through ``gait_seconds``, default the spec's episode) with
-    :func:`cpgjax.render.snapshot` (the MJCF's ``track`` camera). Raises
-    :class:`cpgjax.render.RenderUnavailable` when no offscreen GL context can start."""
+    :func:`cpgjax.physics.render.snapshot` (the MJCF's ``track`` camera). Raises
+    :class:`cpgjax.physics.render.RenderUnavailable` when no offscreen GL context can start."""
     import os
 
-    from cpgjax import render
+    from cpgjax.physics import render
 
     robot = _as_robot(robot)
     vis = robot.model.vis.global_

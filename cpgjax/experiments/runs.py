@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cpgjax.engine import Engine
-from cpgjax.io import atomic_path, atomic_write_text
-from cpgjax.train import TrainConfig, Trainer, TrainResult, make_engine
+from cpgjax.io import atomic_path, atomic_write_text, dumps_json
+from cpgjax.physics.engine import Engine
+from cpgjax.training.trainer import TrainConfig, Trainer, TrainResult, make_engine
 
 RESULTS = "results.json"
 
@@ -201,7 +201,7 @@ def write_results(
             )
     if figures:
         results["figures"] = write_figures(engine, results, before, after, out, video=video)
-    atomic_write_text(out / RESULTS, json.dumps(results, indent=2))
+    atomic_write_text(out / RESULTS, dumps_json(results))
     return results
 
 
@@ -222,7 +222,7 @@ def learned_joint_columns(engine: Engine) -> tuple[list[int], list[str]]:
 
 
 def write_figures(engine: Engine, results: dict, before, after, out: Path, *, video=True) -> dict:
-    from cpgjax import plots
+    from cpgjax.experiments import plots
 
     figs = {}
     label = "eNAC" if results["learner"] == "enac" else "PoWER"
@@ -266,7 +266,7 @@ def write_figures(engine: Engine, results: dict, before, after, out: Path, *, vi
             title=f"{results['robot']}: forward progress before vs after learning",
         ).name
     )
-    from cpgjax import render
+    from cpgjax.physics import render
 
     try:
         best = int(np.argmax(results["distance_after"]))
@@ -357,5 +357,5 @@ def eval_run(out: str | Path, *, video: bool = False, backend: str | None = None
         ],
     )
     results["figures"] = write_figures(engine, results, before, after, out, video=video)
-    atomic_write_text(out / RESULTS, json.dumps(results, indent=2))
+    atomic_write_text(out / RESULTS, dumps_json(results))
     return results

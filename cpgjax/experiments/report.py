@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cpgjax.experiments.paper import EXPERIMENTS, PAPER
 from cpgjax.io import atomic_write_text
-from cpgjax.paper import EXPERIMENTS, PAPER
 
 
 def _mean(xs):

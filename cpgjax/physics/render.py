@@ -83,7 +83,7 @@ def filmstrip(
 ) -> Path:
     """A grid of frames, one row per labelled qpos trajectory (T, nq) at the control rate,
     evenly spaced over the last ``seconds`` of each trajectory."""
-    from cpgjax import plots
+    from cpgjax.experiments import plots
 
     plt = plots._plt()
     steps = max(1, int(round(seconds / robot.control_dt)))

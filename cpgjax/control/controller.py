@@ -30,8 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpgjax import cpg, dmp
-from cpgjax.gaits import Gait
+from cpgjax.control import cpg, dmp
+from cpgjax.control.gaits import Gait
 
 Array = jax.Array
 

@@ -1,0 +1,5 @@
+"""``python -m cpgjax``: the command line."""
+
+from cpgjax.cli import main
+
+main()

@@ -1,0 +1,38 @@
+"""Command-line interface: ``cpgjax gait|robot|train|eval|sweep|paper|bench|demo``.
+
+User errors (``ValueError``/``TypeError``/``FileNotFoundError`` raised by the library with a
+message that says what is wrong) are printed as one line, ``error: ...``, with exit status 2
+and no traceback (:mod:`cpgjax.cli.common`). Anything else is a bug and keeps its traceback.
+Each command group lives in its own module; this one only assembles them.
+"""
+
+from __future__ import annotations
+
+import typer
+
+from cpgjax.cli import bench, gait, robot, train
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="cpgjax: CPG + periodic-DMP locomotion learning (Li, Lowe & Ziemke 2014) in JAX.",
+    pretty_exceptions_enable=False,
+)
+
+
+@app.callback()
+def _root() -> None:
+    """cpgjax: CPG + periodic-DMP locomotion learning (Li, Lowe & Ziemke 2014) in JAX."""
+
+
+gait.register(app)
+app.add_typer(robot.app, name="robot")
+train.register(app)
+bench.register(app)
+
+
+def main() -> None:
+    app()
+
+
+__all__ = ["app", "main"]
