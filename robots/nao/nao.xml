@@ -49,13 +49,14 @@
   actuator, against at least 0.005 armature) is small enough to integrate explicitly
   (h*d/I <= 0.3 << 2), so the implicit treatment buys nothing.
 
-  Keyframe `crawl`: hands and knees, torso pitched forward so that the spine-line angle
-  (torso z vs the world vertical) is 1.08 rad, the paper's starting posture ("28 deg").
-  Built by holding the targets in `ctrl` (shoulder pitch 0.65, elbow roll -+0.38, hip pitch
-  -1.08, knee 1.9, ankle 0.9, rolls 0) from a posture touching the floor until at rest
-  (|qvel| < 2e-5), the elbow target solved so that the rest posture has spine angle 1.08;
-  `qpos` is that rest state, so the keyframe holds without moving. Under gravity the servos
-  sit up to 0.024 rad (hip pitch) from their targets: kp 21 against up to 0.5 N m of load.
+  Keyframe `crawl`: hands and knees, torso pitched forward, at rest. Built by holding the
+  targets in `ctrl` (shoulder pitch 0.65, elbow roll -+0.38, hip pitch -0.6, knee 1.9, ankle
+  0.9, rolls 0), ramped in over 2 s from the previous (hip pitch -1.08) keyframe, until at
+  rest (|qvel| < 2e-5; tools/calibrate_nao.py); `qpos` is that rest state, so the keyframe
+  holds without moving. Spine-line angle (torso z vs the world vertical) 1.029 rad at rest;
+  the unlearned crawl lifts it to a mean of 1.056 rad, between the paper's posture targets
+  1.03 and 1.08 (see robots/nao/robot.toml). Under gravity the servos sit up to 0.018 rad from
+  their targets: kp 21 against up to 0.37 N m of load.
 -->
 <mujoco model="nao">
   <compiler angle="radian" autolimits="true" inertiafromgeom="true"/>
