@@ -10,7 +10,8 @@ one the script
    keyframe was built; the torso is moved back to x = y = 0;
 2. runs the unlearned gait (theta = 0) and, with ``--random N``, N random policies (weights
    ~ N(0, sigma^2)) through :class:`cpgjax.engine.Engine` (native backend, one batch), at every
-   floor friction of ``--friction`` (all geoms' sliding friction set to it);
+   floor friction of ``--friction`` (all geoms' sliding friction set to it), after the model's
+   own (0.9; ``"friction": null`` in the JSON); each friction gets its own random draws;
 3. prints the keyframe's spine angle, the gait's mean spine angle, the distance, whether any
    rollout diverged or tipped (torso below half its keyframe height or tilted by > 1 rad, the
    ``cpgjax robot check`` criteria), and the worst case over the random policies and
@@ -33,7 +34,6 @@ import copy
 import dataclasses
 import itertools
 import json
-import math
 import re
 import sys
 import time
@@ -114,7 +114,7 @@ def candidate_maps(robot, v: dict):
     ctrl0 = np.array(robot.ctrl0, np.float64)
     m = robot.model
     for names, vals in ((robot.joint_names, offset), (robot.follower_names, f_off)):
-        for n, x in zip(names, vals):
+        for n, x in zip(names, vals, strict=True):
             ctrl0[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n)] = x
     for act, key in HELD.items():
         ctrl0[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, act)] = v[key]
@@ -171,8 +171,13 @@ def evaluate(robot, v: dict, *, n_random=0, sigma=0.1, frictions=(None,), second
     rob, at_rest = candidate_robot(robot, v)
     key_angle = float(rob.spine_angle(rob.qpos0))
     h0 = float(rob.qpos0[2])
-    out = {"values": v, "keyframe_spine": key_angle, "keyframe_height": h0,
-           "keyframe_at_rest": at_rest, "runs": []}
+    out = {
+        "values": v,
+        "keyframe_spine": key_angle,
+        "keyframe_height": h0,
+        "keyframe_at_rest": at_rest,
+        "runs": [],
+    }
     rng = np.random.default_rng(seed)
     for fr in frictions:
         model = None if fr is None else friction_model(rob, fr)
@@ -185,15 +190,17 @@ def evaluate(robot, v: dict, *, n_random=0, sigma=0.1, frictions=(None,), second
         tilt = tilt_angle(qpos[..., 3:7], rob.qpos0[3:7]).max(axis=-1)
         low = qpos[..., 2].min(axis=-1)
         tipped = (tilt > FALL_TILT_RAD) | (low < FALL_HEIGHT_FRACTION * h0)
-        out["runs"].append({
-            "friction": fr,
-            "distance": res.distance.tolist(),
-            "spine": res.spine_angle.tolist(),
-            "diverged": res.diverged.tolist(),
-            "tipped": tipped.tolist(),
-            "max_tilt": tilt.tolist(),
-            "min_height": low.tolist(),
-        })
+        out["runs"].append(
+            {
+                "friction": fr,
+                "distance": res.distance.tolist(),
+                "spine": res.spine_angle.tolist(),
+                "diverged": res.diverged.tolist(),
+                "tipped": tipped.tolist(),
+                "max_tilt": tilt.tolist(),
+                "min_height": low.tolist(),
+            }
+        )
     nominal = out["runs"][0]
     out["spine"] = nominal["spine"][0]
     out["distance"] = nominal["distance"][0]
@@ -268,7 +275,7 @@ def main(argv=None) -> int:
     base = current_values(robot) | _parse_kv(a.set, False)
     grid = _parse_kv(a.grid, True)
     frictions = [None] + [float(x) for x in a.friction.split(",") if x]
-    combos = [dict(zip(grid, c)) for c in itertools.product(*grid.values())] or [{}]
+    combos = [dict(zip(grid, c, strict=True)) for c in itertools.product(*grid.values())] or [{}]
     if a.write:
         if len(combos) != 1:
             raise SystemExit("--write takes one candidate (no --grid)")
@@ -278,19 +285,35 @@ def main(argv=None) -> int:
     for c in combos:
         v = base | c
         t0 = time.perf_counter()
-        r = evaluate(robot, v, n_random=a.random, sigma=a.sigma, frictions=frictions,
-                     seconds=a.seconds, seed=a.seed)
+        r = evaluate(
+            robot,
+            v,
+            n_random=a.random,
+            sigma=a.sigma,
+            frictions=frictions,
+            seconds=a.seconds,
+            seed=a.seed,
+        )
         r["wall_s"] = time.perf_counter() - t0
         if a.json:
             print(json.dumps(r), flush=True)
             continue
         tag = " ".join(f"{k}={x:g}" for k, x in c.items()) or "base"
-        worst = (f" | worst of {sum(len(x['distance']) for x in r['runs'])}: "
-                 f"D>={r['min_distance']:.3f} spine {r['spine_range'][0]:.3f}-"
-                 f"{r['spine_range'][1]:.3f} bad={r['any_bad']}") if len(r["runs"]) > 1 or a.random else ""
-        print(f"{tag}: key {r['keyframe_spine']:.3f} (h {r['keyframe_height']:.3f}"
-              f"{'' if r['keyframe_at_rest'] else ' NOT AT REST'}) gait spine {r['spine']:.4f} "
-              f"D {r['distance']:.3f}{worst} [{r['wall_s']:.1f}s]", flush=True)
+        worst = (
+            (
+                f" | worst of {sum(len(x['distance']) for x in r['runs'])}: "
+                f"D>={r['min_distance']:.3f} spine {r['spine_range'][0]:.3f}-"
+                f"{r['spine_range'][1]:.3f} bad={r['any_bad']}"
+            )
+            if len(r["runs"]) > 1 or a.random
+            else ""
+        )
+        print(
+            f"{tag}: key {r['keyframe_spine']:.3f} (h {r['keyframe_height']:.3f}"
+            f"{'' if r['keyframe_at_rest'] else ' NOT AT REST'}) gait spine {r['spine']:.4f} "
+            f"D {r['distance']:.3f}{worst} [{r['wall_s']:.1f}s]",
+            flush=True,
+        )
     return 0
 
 
