@@ -52,12 +52,17 @@ def test_backends_agree(agreement, name):
     nat, mjx = agreement[name]
     assert not nat.diverged.any() and not mjx.diverged.any()
     rel = np.abs(nat.ret - mjx.ret) / np.maximum(np.abs(nat.ret), 1e-3)
-    # Measured (2 s, NAO): 7 of 8 sets agree to < 2e-5 relative, one to 1.8e-2. Both backends
-    # run the same float32 controller and solver settings; where they part it is at a grazing
-    # contact (a swing knee brushing the floor), where a 1e-7 difference in a target decides
-    # whether the contact happens (robots/README.md). Other draws can part by more.
+    # Measured (2 s, NAO): 7 of 8 sets agree to < 3e-5 relative, one to 6.4e-2 (the unlearned
+    # gait, in the batch of 8 only: alone MJX agrees to 1e-5). Both backends run the same
+    # float32 controller and solver settings; where they part it is at a grazing contact (a
+    # swing knee brushing the floor), where a 1e-7 difference decides whether the contact
+    # happens (robots/README.md). Other draws can part by more. That set's distance and mean
+    # spine angle part by 3.6e-3 m and 1.7e-3 rad; near x0 the crawl reward's angle term
+    # (sigma 0.02) has a slope of up to ~80 per rad, so the return parts by 6 %. (With the
+    # NAO's previous calibration the mean angle sat at 1.108, where that term is ~0, and the
+    # return followed the distance alone: 1.8e-2.)
     assert np.median(rel) < 1e-4, rel
-    assert rel.max() < 0.02, (nat.ret, mjx.ret)
+    assert rel.max() < 0.1, (nat.ret, mjx.ret)
     np.testing.assert_allclose(nat.distance, mjx.distance, atol=0.01)
     np.testing.assert_allclose(nat.spine_angle, mjx.spine_angle, atol=0.01)
 

@@ -27,9 +27,13 @@ N_MJX = 100  # physics steps per MJX comparison
 #: Max |qpos_mjx - qpos_c| after N_MJX steps (MJX in float32; measured <= 5e-6 at 200 steps).
 MJX_QPOS_TOL = 1e-4
 #: The unlearned gait's torso must stay above this height for the whole episode (m); the
-#: keyframe heights are 0.170 (nao) and 0.272 (ghostdog), measured minima 0.158 and 0.227.
+#: keyframe heights are 0.165 (nao) and 0.272 (ghostdog), measured minima 0.156 and 0.227.
 MIN_TORSO_HEIGHT = {"nao": 0.13, "ghostdog": 0.19}
-NAO_SPINE = 1.08
+#: The NAO keyframe's spine-line angle at rest (measured 1.029 rad) and the unlearned gait's
+#: mean (measured 1.056): the gait's mean lies between the posture targets x0 = 1.03 and 1.08,
+#: within reach of the reward's angle term (sigma 0.02; robots/nao/robot.toml).
+NAO_KEYFRAME_SPINE = 1.03
+NAO_GAIT_SPINE = 1.055
 
 
 def test_bundled_robots_present():
@@ -174,10 +178,10 @@ def test_mjx_gait_matches_c(robots, mjx_runs, baselines, name):
 
 def test_nao_keyframe_spine_angle(robots):
     nao = robots["nao"]
-    assert abs(nao.spine_angle(nao.qpos0) - NAO_SPINE) < 0.02
+    assert abs(nao.spine_angle(nao.qpos0) - NAO_KEYFRAME_SPINE) < 0.02
     d = nao.make_data()
     mujoco.mj_step(nao.model, d, nstep=400)  # 2 s hold
-    assert abs(nao.spine_angle(d.qpos) - NAO_SPINE) < 0.02
+    assert abs(nao.spine_angle(d.qpos) - NAO_KEYFRAME_SPINE) < 0.02
 
 
 # --- the unlearned gait --------------------------------------------------------------------
@@ -195,10 +199,10 @@ def test_baseline_gait_stays_up(robots, baselines, name):
 
 
 def test_bundled_baselines_move_forward(baselines):
-    """Measured: nao +0.51 m, ghostdog +0.92 m in 10 s (robust to random learned weights)."""
+    """Measured: nao +0.38 m, ghostdog +0.92 m in 10 s (robust to random learned weights)."""
     assert baselines["nao"].distance_m > 0.1
     assert baselines["ghostdog"].distance_m > 0.1
-    assert abs(baselines["nao"].mean_spine_angle_rad - NAO_SPINE) < 0.1
+    assert abs(baselines["nao"].mean_spine_angle_rad - NAO_GAIT_SPINE) < 0.02
 
 
 def test_baseline_targets_follow_the_spec(robots, baselines):
@@ -293,7 +297,7 @@ def test_missing_joint_lists_the_model_joints(tmp_path):
         ('kind = "crawl"', 'kind = "swim"', "kinds: crawl, gallop"),
         ('leader = "LShoulderPitch"', 'leader = "LElbowRoll"', "not a joint of \\[\\[joints\\]\\]"),
         ("episode_seconds = 10", "episode_second = 10", "unknown field.*episode_second"),
-        ("offset = -1.08", "offset = -3.0", "outside actuator 'LHipPitch' ctrlrange"),
+        ("offset = -0.6", "offset = -3.0", "outside actuator 'LHipPitch' ctrlrange"),
     ],
 )
 def test_bad_spec_fields(tmp_path, old, new, match):
