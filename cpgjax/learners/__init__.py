@@ -2,6 +2,8 @@
 
 - :func:`enac` -- episodic natural actor-critic (section 2.2.1), minimum-norm regression.
 - :func:`power` -- PoWER, return-weighted exploration averaging (section 2.2.2).
+- :func:`cmaes`, :func:`openes`, :func:`snes` -- evosax's CMA-ES, OpenAI-ES and SNES (:mod:`.es`).
+- :func:`pibb` -- PI^BB, black-box PI^2 with covariance adaptation (Stulp & Sigaud 2012).
 - :func:`cacla` -- the Cacla gate (section 2.2.3) around either: ``cacla(enac(lr=0.1))``.
 - :func:`optimise` -- a whole run on a JAX objective as one jit-compiled ``lax.scan``.
 
@@ -14,9 +16,18 @@ from __future__ import annotations
 from cpgjax.learners.base import Learner, current_theta, optimise
 from cpgjax.learners.cacla import CaclaHyper, CaclaState, cacla
 from cpgjax.learners.enac import EnacHyper, EnacState, enac
+from cpgjax.learners.es import EsHyper, EsState, cmaes, openes, snes
+from cpgjax.learners.pibb import PibbHyper, PibbState, pibb
 from cpgjax.learners.power import PowerHyper, PowerState, power
 
-LEARNERS = {"enac": enac, "power": power}
+LEARNERS = {
+    "enac": enac,
+    "power": power,
+    "cmaes": cmaes,
+    "openes": openes,
+    "snes": snes,
+    "pibb": pibb,
+}
 CACLA_KEYS = ("beta", "patience", "delta_tol", "critic")
 
 
@@ -47,14 +58,22 @@ __all__ = [
     "CaclaState",
     "EnacHyper",
     "EnacState",
+    "EsHyper",
+    "EsState",
     "Learner",
+    "PibbHyper",
+    "PibbState",
     "PowerHyper",
     "PowerState",
     "cacla",
+    "cmaes",
     "current_theta",
     "enac",
     "known_learners",
     "make_learner",
+    "openes",
     "optimise",
+    "pibb",
     "power",
+    "snes",
 ]
