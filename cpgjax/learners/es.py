@@ -31,8 +31,9 @@ Hyperparameters (:class:`EsHyper`, traced, so a grid can be ``vmap``-ped):
 - ``lr``: the mean's learning rate. CMA-ES: evosax's ``params.c_mean`` (default 1). OpenAI-ES
   and SNES: the learning rate of the optax optimiser on the mean, wrapped in
   ``optax.inject_hyperparams`` and re-read from ``hyper.lr`` at every ``tell`` (OpenAI-ES
-  default 0.05 with ``optax.sgd``, about ``0.05`` per coordinate and trial on a smooth return;
-  SNES default 1, its natural-gradient step).
+  default 0.05 with ``optax.sgd``: measured rms step 0.065-0.096 per coordinate over the first
+  10 trials on the P = 20 test quadratic at sigma = 0.1, H = 10, like CMA-ES's 0.04-0.08 and
+  SNES's 0.04-0.07 there; SNES default 1, its natural-gradient step).
 
 Static (factory arguments): ``n_rollouts`` (H, the population size), OpenAI-ES's
 ``optimizer`` factory and ``antithetic`` flag, SNES's ``optimizer`` factory. The evosax
@@ -45,7 +46,12 @@ CMA-ES sampling: evosax's ``ask`` updates C's eigendecomposition (B, D) and draw
 ``z``. Same distribution, and the CMA update (which uses only ``C^(-1/2) y``) is unchanged;
 but with H << P most eigenvalues of C are equal, the eigenbasis inside that eigenspace is
 arbitrary, and evosax's ``B D z`` then changes completely under float rounding (a vmapped run
-drifted 5-45 % in sigma from the same run alone within a few trials); ``B D B^T`` does not.
+drifted 4-7 % in sigma from the same run alone within 5 trials, 20-45 % by trial 100);
+``B D B^T`` does not (1e-6).
+
+Cost: CMA-ES eigendecomposes the (P, P) C at every ask (evosax); on this 2-core CPU a
+200 x 200 ``jnp.linalg.eigh`` took 0.2-0.6 s, so CPU runs at P = 200 spend ~0.2 s a trial
+there (300 trials: 65 s, against 4 s for OpenAI-ES or SNES).
 
 evosax's ``tell`` takes a key; none of these three strategies uses it, and the contract's
 ``tell`` has none, so a fixed key is passed. Safeguard: when the new mean is not finite the

@@ -26,6 +26,11 @@ Covariance (static ``covariance=``):
   same floor per coordinate (P floats, no eigendecomposition).
 - ``"fixed"``: no adaptation, Sigma = sigma^2 I throughout (PI^BB's mean update alone).
 
+Cost: ``"full"`` eigendecomposes a (P, P) matrix every tell; on the 2-core CPU a 200 x 200
+``jnp.linalg.eigh`` took 0.2-0.6 s (300 Cacla-gated trials at P = 200: 37 s full, 4 s diag;
+progress on ``-|theta - 1|^2`` 0.73 full vs 0.80 diag there, 0.93 vs 0.88 at P = 20 after
+100 ungated trials).
+
 The default floor ``min_sigma_ratio = 0.1`` keeps some exploration when the weights collapse
 onto one rollout (reward-weighted covariance estimates shrink fast at H = 10). The metric
 ``sigma`` is the mean per-coordinate std ``mean_i sqrt(Sigma_ii)``; ``n_eff = 1 / sum P_h^2``
