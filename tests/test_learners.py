@@ -90,7 +90,7 @@ def leaves_equal(a, b):
         (lambda: enac(feature="paper", gram=np.ones((3, 4))), "gram"),
         (lambda: cacla(enac(), beta=0.0), "beta"),
         (lambda: cacla(enac(), patience=0), "patience"),
-        (lambda: make_learner("reinforce"), "enac, power, cacla_enac, cacla_power"),
+        (lambda: make_learner("reinforce"), "enac, power, cmaes, openes, snes, pibb, cacla_enac"),
     ],
 )
 def test_bad_settings_are_refused(build, match):

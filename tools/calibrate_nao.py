@@ -9,8 +9,8 @@ one the script
    bundled keyframe over 2 s, until the robot is at rest (``max |qvel| < 2e-5``), as the bundled
    keyframe was built; the torso is moved back to x = y = 0;
 2. runs the unlearned gait (theta = 0) and, with ``--random N``, N random policies (weights
-   ~ N(0, sigma^2)) through :class:`cpgjax.engine.Engine` (native backend, one batch), at every
-   floor friction of ``--friction`` (all geoms' sliding friction set to it), after the model's
+   ~ N(0, sigma^2)) through :class:`cpgjax.physics.engine.Engine` (native backend, one batch), at
+   every floor friction of ``--friction`` (all geoms' sliding friction set to it), after the model's
    own (0.9; ``"friction": null`` in the JSON); each friction gets its own random draws;
 3. prints the keyframe's spine angle, the gait's mean spine angle, the distance, whether any
    rollout diverged or tipped (torso below half its keyframe height or tilted by > 1 rad, the
@@ -42,9 +42,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from cpgjax.engine import Engine
-from cpgjax.robot import load_robot, tilt_angle
-from cpgjax.robot_check import FALL_HEIGHT_FRACTION, FALL_TILT_RAD
+from cpgjax.physics.check import FALL_HEIGHT_FRACTION, FALL_TILT_RAD
+from cpgjax.physics.engine import Engine
+from cpgjax.physics.robot import load_robot, tilt_angle
 
 REPO = Path(__file__).resolve().parents[1]
 NAO_DIR = REPO / "robots" / "nao"
