@@ -367,6 +367,12 @@ class Engine:
         self._cache[key] = fn
         return fn
 
+    def mjx_raw_fn(self, record: bool = False):
+        """The compiled MJX episode over a flat batch: ``thetas (B, P) -> raw`` (distance,
+        angle sum, diverged, trajectories), rewards not applied (:meth:`finish_raw`). Pure,
+        so it can be called inside another ``jit`` (the on-device training program)."""
+        return self._mjx_fn(record)
+
     def _rollout_mjx(self, thetas, record):
         if self.shard:
             from cpgjax.physics.sharding import sharded_rollout

@@ -36,6 +36,7 @@ from cpgjax.control import controller
 from cpgjax.control.dmp import AMP_MODES
 from cpgjax.learners.enac import FEATURES
 from cpgjax.physics.engine import BACKENDS, Engine
+from cpgjax.training import on_device
 
 #: Hyperparameters that are traced (vmappable in one batched job).
 TRACED_KEYS = ("lr", "sigma", "beta")
@@ -215,7 +216,9 @@ class TrainResult(NamedTuple):
 class Trainer:
     """A batch of learning runs sharing compiled steps (see module docstring)."""
 
-    def __init__(self, config: TrainConfig, engine: Engine | None = None):
+    def __init__(
+        self, config: TrainConfig, engine: Engine | None = None, *, on_device: bool | None = None
+    ):
         config.validate()
         self.config = config
         self.engine = engine if engine is not None else make_engine(config)
@@ -224,6 +227,37 @@ class Trainer:
         self._ask = jax.jit(jax.vmap(self.learner.ask))
         self._tell = jax.jit(jax.vmap(self.learner.tell))
         self._init = jax.jit(jax.vmap(self.learner.init, in_axes=(0, None, 0, None)))
+        # MJX: whole chunks of trials as one compiled program (None = on the MJX backend).
+        self.on_device = self.engine.backend == "mjx" if on_device is None else bool(on_device)
+        if self.on_device and self.engine.backend != "mjx":
+            raise ValueError("on_device training needs the MJX backend (backend='mjx')")
+        self._chunks: dict = {}  # compiled on-device chunks by length
+
+    def _chunk_length(self, trial: int) -> int:
+        """Trials advanced per step of the loop: 1 on the host (native backend); on the MJX
+        backend up to the next checkpoint, as one on-device program."""
+        if not self.on_device:
+            return 1
+        every = self.config.checkpoint_every
+        return min(every - trial % every, self.config.n_trials - trial)
+
+    def _advance(self, states, keys, hypers, n: int):
+        """``n`` trials from ``(states, keys)``: (states, keys, per-trial metrics (n, R))."""
+        if self.on_device:
+            if n not in self._chunks:
+                self._chunks[n] = on_device.make_chunk(self.engine, self.learner, n)
+            return self._chunks[n](states, keys, hypers)
+        keys, ask_keys = on_device.split_keys(keys)
+        pop, states = self._ask(ask_keys, states, hypers)
+        ret = jnp.asarray(self.engine.rollout(pop).ret, jnp.float32)
+        states, m = self._tell(pop, ret, states, hypers)
+        metrics = {k: m[k] for k in ("accepted", "delta", "value")}
+        metrics.update(
+            mean_return=jnp.mean(ret, axis=1),
+            stopped=states.stopped,
+            n_accepted=states.n_accepted,
+        )
+        return states, keys, {k: jnp.asarray(v)[None] for k, v in metrics.items()}
 
     def learner_rollouts(self) -> int:
         """H, the rollouts per trial."""
@@ -296,36 +330,35 @@ class Trainer:
 
         trial = start_trial
         stopped = np.asarray(states.stopped) if hasattr(states, "stopped") else np.zeros(n_runs)
+        h = self.learner_rollouts()
         while trial < cfg.n_trials and not np.all(stopped):
             t0 = time.perf_counter()
-            keys, ask_keys = _split(keys)
-            pop, states = self._ask(ask_keys, states, hypers)
-            res = self.engine.rollout(pop)
-            ret = jnp.asarray(res.ret, jnp.float32)
-            states, metrics = self._tell(pop, ret, states, hypers)
-            physics_steps += int(n_runs * pop.shape[1] * steps_per_episode)
-            mean_ret = np.asarray(ret).mean(axis=1)
-            history["mean_return"].append(mean_ret)
-            history["accepted"].append(np.asarray(metrics["accepted"]))
-            history["delta"].append(np.asarray(metrics["delta"]))
-            history["value"].append(np.asarray(metrics["value"]))
-            stopped = np.asarray(states.stopped)
-            history["stopped"].append(stopped)
-            best = np.maximum(best, mean_ret)
-            trial += 1
-            dt = time.perf_counter() - t0
-            if callback is not None:
-                callback(
-                    TrialReport(
-                        trial,
-                        cfg.n_trials,
-                        mean_ret,
-                        best,
-                        np.asarray(states.n_accepted),
-                        stopped,
-                        n_runs * pop.shape[1] * steps_per_episode / max(dt, 1e-9),
+            n = self._chunk_length(trial)
+            states, keys, metrics = self._advance(states, keys, hypers, n)
+            metrics = {k: np.asarray(v) for k, v in metrics.items()}
+            dt = (time.perf_counter() - t0) / n
+            for i in range(n):
+                mean_ret = metrics["mean_return"][i]
+                for k in history:
+                    history[k].append(metrics[k][i])
+                physics_steps += int(n_runs * h * steps_per_episode)
+                stopped = metrics["stopped"][i]
+                best = np.maximum(best, mean_ret)
+                trial += 1
+                if callback is not None:
+                    callback(
+                        TrialReport(
+                            trial,
+                            cfg.n_trials,
+                            mean_ret,
+                            best,
+                            metrics["n_accepted"][i],
+                            stopped,
+                            n_runs * h * steps_per_episode / max(dt, 1e-9),
+                        )
                     )
-                )
+                if np.all(stopped):  # the rest of a device chunk only repeats masked states
+                    break
             interrupted = should_stop is not None and should_stop()
             if ckpt is not None and (
                 trial % cfg.checkpoint_every == 0
@@ -355,11 +388,6 @@ class Trainer:
 def _init_keys(keys):
     """Per-run keys for ``init``, folded off the run keys so the trials' keys stay as they were."""
     return jax.vmap(lambda k: jax.random.fold_in(k, 0x1417))(keys)
-
-
-def _split(keys):
-    both = jax.vmap(jax.random.split)(keys)
-    return both[:, 0], both[:, 1]
 
 
 def make_train(config: TrainConfig, engine: Engine | None = None):

@@ -1,0 +1,108 @@
+"""Whole learning runs as one compiled program on the accelerator (MJX backend).
+
+On the MJX backend a trial needs no host: ask, the batched episode, the reward and tell are
+all JAX. :func:`make_chunk` compiles ``n`` consecutive trials of a batch of runs into one
+``lax.scan`` inside one ``jit``, so there is no host round trip per trial; the host only sees
+the histories once per chunk (to checkpoint, report progress and stop when every run has
+stopped). :class:`cpgjax.training.trainer.Trainer` uses it for ``backend="mjx"`` with chunks
+of ``checkpoint_every`` trials, so checkpoints and ``--resume`` work as on the native backend.
+
+The keys follow the host loop exactly (per trial, every run's key is split into the next key
+and the trial's ask key), so a chunked run equals a trial-by-trial one up to float rounding
+and a resumed run equals an uninterrupted one.
+
+:func:`make_train` is the purejaxrl-style entry: ``train = make_train(config)`` gives a pure
+``train(key, hyper) -> (final_state, history)`` of one run, so ``jax.jit(jax.vmap(train))``
+runs many seeds and hyperparameters at once.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from cpgjax.learners.base import Learner
+
+#: Per-trial metrics a chunk returns, one (n, runs) array each (``Trainer`` history keys).
+CHUNK_METRICS = ("mean_return", "accepted", "delta", "value", "stopped", "n_accepted")
+
+
+def split_keys(keys: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(next run keys, this trial's ask keys), one pair per run."""
+    both = jax.vmap(jax.random.split)(keys)
+    return both[:, 0], both[:, 1]
+
+
+def batched_returns(engine, population: jax.Array) -> jax.Array:
+    """Returns (R, H) of a population (R, H, P) through the engine's pure MJX episode."""
+    runs, h, p = population.shape
+    raw = engine.mjx_raw_fn()(population.reshape(runs * h, p))
+    return engine.finish_raw(raw).ret.reshape(runs, h).astype(jnp.float32)
+
+
+def make_chunk(engine, learner: Learner, n_trials: int):
+    """``chunk(states, keys, hypers) -> (states, keys, metrics)``: ``n_trials`` trials of a
+    batch of runs (leading axis R of states, keys and hypers) as one jit-compiled scan.
+    ``metrics`` holds :data:`CHUNK_METRICS`, each of shape (n_trials, R)."""
+    ask = jax.vmap(learner.ask)
+    tell = jax.vmap(learner.tell)
+
+    def trial(carry, _):
+        states, keys, hypers = carry
+        keys, ask_keys = split_keys(keys)
+        population, states = ask(ask_keys, states, hypers)
+        returns = batched_returns(engine, population)
+        states, m = tell(population, returns, states, hypers)
+        out = {
+            "mean_return": jnp.mean(returns, axis=1),
+            "accepted": m["accepted"],
+            "delta": m["delta"],
+            "value": m["value"],
+            "stopped": states.stopped,
+            "n_accepted": states.n_accepted,
+        }
+        return (states, keys, hypers), out
+
+    @jax.jit
+    def chunk(states, keys, hypers):
+        (states, keys, _), metrics = jax.lax.scan(
+            trial, (states, keys, hypers), None, length=n_trials
+        )
+        return states, keys, metrics
+
+    return chunk
+
+
+def make_train(config, engine=None):
+    """``train(key, hyper=None) -> (final learner state, history)`` of one run of ``config``
+    (purejaxrl's ``make_train``), every trial inside one ``lax.scan`` on the MJX backend.
+
+    ``history`` maps :data:`CHUNK_METRICS` to arrays of shape (n_trials,). The Cacla critic
+    starts at the return of ``theta0 = 0``, rolled out inside the program. ``train`` is pure:
+    ``jax.jit(jax.vmap(train))(keys, hypers)`` runs a batch of seeds and hyperparameters.
+    """
+    from cpgjax.training.trainer import make_engine, make_learner
+
+    engine = engine if engine is not None else make_engine(config.replace(backend="mjx"))
+    if engine.backend != "mjx":
+        raise ValueError("make_train compiles whole runs for the MJX backend; use backend='mjx'")
+    learner = make_learner(config, engine)
+    h = int(config.n_rollouts)
+    n_params = engine.n_params
+    body = make_chunk(engine, learner, int(config.n_trials))
+
+    def train(key, hyper=None):
+        hyper = learner.default_hyper if hyper is None else hyper
+        theta0 = jnp.zeros((n_params,), jnp.float32)
+        r0 = batched_returns(engine, jnp.broadcast_to(theta0, (1, h, n_params)))[0, 0]
+        init_key = jax.random.fold_in(key, 0x1417)
+        state = learner.init(init_key, theta0, hyper, r0)
+        add_run_axis = partial(jax.tree.map, lambda x: x[None])
+        states, _, metrics = body(add_run_axis(state), key[None], add_run_axis(hyper))
+        return jax.tree.map(lambda x: x[0], states), {k: v[:, 0] for k, v in metrics.items()}
+
+    train.learner = learner
+    train.engine = engine
+    return train

@@ -1,0 +1,65 @@
+"""The on-device training program (MJX): chunks of trials in one compiled scan equal the
+trial-by-trial host loop, and make_train's pure train(key) vmaps over seeds.
+
+MJX on a CPU is slow to compile, so one tiny case (GhostDog, 0.1 s episodes, H = 3) is shared.
+"""
+
+import jax
+import numpy as np
+import pytest
+
+from cpgjax.training import on_device
+from cpgjax.training.trainer import TrainConfig, Trainer, make_engine
+
+CFG = TrainConfig(
+    task="gallop",
+    learner="enac",
+    backend="mjx",
+    n_trials=5,
+    n_rollouts=3,
+    seconds=0.1,
+    checkpoint_every=3,  # chunks of 3 and 2 trials
+    sigma=0.3,
+    lr=50.0,  # 0.1 s episodes barely move the robot: a large step so theta visibly changes
+)
+
+
+@pytest.fixture(scope="module")
+def engine():
+    return make_engine(CFG)
+
+
+@pytest.fixture(scope="module")
+def host_and_device(engine):
+    host = Trainer(CFG, engine, on_device=False).run(seeds=(0, 1))
+    device = Trainer(CFG, engine, on_device=True).run(seeds=(0, 1))
+    return host, device
+
+
+@pytest.mark.slow
+def test_chunks_equal_the_host_loop(host_and_device):
+    host, device = host_and_device
+    assert device.n_trials_run == host.n_trials_run == CFG.n_trials
+    np.testing.assert_array_equal(device.history["accepted"], host.history["accepted"])
+    np.testing.assert_allclose(device.history["mean_return"], host.history["mean_return"], 1e-5)
+    np.testing.assert_allclose(device.thetas, host.thetas, rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(device.accepted_updates, host.accepted_updates)
+    # the case is not trivial: theta moved and the two seeds differ
+    assert np.abs(device.thetas).max() > 1e-3
+    assert not np.allclose(device.thetas[0], device.thetas[1])
+
+
+@pytest.mark.slow
+def test_make_train_vmaps_over_seeds(engine, host_and_device):
+    host, _ = host_and_device
+    train = on_device.make_train(CFG, engine)
+    keys = jax.vmap(jax.random.PRNGKey)(np.array([0, 1], np.uint32))
+    hyper = jax.tree.map(lambda x: np.stack([x, x]), train.learner.default_hyper)
+    state, hist = jax.jit(jax.vmap(train))(keys, hyper)
+    np.testing.assert_array_equal(np.asarray(hist["accepted"]).T, host.history["accepted"])
+    np.testing.assert_allclose(np.asarray(hist["mean_return"]).T, host.history["mean_return"], 1e-5)
+
+
+def test_make_train_refuses_the_native_backend():
+    with pytest.raises(ValueError, match="MJX backend"):
+        on_device.make_train(CFG, make_engine(CFG.replace(backend="native", seconds=0.1)))
