@@ -10,13 +10,23 @@ features ``phi_h = [psi_h, 1]``:
 
 Feature modes (``feature=``):
 
-- ``"natural"`` (default): ``psi_h = eps_h / sigma^2``. With ``R_h ~ J + g^T eps_h`` this gives
-  ``w = sigma^2 g``, the natural gradient for isotropic Gaussian exploration, so the step is
-  ``alpha sigma^2 grad J`` (1e-3 grad J at the paper's alpha = sigma = 0.1).
+- ``"natural"`` (default): ``psi_h = eps_h / sigma^2``. For a locally linear return
+  ``R_h ~ J + g^T eps_h`` (g = grad J) the least-squares fit is ``w = sigma^2 Pi g``, with
+  ``Pi`` the orthogonal projection on the span of the centred explorations ``eps_h - mean eps``
+  (``baseline="free"``, below). Only when that span is the whole space (H >= P + 1, full rank)
+  is ``w = sigma^2 g``, the natural gradient for isotropic Gaussian exploration, and the step
+  ``alpha sigma^2 grad J`` (1e-3 grad J at the paper's alpha = sigma = 0.1). With H < P + 1
+  (the paper: H = 10, P = 200) the span has dimension H - 1, so for random explorations
+  ``|w| ~ sqrt((H - 1) / P) sigma^2 |g|`` and ``cos(w, g) ~ sqrt((H - 1) / P)``: 0.67 at
+  P = 20, 0.21 at P = 200 (for a projection |w| / sigma^2 |g| = cos(w, g); the tests measure
+  cosines 0.65 and 0.21). For a linear return the step still ascends (``w . g = sigma^2 |Pi
+  g|^2 >= 0``) but is shorter than and rotated from ``alpha sigma^2 grad J``: its expected
+  component along g is ``alpha sigma^2 |g| (H - 1) / P``.
 - ``"paper"``: the paper's ``Psi_h = sum_t sigma^2 (eps_h . psi_t) psi_t = sigma^2 G eps_h``,
   with ``G = sum_t psi_t psi_t^T`` the (P, P) Gram matrix of the normalised basis activations
-  over an episode (supplied by the caller as ``gram``). Its ``w = (sigma^2 G)^-1 g`` is larger
-  by roughly ``1 / (sigma^4 |G|)``.
+  over an episode (supplied by the caller as ``gram``). When determined (H >= P + 1) its
+  ``w = (sigma^2 G)^-1 g`` is larger by roughly ``1 / (sigma^4 |G|)``; when under-determined
+  it is the minimum-norm w with ``Pi sigma^2 G w = Pi g`` (Pi as above).
 
 Solve. With H < P + 1 (the paper: H = 10, P = 200) the regression is under-determined and
 the paper's ``(Phi^T Phi)^-1`` does not exist; this module takes the **minimum-norm
