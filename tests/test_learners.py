@@ -26,6 +26,7 @@ from cpgjax.learners import (
     optimise,
     power,
 )
+from cpgjax.learners.cacla import window_trend
 from cpgjax.learners.enac import enac_features, solve_regression
 
 SIGMA = 0.1
@@ -89,7 +90,11 @@ def leaves_equal(a, b):
         (lambda: enac(feature="paper"), "gram"),
         (lambda: enac(feature="paper", gram=np.ones((3, 4))), "gram"),
         (lambda: cacla(enac(), beta=0.0), "beta"),
-        (lambda: cacla(enac(), patience=0), "patience"),
+        (lambda: cacla(enac(), stop_window=2), "stop_window"),
+        (lambda: cacla(enac(), stop_window=-1), "stop_window"),
+        (lambda: cacla(enac(), stop_window=True), "stop_window"),
+        (lambda: cacla(enac(), stop_tol=-0.1), "stop_tol"),
+        (lambda: cacla(enac(), stop_tol=float("inf")), "stop_tol"),
         (lambda: make_learner("reinforce"), "enac, power, cacla_enac, cacla_power"),
     ],
 )
@@ -107,7 +112,7 @@ def test_paper_gram_must_match_theta():
 def test_make_learner_names_and_gate_keywords():
     assert isinstance(make_learner("enac"), Learner)
     assert make_learner("power", memory=3).name == "power"
-    gated = make_learner("cacla_enac", lr=0.2, beta=0.3, patience=4)
+    gated = make_learner("cacla_enac", lr=0.2, beta=0.3, stop_window=4)
     assert gated.name == "cacla_enac"
     assert float(gated.default_hyper.beta) == pytest.approx(0.3)
     assert float(gated.default_hyper.inner.lr) == pytest.approx(0.2)
@@ -292,7 +297,23 @@ def test_power_is_the_return_weighted_average(transform):
     bad = -np.abs(returns) - 1.0 if transform == "clip" else np.full(H, 2.0, np.float32)
     same, m = learner.tell(jnp.asarray(pop), jnp.asarray(bad), state, learner.default_hyper)
     np.testing.assert_array_equal(same.theta, theta)
-    assert not bool(m["updated"])
+    assert not bool(m["updated"]) and bool(m["zero_weights"])
+    assert not bool(metrics["zero_weights"])
+
+
+def test_power_default_transform_is_shift():
+    """shift is the default (measurements in power.py): the step ignores a constant added to
+    every return and still moves when every return is negative."""
+    p = 7
+    learner = power()
+    rng = np.random.default_rng(6)
+    pop = jnp.asarray(SIGMA * rng.standard_normal((H, p)), jnp.float32)
+    returns = jnp.asarray(rng.standard_normal(H) - 50.0, jnp.float32)
+    state = learner.init(KEY0, jnp.zeros(p), learner.default_hyper, 0.0)
+    a, ma = learner.tell(pop, returns, state, learner.default_hyper)
+    b, _ = learner.tell(pop, returns + 80.0, state, learner.default_hyper)
+    assert bool(ma["updated"]) and not bool(ma["zero_weights"])
+    np.testing.assert_allclose(a.theta, b.theta, rtol=1e-4, atol=1e-6)
 
 
 def test_power_memory_importance_sampling():
@@ -321,14 +342,15 @@ def test_power_memory_importance_sampling():
 # ----------------------------------------------------------------------------- Cacla
 
 
-def test_cacla_rejects_non_positive_delta_and_stops_after_patience():
-    p, patience, beta = 5, 4, 0.5
-    learner = cacla(enac(), beta=beta, patience=patience, delta_tol=0.0)
+def test_cacla_rejects_non_positive_delta():
+    """(Was ..._and_stops_after_patience: the patience rule is gone, see the stop tests.)"""
+    p, beta = 5, 0.5
+    learner = cacla(enac(), beta=beta, stop_window=0)
     hyper = learner.default_hyper
     theta0 = jnp.arange(p, dtype=jnp.float32)
     state = learner.init(KEY0, theta0, hyper, 8.0)
     value = 8.0
-    for trial in range(1, patience + 1):
+    for trial in range(1, 5):
         pop, state = learner.ask(jax.random.key(trial), state, hyper)
         returns = jnp.linspace(-1.0, 1.0, H)  # mean 0 < V: delta < 0
         state, m = learner.tell(pop, returns, state, hyper)
@@ -336,17 +358,16 @@ def test_cacla_rejects_non_positive_delta_and_stops_after_patience():
         value += beta * delta
         assert float(m["delta"]) == pytest.approx(delta)
         assert float(state.value) == pytest.approx(value)  # the critic always learns
-        assert not bool(m["accepted"])
+        assert not bool(m["gate_open"]) and not bool(m["accepted"])
         np.testing.assert_array_equal(current_theta(state), theta0)
-        assert int(state.since_accept) == trial
-        assert bool(state.stopped) == (trial == patience)
-    assert int(state.n_accepted) == 0 and int(state.trial) == patience
+        assert not bool(state.stopped)  # stop_window=0: never stops
+    assert int(state.n_accepted) == 0 and int(state.trial) == 4
 
     # delta == 0 exactly is rejected too
     state = learner.init(KEY0, theta0, hyper, 0.5)
     pop, state = learner.ask(jax.random.key(0), state, hyper)
     state, m = learner.tell(pop, jnp.full(H, 0.5), state, hyper)
-    assert float(m["delta"]) == 0.0 and not bool(m["accepted"])
+    assert float(m["delta"]) == 0.0 and not bool(m["gate_open"])
     np.testing.assert_array_equal(current_theta(state), theta0)
 
 
@@ -354,28 +375,23 @@ def test_cacla_accepts_positive_delta_with_the_inner_update():
     p = 5
     objective, _ = shifted_quadratic(p)
     inner = power()
-    learner = cacla(inner, patience=3)
+    learner = cacla(inner)
     hyper = learner.default_hyper
     state = learner.init(KEY0, jnp.zeros(p), hyper, -100.0)  # any trial beats V0
     pop, state = learner.ask(jax.random.key(0), state, hyper)
     returns = jax.vmap(objective)(pop)
     proposed, _ = inner.tell(pop, returns, state.inner, hyper.inner)
-    state = state._replace(since_accept=jnp.int32(2))
     state, m = learner.tell(pop, returns, state, hyper)
-    assert bool(m["accepted"]) and int(state.n_accepted) == 1 and int(state.since_accept) == 0
+    assert bool(m["gate_open"]) and bool(m["accepted"]) and int(state.n_accepted) == 1
     leaves_equal(state.inner, proposed)
     assert float(m["mean_return"]) == pytest.approx(float(returns.mean()))
 
 
-def test_cacla_delta_tol_defaults():
-    """eNAC stops on |delta| < 1e-4 (the trial's own update is still applied); PoWER does not."""
+def test_one_small_delta_does_not_stop():
+    """The old rule stopped eNAC on |delta| < 1e-4 in one trial (automatic for eNAC by a test
+    on the learner's name). Now no learner stops on one trial, however small its delta."""
     p = 5
-    for learner, stops in [
-        (cacla(enac()), True),
-        (cacla(power()), False),
-        (cacla(enac(), delta_tol=0.0), False),
-        (cacla(power(), delta_tol=1e-4), True),
-    ]:
+    for learner in (cacla(enac()), cacla(power()), cacla(enac(), stop_window=3)):
         hyper = learner.default_hyper
         state = learner.init(KEY0, jnp.zeros(p), hyper, 1.0)
         pop, state = learner.ask(jax.random.key(0), state, hyper)
@@ -383,25 +399,151 @@ def test_cacla_delta_tol_defaults():
         state, m = learner.tell(pop, returns, state, hyper)
         assert 0.0 < float(m["delta"]) < 1e-4
         assert bool(m["accepted"])
-        assert bool(state.stopped) == stops, learner.name
+        assert not bool(state.stopped), learner.name
+
+
+def test_window_trend_is_the_least_squares_rise():
+    rng = np.random.default_rng(4)
+    y = rng.standard_normal(17).cumsum()
+    spread = rng.random(17) + 0.5
+    rise, mean_spread = window_trend(jnp.asarray(y), jnp.asarray(spread))
+    slope = np.polyfit(np.arange(17), y, 1)[0]
+    assert float(rise) == pytest.approx(16 * slope, rel=1e-4, abs=1e-5)
+    assert float(mean_spread) == pytest.approx(spread.mean(), rel=1e-6)
+
+
+def _stop_trials(metrics):
+    stopped = np.asarray(metrics["stopped"])
+    return np.where(stopped[:, -1], np.argmax(stopped, axis=1) + 1, -1)
+
+
+def test_stop_does_not_fire_on_a_slow_climb():
+    """Issue 15.1, the 20-seed reproducer: Cacla + eNAC at the paper's lr = 0.1 on
+    R = -|theta - 1|^2, P = 20, theta0 = 0, 300 trials, keys split(key(0), 20). eNAC climbs
+    slowly here (~0.02 rollout spreads per trial). Before (|delta| < 1e-4 on one trial, patience
+    10): 2 runs stopped, at trials 209 and 241 with progress 0.21 and 0.18 against a median of
+    0.253 (min / median 0.71); with keys split(key(1), 20) 4 runs stopped (trials 158-299,
+    progress 0.14-0.24, median 0.249); with key(0..19) 2 (trials 119, 124, progress 0.11,
+    median 0.252). After (trend over 60 trials <= 0.3 spreads): no run stops, final progress
+    0.234-0.280, median 0.253 (min / median 0.92; 0.91 and 0.95 with the other two key sets);
+    the smallest trend seen is 0.49 spreads. (Offline, 100 seeds: 0 runs stop.)"""
+    p, n = 20, 300
+
+    def objective(t):
+        return -jnp.sum((t - 1.0) ** 2)
+
+    keys = jax.random.split(jax.random.key(0), 20)
+    _, m = jax.vmap(lambda k: optimise(cacla(enac()), objective, k, jnp.zeros(p), None, n))(keys)
+    prog = (np.asarray(m["theta_return"]) + p) / p
+    stop_at = _stop_trials(m)
+    final = prog[np.arange(20), np.where(stop_at > 0, stop_at, n) - 1]
+    median = np.median(final)
+    print(f"stops {stop_at[stop_at > 0]}, progress {final.min():.3f}-{final.max():.3f}, "
+          f"median {median:.3f}, min trend {np.nanmin(np.asarray(m['trend'])):.3f}")
+    assert np.all(final[stop_at > 0] >= 0.9 * median)  # the issue's criterion
+    assert np.all(stop_at < 0)  # here: no run stops at all
+    assert 0.2 < median < 0.3
+
+
+def test_stop_fires_on_converged_runs():
+    """A run started at the optimum (eNAC and PoWER; its mean return only fluctuates) stops once
+    the window is full: measured at trial 60 for all 20 seeds. So does a run whose gate never
+    opens (V out of reach: the old patience case) and a flat noise-free return (rise 0 <= 0).
+    ``stop_window=0`` switches the stop off."""
+    p, n = 20, 150
+    objective, target = shifted_quadratic(p)
+    keys = jax.random.split(jax.random.key(2), 20)
+    for learner in (cacla(enac()), cacla(power(memory=10))):
+        _, m = jax.vmap(lambda k, lrn=learner: optimise(lrn, objective, k, target, None, n))(keys)
+        stop_at = _stop_trials(m)
+        print(learner.name, "stops at", stop_at)
+        assert np.all((stop_at >= 60) & (stop_at <= 70)), learner.name
+        assert np.all(np.asarray(m["trial"])[:, -1] == stop_at)  # frozen after the stop
+    # gate never open: V0 far above every return
+    learner = cacla(enac(), stop_window=10)
+    state = learner.init(KEY0, jnp.zeros(p), learner.default_hyper, 1e6)
+    for i in range(12):
+        pop, state = learner.ask(jax.random.key(i), state, learner.default_hyper)
+        state, m = learner.tell(pop, jax.vmap(objective)(pop), state, learner.default_hyper)
+        assert bool(state.stopped) == (i >= 9) and int(state.n_accepted) == 0
+    # flat return, and the switch
+    for window, stops in [(5, True), (0, False)]:
+        learner = cacla(power(), stop_window=window)
+        _, m = optimise(learner, lambda t: jnp.float32(1.0), jax.random.key(0), jnp.zeros(p), None, 8)
+        assert bool(np.asarray(m["stopped"])[-1]) == stops
+        assert int(np.asarray(m["n_accepted"])[-1]) == 0
+
+
+def test_accepted_counts_only_parameter_changes():
+    """Issue 15.2: PoWER with transform="clip" on an all-negative return has zero weights, so an
+    open gate changes nothing. Before, ``accepted`` (gate decisions) counted 155 updates in
+    300 trials (key 0) with theta never moving; now ``accepted`` / ``n_accepted`` stay 0 while
+    ``gate_open`` still shows the ~50 % of trials with delta > 0, and PoWER reports
+    ``zero_weights`` on every trial."""
+    p = 20
+
+    def objective(t):
+        return -jnp.sum((t - 1.0) ** 2)
+
+    learner = cacla(power(transform="clip"), stop_window=0)
+    state, m = optimise(learner, objective, jax.random.key(0), jnp.zeros(p), None, 300)
+    gate_open = np.asarray(m["gate_open"])
+    assert 100 < gate_open.sum() < 200
+    assert not np.asarray(m["accepted"]).any() and int(state.n_accepted) == 0
+    assert np.asarray(m["zero_weights"]).all()
+    np.testing.assert_array_equal(current_theta(state), np.zeros(p))
+    # a learner that moves: accepted == gate_open (every open gate changes theta)
+    state, m = optimise(cacla(power()), objective, jax.random.key(0), jnp.zeros(p), None, 50)
+    np.testing.assert_array_equal(m["accepted"], m["gate_open"])
+    assert int(state.n_accepted) == int(np.asarray(m["accepted"]).sum()) > 10
+
+
+def test_power_memory_under_the_gate_sees_every_trial():
+    """Issue 15.3: under the gate PoWER's memory holds the best K rollouts of *all* trials, as
+    Kober & Peters' importance sampling does; a refused trial only keeps theta. Here every
+    trial is refused (V0 out of reach): theta never moves, the memory equals that of a bare
+    PoWER told the same populations."""
+    p, k = 6, 5
+    objective, _ = shifted_quadratic(p)
+    inner = power(memory=k)
+    learner = cacla(inner, stop_window=0)
+    hyper = learner.default_hyper
+    gated = learner.init(KEY0, jnp.zeros(p), hyper, 1e6)
+    bare = inner.init(KEY0, jnp.zeros(p), hyper.inner, 0.0)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        pop = jnp.asarray(SIGMA * rng.standard_normal((H, p)), jnp.float32)
+        returns = jax.vmap(objective)(pop)
+        gated, m = learner.tell(pop, returns, gated, hyper)
+        assert not bool(m["gate_open"])
+        bare, _ = inner.tell(pop, returns, bare, hyper.inner)  # memory does not depend on theta
+        np.testing.assert_array_equal(gated.inner.theta, np.zeros(p))
+        leaves_equal(gated.inner._replace(theta=bare.theta), bare)
+    assert bool(gated.inner.mem_valid.all())
+    # eNAC has no such memory: a refused trial leaves its whole state as it was
+    learner = cacla(enac(optimizer=optax.adam), stop_window=0)
+    state = learner.init(KEY0, jnp.zeros(p), learner.default_hyper, 1e6)
+    pop, state = learner.ask(jax.random.key(0), state, learner.default_hyper)
+    new, _ = learner.tell(pop, jax.vmap(objective)(pop), state, learner.default_hyper)
+    leaves_equal(new.inner, state.inner)
 
 
 def test_stopped_run_stays_frozen():
     p = 6
     objective, _ = shifted_quadratic(p)
     for inner in (enac(), power(memory=4)):
-        learner = cacla(inner, patience=2, delta_tol=0.0)
+        learner = cacla(inner, stop_window=3)
         hyper = learner.default_hyper
         state = learner.init(KEY0, jnp.zeros(p), hyper, 1e6)  # unreachable V: always rejected
-        for i in range(2):
+        for i in range(3):
             pop, state = learner.ask(jax.random.key(i), state, hyper)
-            state, _ = learner.tell(pop, jax.vmap(objective)(pop), state, hyper)
+            state, _ = learner.tell(pop, jnp.full(H, 1.0), state, hyper)  # flat: no trend
         assert bool(state.stopped)
         frozen = state
         for i in range(3):
             pop, state = learner.ask(jax.random.key(10 + i), state, hyper)
             state, m = learner.tell(pop, jnp.full(H, 1e9), state, hyper)  # huge delta > 0
-            assert not bool(m["accepted"]) and bool(m["stopped"])
+            assert not bool(m["accepted"]) and not bool(m["gate_open"]) and bool(m["stopped"])
             leaves_equal(state, frozen)
 
 
@@ -437,17 +579,20 @@ def test_critic_always_learning_is_what_lets_enac_climb():
       V only on accepted, PoWER 0.24 / 0.41 / 0.67 / 0.86 (then stops)
       Cacla + eNAC             0.047 / 0.092 / 0.17 / 0.38
       V only on accepted, eNAC 0.007 / 0.007 / 0.007 / 0.007 (4.4 updates, then stops)
+    (PoWER with transform="clip", then the default; "stops" = the former patience-10 rule. The
+    test runs with the stop off: at 200 trials, 4 seeds, accepted-only eNAC gets ~10 updates.)
     The mean return of perturbed rollouts lies sigma^2 P below the centre's return, so a
     critic that only moves up cannot be beaten by eNAC's small steps. (The test runs 4 seeds, 200
     trials.)"""
     p, n = 20, 200
     objective, target = shifted_quadratic(p)
     keys = jax.random.split(jax.random.key(1), 4)
+    clip = power(transform="clip")  # the numbers above were measured with "clip"
     runs = {
-        "power": cacla(power()),
-        "power_accepted": cacla(power(), critic="accepted"),
-        "enac": cacla(enac(), delta_tol=0.0),
-        "enac_accepted": cacla(enac(), delta_tol=0.0, critic="accepted"),
+        "power": cacla(clip, stop_window=0),
+        "power_accepted": cacla(clip, stop_window=0, critic="accepted"),
+        "enac": cacla(enac(), stop_window=0),
+        "enac_accepted": cacla(enac(), stop_window=0, critic="accepted"),
     }
     out = {}
     for name, learner in runs.items():
@@ -510,7 +655,7 @@ def test_jit_matches_eager():
 def test_vmap_over_seeds_and_learning_rates_equals_a_loop():
     p, n = 12, 30
     objective, _ = shifted_quadratic(p)
-    learner = cacla(enac(), delta_tol=0.0)
+    learner = cacla(enac(), stop_window=0)
     lrs = jnp.array([0.5, 2.0, 5.0, 10.0])
     keys = jax.random.split(jax.random.key(11), 4)
     hypers = jax.tree.map(lambda x: jnp.broadcast_to(x, lrs.shape), learner.default_hyper)
@@ -557,7 +702,7 @@ _PROP_LEARNERS = {
     "enac": enac(),
     "enac_joint": enac(baseline="joint"),
     "enac_paper": enac(feature="paper", gram=np.eye(_P_PROP) * 4.0),
-    "power_clip": power(),
+    "power_clip": power(transform="clip"),
     "power_shift_mem": power(transform="shift", memory=4),
 }
 

@@ -17,7 +17,7 @@ from cpgjax.learners.enac import EnacHyper, EnacState, enac
 from cpgjax.learners.power import PowerHyper, PowerState, power
 
 LEARNERS = {"enac": enac, "power": power}
-CACLA_KEYS = ("beta", "patience", "delta_tol", "critic")
+CACLA_KEYS = ("beta", "stop_window", "stop_tol", "critic")
 
 
 def known_learners() -> tuple[str, ...]:
@@ -28,7 +28,7 @@ def known_learners() -> tuple[str, ...]:
 def make_learner(name: str, **kw) -> Learner:
     """Build a learner by name: ``enac``, ``power``, or ``cacla_enac`` / ``cacla_power``.
 
-    For the ``cacla_`` names the keywords ``beta``, ``patience``, ``delta_tol`` and ``critic``
+    For the ``cacla_`` names the keywords ``beta``, ``stop_window``, ``stop_tol`` and ``critic``
     go to :func:`cacla`, the others to the inner learner's factory. ``make_learner(l.name)``
     rebuilds a learner of the same kind.
     """

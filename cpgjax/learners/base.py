@@ -14,6 +14,13 @@ initial state is random (evosax strategies), ``initial_return`` is the return of
 unperturbed ``theta0`` (the Cacla critic starts from it). A learner ignores what it does not
 need.
 
+One optional hook serves gates: ``reject(old_state, proposed_state) -> state`` is the state a
+learner keeps when a gate refuses the update ``proposed_state = tell(..., old_state, ...)``.
+The default (``reject=None``) keeps ``old_state`` whole, so a refused trial leaves no trace;
+a learner whose state holds a record of the rollouts seen (PoWER's importance-sampling
+memory) returns ``proposed_state`` with the old ``theta`` instead, so that record still sees
+every trial. A gate never inspects a learner's name or fields beyond ``theta``/``inner``.
+
 *Static* settings (number of rollouts H, feature mode, memory size, optimiser factory, ...)
 are arguments of the factory and are closed over; *traced* hyperparameters (learning rate,
 sigma, beta) live in ``hyper``, a NamedTuple of arrays, so a grid of them can be ``vmap``-ped
@@ -43,13 +50,15 @@ Hyper = Any
 
 
 class Learner(NamedTuple):
-    """A learner: a name, three pure functions and its default traced hyperparameters."""
+    """A learner: a name, three pure functions, its default traced hyperparameters and an
+    optional ``reject`` hook for gates (see the module docstring; None = keep the old state)."""
 
     name: str
     init: Callable[[Array, Array, Hyper, Array], State]  # (key, theta (P,), hyper, R0) -> state
     ask: Callable[[Array, State, Hyper], tuple[Array, State]]  # -> (population (H, P), state)
     tell: Callable[[Array, Array, State, Hyper], tuple[State, dict[str, Array]]]
     default_hyper: Any  # NamedTuple of scalar arrays (traced)
+    reject: Callable[[State, State], State] | None = None  # (old, proposed) -> state kept
 
 
 # ---------------------------------------------------------------------------- validation

@@ -12,11 +12,23 @@ PoWER needs non-negative weights ``Q_h`` (it is an EM step on an improper probab
 The paper's rewards ``exp(.) - 1`` are non-negative only for a non-negative distance, so the
 returns are mapped to weights by ``transform=``:
 
-- ``"clip"`` (default): ``Q_h = max(R_h, 0)``; a rollout with a negative return gets zero weight.
-- ``"shift"``: ``Q_h = R_h - min_h R_h``; the worst rollout of the set gets zero weight.
+- ``"shift"`` (default): ``Q_h = R_h - min_h R_h``; the worst rollout of the set gets zero
+  weight. Invariant to adding a constant to every return.
+- ``"clip"``: ``Q_h = max(R_h, 0)``, the paper's Q taken literally; a rollout with a negative
+  return gets zero weight, and when *every* return is <= 0 nothing moves.
 
-When every weight is zero (``sum_h Q_h = 0``) there is no update. Weights are normalised by
-their maximum before averaging, so huge returns cannot overflow the sums.
+Why ``shift`` is the default (measured, P = 20, H = 10, sigma = 0.1, memory 0, 20 seeds,
+300 trials, trials until 90 % of the way from R(0) to the optimum): on
+``R = c - |theta - 1|^2`` shift takes 49-77 trials for every c (0, 20, 30, 100); clip never
+gets there ungated (its weights ``R_h ~ c`` are nearly uniform, so the step averages the
+exploration away: median final progress 0.38 at c = 30, -0.09 at c = 100) and, gated, only 7/20
+(c = 30) / 15/20 (c = 20) runs by trial 220-300, 0/20 at c = 100; at c = 0 (all returns
+negative) clip never moves. On ``R = 30 - sum |theta - 1|`` shift 75-135 trials, clip never.
+
+When every weight is zero (``sum_h Q_h = 0``) there is no update and ``metrics["zero_weights"]``
+is True (with ``clip``: every return <= 0; with ``shift``: all returns equal), so a run can
+report a learner that is frozen rather than slow. Weights are normalised by their maximum
+before averaging, so huge returns cannot overflow the sums.
 
 Memory (``memory=K > 0``, Kober's importance sampling): a fixed-size buffer keeps the K best
 rollouts seen so far as (absolute parameters ``theta_k``, return ``R_k``). Each ``tell`` ranks
@@ -26,7 +38,10 @@ the current H rollouts together with the buffer, keeps the best K and updates
 
 so old good rollouts keep pulling theta towards themselves (``transform="shift"`` then shifts by
 the worst of those K). Empty slots have zero weight. ``memory=0`` (default) uses only the
-current trial, as the paper does.
+current trial, as the paper does. "Seen" means every trial's rollouts, also under the Cacla
+gate: PoWER's ``reject`` hook (see :mod:`cpgjax.learners.base`) keeps the updated memory with
+the old theta when the gate refuses a trial, since importance sampling reuses all rollouts
+drawn, whether or not their trial moved theta.
 """
 
 from __future__ import annotations
@@ -47,7 +62,7 @@ from cpgjax.learners.base import (
     scalar,
 )
 
-TRANSFORMS = ("clip", "shift")
+TRANSFORMS = ("shift", "clip")
 
 
 class PowerHyper(NamedTuple):
@@ -65,7 +80,7 @@ class PowerState(NamedTuple):
     mem_valid: Array  # (K,) bool, slot holds a rollout
 
 
-def power_weights(returns: Array, valid: Array, transform: str = "clip") -> Array:
+def power_weights(returns: Array, valid: Array, transform: str = "shift") -> Array:
     """Non-negative weights Q (n,) of the valid rollouts (invalid ones get 0)."""
     if transform == "clip":
         q = jnp.maximum(returns, 0.0)
@@ -78,12 +93,12 @@ def power_weights(returns: Array, valid: Array, transform: str = "clip") -> Arra
 
 
 def power(
-    sigma: float = 0.1, n_rollouts: int = 10, memory: int = 0, transform: str = "clip"
+    sigma: float = 0.1, n_rollouts: int = 10, memory: int = 0, transform: str = "shift"
 ) -> Learner:
     """Build the PoWER learner (see the module docstring).
 
     Static: ``n_rollouts`` (H), ``memory`` (K best rollouts kept; 0 = current trial only),
-    ``transform`` ("clip" | "shift"). Traced (``default_hyper``): ``sigma``.
+    ``transform`` ("shift" | "clip"; default "shift"). Traced (``default_hyper``): ``sigma``.
     """
     sigma = check_positive("sigma", sigma)
     n_rollouts = check_n_rollouts(n_rollouts)
@@ -140,9 +155,21 @@ def power(
             "sum_q": jnp.sum(q),
             "n_weighted": jnp.sum(q > 0.0),
             "updated": updated,
+            "zero_weights": q_max <= 0.0,  # no rollout has weight: this trial cannot move theta
             "mean_return": jnp.mean(returns),
             "max_return": jnp.max(returns),
         }
         return new_state, metrics
 
-    return Learner(name="power", init=init, ask=ask, tell=tell, default_hyper=default_hyper)
+    def reject(old: PowerState, proposed: PowerState) -> PowerState:
+        """A refused trial keeps the old theta but the memory that has seen its rollouts."""
+        return proposed._replace(theta=old.theta)
+
+    return Learner(
+        name="power",
+        init=init,
+        ask=ask,
+        tell=tell,
+        default_hyper=default_hyper,
+        reject=reject,
+    )
