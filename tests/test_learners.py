@@ -109,6 +109,47 @@ def test_paper_gram_must_match_theta():
         learner.init(KEY0, jnp.zeros(5), learner.default_hyper, 0.0)
 
 
+def test_make_learner_takes_every_key_and_refuses_others():
+    """Issue 15.6: one factory by name; learner_keys lists every keyword it takes (the factory's
+    signature, plus the gate's), each of them is accepted, anything else is refused."""
+    import inspect
+
+    from cpgjax.learners import known_learners, learner_keys
+
+    assert learner_keys("power") == ("sigma", "n_rollouts", "memory", "transform")
+    gate = ("beta", "stop_window", "stop_tol", "critic")
+    assert learner_keys("cacla_power") == (*learner_keys("power"), *gate)
+    assert learner_keys("cacla_enac")[-4:] == gate
+    assert {"lr", "feature", "ridge", "gram", "optimizer", "baseline"} <= set(learner_keys("enac"))
+    assert not set(learner_keys("enac")) & set(gate)  # routing by key is unambiguous
+    for name in known_learners():
+        factories = [enac if "enac" in name else power] + ([cacla] if "cacla" in name else [])
+        defaults = {
+            k: v.default
+            for f in factories
+            for k, v in inspect.signature(f).parameters.items()
+            if v.default is not inspect.Parameter.empty
+        }
+        assert set(defaults) == set(learner_keys(name)), name
+        assert make_learner(name, **defaults).name == name
+    with pytest.raises(ValueError) as err:
+        make_learner("cacla_power", lr=0.3)
+    msg = str(err.value)
+    assert "\n" not in msg
+    assert msg == (
+        "cacla_power has no hyperparameter 'lr'; its hyperparameters: sigma, n_rollouts, "
+        "memory, transform, beta, stop_window, stop_tol, critic"
+    )
+    with pytest.raises(ValueError, match="power has no hyperparameter 'beta'"):
+        make_learner("power", beta=0.5)
+    with pytest.raises(ValueError, match="no hyperparameter 'patience'"):
+        make_learner("cacla_enac", patience=10)
+    with pytest.raises(ValueError, match="unknown learner 'sgd'"):
+        learner_keys("sgd")
+    built = make_learner("cacla_power", transform="clip", memory=3, stop_window=0, stop_tol=0.1)
+    assert built.name == "cacla_power"
+
+
 def test_make_learner_names_and_gate_keywords():
     assert isinstance(make_learner("enac"), Learner)
     assert make_learner("power", memory=3).name == "power"
