@@ -173,7 +173,10 @@ def make_learner(config: TrainConfig, engine: Engine | None = None) -> L.Learner
         )
     else:
         inner = L.power(sigma=config.sigma, n_rollouts=config.n_rollouts, memory=config.memory)
-    return L.cacla(inner, beta=config.beta, patience=config.patience, delta_tol=config.delta_tol)
+    # learners-fix: cacla's patience/delta_tol are gone (one stop rule, stop_window/stop_tol at
+    # their defaults); config.patience and config.delta_tol are unused until the integrator
+    # routes this through learners.make_learner.
+    return L.cacla(inner, beta=config.beta)
 
 
 def make_hyper(learner: L.Learner, values: dict[str, float]):
