@@ -206,7 +206,7 @@ def test_cacla_gate_sigma_grid_and_vmap_equals_loop(name):
       is a valid state of the learner (all finite, theta = the evosax mean);
     - the gated runs climb.
     """
-    gated = cacla(LEARNER[name], patience=50)
+    gated = cacla(LEARNER[name], stop_window=0)
     sigmas = jnp.array([0.05, 0.1, 0.2])
     hypers = gated.default_hyper._replace(inner=gated.default_hyper.inner._replace(sigma=sigmas))
     hypers = jax.tree.map(lambda x: jnp.broadcast_to(x, sigmas.shape), hypers)
