@@ -384,7 +384,7 @@ def test_power_memory_importance_sampling():
 
 
 def test_cacla_rejects_non_positive_delta():
-    """(Was ..._and_stops_after_patience: the patience rule is gone, see the stop tests.)"""
+    """The gate keeps theta on a trial whose mean return is not above V."""
     p, beta = 5, 0.5
     learner = cacla(enac(), beta=beta, stop_window=0)
     hyper = learner.default_hyper
