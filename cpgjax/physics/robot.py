@@ -35,8 +35,11 @@ import numpy as np
 from cpgjax.control import controller, dmp
 from cpgjax.control.gaits import GAITS, Gait, get_gait
 
-#: Folder of the bundled robots: ``robots/<name>/robot.toml``.
-ROBOTS_DIR = Path(__file__).resolve().parents[2] / "robots"
+#: Folder of the bundled robots, ``robots/<name>/robot.toml``: an installed wheel's copy
+#: (package data ``cpgjax/robots/``) if there is one, else the checkout's top-level ``robots/``.
+_PACKAGED_ROBOTS = Path(__file__).resolve().parents[1] / "robots"
+_CHECKOUT_ROBOTS = Path(__file__).resolve().parents[2] / "robots"
+ROBOTS_DIR = _PACKAGED_ROBOTS if _PACKAGED_ROBOTS.is_dir() else _CHECKOUT_ROBOTS
 SPEC_FILE = "robot.toml"
 REWARD_KINDS = ("crawl", "gallop")
 
