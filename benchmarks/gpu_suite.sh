@@ -3,7 +3,7 @@
 # compile seconds, optional MuJoCo Warp, optional multi-GPU sharding, optional `cpgjax paper`.
 #
 # Run from the repository root on the GPU machine (mujoco + mujoco-mjx 3.17.0 installed, see
-# DESIGN.md section 6):
+# BENCHMARKS.md):
 #
 #     OUT=/some/dir bash benchmarks/gpu_suite.sh
 #

@@ -1,6 +1,6 @@
 """Rollout engine: native vs MJX agreement, batching, no recompilation, rewards.
 
-MJX on a CPU is ~70x slower than native MuJoCo (DESIGN section 6) and compiles for ~30 s,
+MJX on a CPU is ~70x slower than native MuJoCo (docs/design.md §5) and compiles for ~30 s,
 so the MJX engines are module-scoped and their episodes short.
 """
 

@@ -430,7 +430,7 @@ def test_cacla_reaches_the_optimum():
 
 
 def test_critic_always_learning_is_what_lets_enac_climb():
-    """DESIGN section 3: on a 20-parameter concave return (R = 30 - |theta - 1|^2, theta0 = 0)
+    """docs/design.md §2: on a 20-parameter concave return (R = 30 - |theta - 1|^2, theta0 = 0)
     with H = 10, sigma = 0.1, paper settings (eNAC lr = 0.1), 8 seeds, progress
     (R - R0) / (R* - R0) after 50 / 100 / 200 / 500 trials:
       Cacla + PoWER            0.26 / 0.44 / 0.73 / 0.98

@@ -1,4 +1,4 @@
-"""Every experiment of the paper's section 3 (DESIGN section 4), and the report.
+"""Every experiment of the paper's section 3, and the report.
 
 =============  ====================================================================  =========
 name           what                                                                   paper

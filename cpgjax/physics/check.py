@@ -6,7 +6,7 @@
 * **Hold.** From the keyframe, every actuator holds its keyframe ctrl for ``seconds``; the
   check reports NaNs, the drift of the torso height and the spine-line angle (paper section
   3.1) in native MuJoCo, and the same in MJX (``jit(lax.scan(mjx.step))``) over the span that
-  fits the MJX time budget (MJX on a CPU runs at ~1-2 k steps/s, DESIGN section 6).
+  fits the MJX time budget (MJX on a CPU runs at ~1-2 k steps/s, docs/design.md §5).
 * **MJX vs C.** ``max |qpos_mjx - qpos_c|`` after ``compare_steps`` physics steps from the
   keyframe under the same held controls. MJX runs in JAX's default float32 unless
   ``jax_enable_x64`` is on; the result says which.

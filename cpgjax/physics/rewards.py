@@ -6,7 +6,7 @@ function of that shape to the engine. Both work on NumPy and JAX arrays.
 * crawl (NAO):  r = r_distance + r_angle,  r_distance = exp(D/2) - 1,
   r_angle = exp(e) - 1,  e = exp(-(x_mean - x0)^2 / (2 sigma^2)),  sigma = 0.02.
   ``e`` is the *unnormalised* Gaussian: the normalised pdf would peak at ~20 and make
-  r_angle ~ e^20, swamping the distance (DESIGN section 4).
+  r_angle ~ e^20, swamping the distance (docs/design.md §3).
 * gallop (GhostDog): r = exp(D/2) - 1.
 
 D is the torso's forward displacement (m) over the episode and x_mean the episode-average

@@ -93,7 +93,7 @@ def rotate(quat_wxyz, vec):
 def spine_angle(quat_wxyz, spine_axis):
     """Spine-line angle (rad): between the torso's spine axis (torso-local, hips -> shoulders)
     and the world vertical, ``arccos(clip(R(quat) spine_axis . [0, 0, 1]))`` (paper section 3.1;
-    DESIGN section 4: 1.05 rad <-> the paper's "30 deg"). Broadcasts over leading axes."""
+    docs/design.md §3: 1.05 rad <-> the paper's "30 deg"). Broadcasts over leading axes."""
     xp = _xp(quat_wxyz, spine_axis)
     axis = xp.asarray(spine_axis)
     axis = axis / xp.linalg.norm(axis)

@@ -51,7 +51,7 @@ class TrainConfig:
     n_rollouts: int = 10  # H
     lr: float = 0.1  # eNAC alpha
     sigma: float = 0.1  # exploration std
-    beta: float = 0.5  # Cacla critic rate (not given by the paper; DESIGN section 3)
+    beta: float = 0.5  # Cacla critic rate (not given by the paper; docs/design.md §2)
     patience: int = 20  # stop after this many consecutive rejected trials
     delta_tol: float | None = None  # None: 1e-4 for eNAC, off for PoWER (paper 3.3.2)
     feature: str = "natural"  # eNAC feature scale: natural | paper
