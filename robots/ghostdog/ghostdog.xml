@@ -1,7 +1,7 @@
 <!--
   GhostDog: the EPFL BioRob puppy of Li, Lowe & Ziemke 2014, section 3.2 (double-suspension
   gallop), rewritten for cpgjax in MuJoCo z-up from the public Webots GhostDog description
-  (DESIGN.md section 5); primitive geoms only, so that MJX can step it.
+  (docs/design.md §4); primitive geoms only, so that MJX can step it.
 
   Frames: x forward, y left, z up. Webots is y-up with the hinge axes along Webots +z, which
   is MuJoCo -y (the robot's right); so every hip and knee hinge here has axis 0 -1 0 and the
@@ -74,6 +74,9 @@
   <visual>
     <global offwidth="1280" offheight="960"/>
     <quality shadowsize="4096"/>
+    <!-- Shadow frustum of the sun: shadowclip 1 (x extent) clipped the robot's shadow into
+         speckles; at 3 the shadow is solid and the floor shows no self-shadowing acne. -->
+    <map shadowclip="3"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
   </visual>
 
@@ -104,7 +107,9 @@
   </default>
 
   <worldbody>
-    <light name="sun" directional="true" pos="0 0 3" dir="-0.3 0.4 -1" diffuse="0.6 0.6 0.6"
+    <!-- trackcom: the sun follows the robot, so its shadow stays in the shadow map -->
+    <light name="sun" mode="trackcom" directional="true" pos="0 0 3" dir="-0.3 0.4 -1"
+           diffuse="0.6 0.6 0.6"
            castshadow="true"/>
     <geom name="floor" type="plane" size="0 0 0.05" material="floor" contype="1"
           conaffinity="0" friction="1 0.005 0.0001"/>

@@ -1,7 +1,7 @@
 <!--
   NAO-like small humanoid (about 5.3 kg) for the hands-and-knees crawl of
   Li, Lowe & Ziemke 2014, section 3.1. Written for cpgjax from the published NAO H25
-  kinematics and masses (DESIGN.md section 5); primitive geoms only, so that MJX can step it.
+  kinematics and masses (docs/design.md §4); primitive geoms only, so that MJX can step it.
 
   Frames: the torso frame is NAO's: x forward (chest), y left, z up along the spine
   (hips -> shoulders); the torso origin is NAO's torso origin (hips 0.085 below, shoulders
@@ -68,6 +68,9 @@
   <visual>
     <global offwidth="1280" offheight="960"/>
     <quality shadowsize="4096"/>
+    <!-- Shadow frustum of the sun: shadowclip 1 (x extent) clipped the robot's shadow into
+         speckles; at 3 the shadow is solid and the floor shows no self-shadowing acne. -->
+    <map shadowclip="3"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
   </visual>
 
@@ -93,7 +96,9 @@
   </default>
 
   <worldbody>
-    <light name="sun" directional="true" pos="0 0 3" dir="-0.3 0.4 -1" diffuse="0.6 0.6 0.6"
+    <!-- trackcom: the sun follows the robot, so its shadow stays in the shadow map -->
+    <light name="sun" mode="trackcom" directional="true" pos="0 0 3" dir="-0.3 0.4 -1"
+           diffuse="0.6 0.6 0.6"
            castshadow="true"/>
     <geom name="floor" type="plane" size="0 0 0.05" material="floor" contype="1"
           conaffinity="0" friction="0.9 0.005 0.0001"/>
