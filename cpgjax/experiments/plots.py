@@ -28,11 +28,14 @@ def plot_returns(
     *,
     title: str = "learning curves",
     ylabel: str = "mean return of the trial's rollouts",
+    baseline: float | None = None,
 ) -> Path:
-    """Mean and min-max spread over runs of trial-by-trial returns.
+    """Mean and min-max band over runs of trial-by-trial returns.
 
     ``curves`` maps a label (e.g. ``"eNAC"``) to an array (n_trials, n_runs); runs that
-    stopped early may be padded with NaN.
+    stopped early may be padded with NaN. ``baseline``, if given, is the return of the
+    unperturbed initial parameters (the results table's "return before"), drawn as a dashed
+    line: the trial curves average noisy rollouts, so their first point lies near it, not on it.
     """
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
@@ -42,15 +45,43 @@ def plot_returns(
             arr = arr[:, None]
         if arr.size == 0:
             continue
+        n = arr.shape[1]
         trials = np.arange(1, arr.shape[0] + 1)
         color = f"C{i}"
-        for r in range(arr.shape[1]):
-            ax.plot(trials, arr[:, r], color=color, alpha=0.25, lw=0.8)
+        for r in range(n):
+            ax.plot(
+                trials,
+                arr[:, r],
+                color=color,
+                alpha=0.3,
+                lw=0.8,
+                label=f"{label}, each seed" if r == 0 and n > 1 else None,
+            )
+        if n > 1:
+            ax.fill_between(
+                trials,
+                np.nanmin(arr, axis=1),
+                np.nanmax(arr, axis=1),
+                color=color,
+                alpha=0.15,
+                lw=0,
+                label=f"{label}, min-max over {n} seeds",
+            )
         mean = np.nanmean(arr, axis=1)
-        ax.fill_between(
-            trials, np.nanmin(arr, axis=1), np.nanmax(arr, axis=1), color=color, alpha=0.15, lw=0
+        ax.plot(
+            trials, mean, color=color, lw=2, label=f"{label}, mean of {n} seeds" if n > 1 else label
         )
-        ax.plot(trials, mean, color=color, lw=2, label=f"{label} (mean of {arr.shape[1]})")
+    if baseline is not None and np.isfinite(baseline):
+        ax.axhline(
+            baseline,
+            color="0.3",
+            ls="--",
+            lw=1.2,
+            label=f"before learning, no exploration noise ({baseline:.3f})",
+        )
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("trial")
     ax.set_ylabel(ylabel)
     ax.set_title(title)

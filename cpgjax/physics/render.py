@@ -78,28 +78,132 @@ def snapshot(robot, qpos: np.ndarray, path: str | Path, *, height=480, width=640
     return path
 
 
-def filmstrip(
-    robot, rows: dict[str, np.ndarray], path: str | Path, *, n_frames=6, seconds=2.0
-) -> Path:
-    """A grid of frames, one row per labelled qpos trajectory (T, nq) at the control rate,
-    evenly spaced over the last ``seconds`` of each trajectory."""
+def _side_camera(model, fwd: np.ndarray, x_lo: float, x_hi: float, aspect: float, z: float):
+    """A fixed free camera beside the track, forward pointing right, seeing x_lo..x_hi."""
+    import mujoco
+
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    elevation = -28.0
+    cam.elevation = elevation
+    cam.azimuth = float(np.degrees(np.arctan2(fwd[0], -fwd[1])))
+    mid = 0.5 * (x_lo + x_hi)
+    cam.lookat[:] = [fwd[0] * mid, fwd[1] * mid, z]
+    half_fov_x = np.arctan(aspect * np.tan(np.radians(model.vis.global_.fovy) / 2))
+    cam.distance = 0.5 * (x_hi - x_lo) / np.tan(half_fov_x) / np.cos(np.radians(elevation))
+    return cam
+
+
+def _mark_step(span: float) -> float:
+    for step in (0.1, 0.25, 0.5, 1.0, 2.0, 5.0):
+        if span / step <= 8:
+            return step
+    return 10.0
+
+
+def _add_floor_marks(scn, fwd: np.ndarray, x0: float, x_lo: float, x_hi: float, step: float):
+    """Stripes across the floor every ``step`` metres of forward distance from x0, labelled."""
+    import mujoco
+
+    side = np.array([-fwd[1], fwd[0], 0.0])
+    rot = np.column_stack([fwd, side, [0.0, 0.0, 1.0]]).reshape(-1)
+    k0, k1 = int(np.ceil((x_lo - x0) / step)), int(np.floor((x_hi - x0) / step))
+    for k in range(k0, k1 + 1):
+        if scn.ngeom >= scn.maxgeom:
+            break
+        d = k * step
+        pos = (x0 + d) * fwd + [0.0, 0.0, 0.0015]
+        g = scn.geoms[scn.ngeom]
+        mujoco.mjv_initGeom(
+            g,
+            mujoco.mjtGeom.mjGEOM_BOX,
+            np.array([0.006 if k else 0.012, 0.45, 0.001]),
+            pos,
+            rot,
+            np.array([0.05, 0.05, 0.05, 1.0] if k else [0.1, 0.5, 0.1, 1.0], np.float32),
+        )
+        g.label = f"{d:g} m"
+        g.category = mujoco.mjtCatBit.mjCAT_DECOR
+        scn.ngeom += 1
+
+
+def strobe(robot, qpos_rows, *, n_poses=6, height=320, width=1280, span=None) -> np.ndarray:
+    """One fixed-camera chronophotograph per trajectory (T, nq): ``n_poses`` poses evenly
+    spaced over the whole episode, earlier ones translucent, over distance marks on the floor.
+    All rows share one camera, so equal distances look equal. Returns (rows, h, w, 3) uint8
+    and the (x_lo, x_hi) forward span seen."""
+    import mujoco
+
+    model = robot.model
+    fwd = np.asarray(robot.forward_axis, float)
+    fwd = fwd / np.linalg.norm(fwd)
+    x0 = float(np.asarray(robot.qpos0[:3]) @ fwd)
+    xs = np.concatenate([np.asarray(q)[:, :3] @ fwd for q in qpos_rows])
+    reach = float(model.stat.extent)  # the robot's size: keep it whole at both ends
+    if span is None:
+        span = (min(xs.min(), x0) - 0.8 * reach, max(xs.max(), x0) + 0.8 * reach)
+    x_lo, x_hi = span
+    if x_hi - x_lo < 4 * reach:  # short trips: keep the robot small enough to see it whole
+        pad = 0.5 * (4 * reach - (x_hi - x_lo))
+        x_lo, x_hi = x_lo - pad, x_hi + pad
+    z = float(np.asarray(robot.qpos0)[2]) * 0.8
+    cam = _side_camera(model, fwd, x_lo, x_hi, width / height, z)
+    step = _mark_step(x_hi - x_lo)
+    data = mujoco.MjData(model)
+    renderer = _renderer(model, height, width)
+    opt = mujoco.MjvOption()
+    pert = mujoco.MjvPerturb()
+    out = []
+    try:
+        for qpos in qpos_rows:
+            qpos = np.asarray(qpos)
+            idx = np.linspace(0, len(qpos) - 1, n_poses).astype(int)
+            scn = renderer.scene
+            for n, i in enumerate(idx):
+                data.qpos[:] = qpos[i]
+                mujoco.mj_forward(model, data)
+                if n == 0:
+                    renderer.update_scene(data, camera=cam)
+                    first = 0
+                else:
+                    first = scn.ngeom
+                    mujoco.mjv_addGeoms(model, data, opt, pert, mujoco.mjtCatBit.mjCAT_DYNAMIC, scn)
+                alpha = 1.0 if n == len(idx) - 1 else 0.2 + 0.3 * n / max(1, len(idx) - 1)
+                for g in range(first, scn.ngeom):
+                    if scn.geoms[g].category == mujoco.mjtCatBit.mjCAT_DYNAMIC:
+                        scn.geoms[g].rgba[3] = alpha
+            _add_floor_marks(scn, fwd, x0, x_lo, x_hi, step)
+            # The sun's shadow map covers the robot's last pose only: its edge would speckle.
+            scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            out.append(renderer.render().copy())
+    finally:
+        renderer.close()
+    return np.stack(out), (x_lo, x_hi)
+
+
+def filmstrip(robot, rows: dict[str, np.ndarray], path: str | Path, *, n_frames=6) -> Path:
+    """Before/after at a glance: one row per labelled qpos trajectory (T, nq) at the control
+    rate, each a fixed-camera chronophotograph (:func:`strobe`) of ``n_frames`` poses over the
+    whole episode with distance marks on the floor; every row has the same camera."""
     from cpgjax.experiments import plots
 
     plt = plots._plt()
-    steps = max(1, int(round(seconds / robot.control_dt)))
-    fig, axes = plt.subplots(
-        len(rows), n_frames, figsize=(2.4 * n_frames, 2.0 * len(rows)), dpi=110, squeeze=False
-    )
-    for r, (label, qpos) in enumerate(rows.items()):
+    fwd = np.asarray(robot.forward_axis, float)
+    fwd = fwd / np.linalg.norm(fwd)
+    x0 = float(np.asarray(robot.qpos0[:3]) @ fwd)
+    imgs, _ = strobe(robot, list(rows.values()), n_poses=n_frames)
+    fig, axes = plt.subplots(len(rows), 1, figsize=(10, 2.75 * len(rows)), dpi=110, squeeze=False)
+    for ax, img, (label, qpos) in zip(axes[:, 0], imgs, rows.items(), strict=True):
         qpos = np.asarray(qpos)
-        idx = np.linspace(max(0, len(qpos) - steps), len(qpos) - 1, n_frames).astype(int)
-        imgs = frames(robot, qpos[idx], height=240, width=320)
-        for c, (i, img) in enumerate(zip(idx, imgs, strict=True)):
-            ax = axes[r][c]
-            ax.imshow(img)
-            ax.set_xticks([])
-            ax.set_yticks([])
-            ax.set_title(f"{label}, t={i * robot.control_dt:.2f}s", fontsize=7)
+        dist = float(qpos[-1, :3] @ fwd) - x0
+        secs = (len(qpos) - 1) * robot.control_dt
+        ax.imshow(img)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(
+            f"{label}: {dist:+.2f} m in {secs:.1f} s ({n_frames} poses, the last one solid)",
+            fontsize=9,
+        )
     fig.tight_layout()
     return plots._save(fig, path)
 
