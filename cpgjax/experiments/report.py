@@ -1,8 +1,15 @@
-"""``report.md`` for ``cpgjax paper``: every figure, a results table, the paper beside us."""
+"""Reports: ``report.md`` and ``report.html`` for ``cpgjax paper`` (every figure, a results
+table, the paper beside us) and ``report.html`` for one ``cpgjax train`` run.
+
+The HTML pages refer to the figures and videos by paths relative to the page, so a run
+directory can be moved or served as it is; open ``report.html`` in any browser.
+"""
 
 from __future__ import annotations
 
+import html
 import platform
+import re
 from pathlib import Path
 
 import numpy as np
@@ -72,6 +79,10 @@ def write_report(out: Path, summary: dict) -> Path:
         lines.append("")
     path = out / "report.md"
     atomic_write_text(path, "\n".join(lines) + "\n")
+    atomic_write_text(
+        out / "report.html",
+        _page("cpgjax: Li, Lowe & Ziemke (2014), section 3", _md_html(lines, out)),
+    )
     return path
 
 
@@ -158,3 +169,166 @@ def _section(name: str, r: dict) -> list[str]:
                 )
         return ["**Ours:** failure = fewer than 20 accepted updates.", "", *rows]
     return []
+
+
+# --- HTML ------------------------------------------------------------------------------------
+
+_CSS = """
+body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; padding: 0 1em;
+       color: #222; line-height: 1.45; }
+table { border-collapse: collapse; margin: 1em 0; font-size: 0.92em; }
+th, td { border: 1px solid #bbb; padding: 0.3em 0.6em; text-align: right; }
+th { background: #eef1f5; }
+td:first-child, th:first-child { text-align: left; }
+figure { margin: 1.2em 0; }
+figure img, video { max-width: 100%; border: 1px solid #ddd; }
+figcaption { color: #555; font-size: 0.9em; }
+code { background: #f3f3f3; padding: 0 0.2em; }
+.note { color: #a33; }
+"""
+
+
+def _page(title: str, body: str) -> str:
+    return (
+        '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+        f"<title>{html.escape(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
+        f"{body}\n</body>\n</html>\n"
+    )
+
+
+def _figure(src: str, caption: str) -> str:
+    return (
+        f'<figure><img src="{html.escape(src)}" alt="{html.escape(caption)}">'
+        f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+    )
+
+
+def _video(src: str, caption: str) -> str:
+    return (
+        f'<figure><video controls loop muted playsinline preload="metadata">'
+        f'<source src="{html.escape(src)}" type="video/mp4"></video>'
+        f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+    )
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows
+    )
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _inline(text: str) -> str:
+    t = html.escape(text)
+    t = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", t)
+    return re.sub(r"`(.+?)`", r"<code>\1</code>", t)
+
+
+def _md_html(lines: list[str], out: Path) -> str:
+    """The small markdown subset of :func:`write_report` (headings, paragraphs, bullet lists,
+    tables, images) as HTML; after a run's snapshots its video, where the run has one."""
+    parts: list[str] = []
+    table: list[list[str]] = []
+    items: list[str] = []
+
+    def flush():
+        if table:
+            parts.append(_table(table[0], table[1:]))
+            table.clear()
+        if items:
+            parts.append("<ul>" + "".join(f"<li>{i}</li>" for i in items) + "</ul>")
+            items.clear()
+
+    for line in lines:
+        img = re.fullmatch(r"!\[(.*)\]\((.+)\)", line.strip())
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            if not all(re.fullmatch(r"-+", c) for c in cells):
+                table.append(cells)
+            continue
+        if line.startswith("- "):
+            items.append(_inline(line[2:]))
+            continue
+        flush()
+        if not line.strip():
+            continue
+        if line.startswith("## "):
+            parts.append(f"<h2>{_inline(line[3:])}</h2>")
+        elif line.startswith("# "):
+            parts.append(f"<h1>{_inline(line[2:])}</h1>")
+        elif img:
+            alt, src = img.groups()
+            parts.append(_figure(src, alt))
+            folder = Path(src).parent
+            if Path(src).name == "snapshots.png" and (out / folder / "video.mp4").is_file():
+                parts.append(_video((folder / "video.mp4").as_posix(), f"{alt}: video"))
+        else:
+            parts.append(f"<p>{_inline(line)}</p>")
+    flush()
+    return "\n".join(parts)
+
+
+_CAPTIONS = {
+    "returns": "Mean return of each trial's rollouts, per seed and over seeds; dashed: the "
+    "return of the initial parameters without exploration noise",
+    "progress": "Forward position of the torso, before and after learning",
+    "limit_cycles": "Limit cycles (y against dy/dt) of the learned joints, before and after",
+    "snapshots": "Before and after learning, seen by one fixed camera: poses over the whole "
+    "episode, distance marks on the floor",
+}
+
+
+def write_run_html(out: Path, results: dict) -> Path:
+    """``report.html`` of one training run: settings, the per-seed table, figures, video."""
+    out = Path(out)
+    has_spine = any(a is not None for a in results.get("spine_angle_after") or [])
+    header = ["seed", "accepted updates", "trials", "return before", "return after"]
+    header += ["distance before (m)", "distance after (m)"]
+    header += ["spine angle before (rad)", "spine angle after (rad)"] if has_spine else []
+    rows = []
+    for i, seed in enumerate(results["seeds"]):
+        row = [
+            str(seed),
+            str(results["accepted_updates"][i]),
+            str(len(results["returns"][i])),
+            f"{results['return_before']:.3f}",
+            f"{results['return_after'][i]:.3f}",
+            f"{results['distance_before'][i]:.2f}",
+            f"{results['distance_after'][i]:.2f}",
+        ]
+        if has_spine:
+            sb, sa = results["spine_angle_before"][i], results["spine_angle_after"][i]
+            row += [_fmt([sb], "{:.3f}"), _fmt([sa], "{:.3f}")]
+        rows.append(row)
+    learner = {"enac": "eNAC", "power": "PoWER"}.get(results["learner"], results["learner"])
+    title = f"{results['robot']}: {learner} under Cacla"
+    figs = results.get("figures") or {}
+    body = [
+        f"<h1>{html.escape(title)}</h1>",
+        "<p>"
+        + html.escape(
+            f"Task {results['task']}, {len(results['seeds'])} seed(s), {results['n_params']} "
+            f"learned parameters, episodes of {results['episode_seconds']:g} s, "
+            f"{results['trials_run']} trials. Trained on the {results['backend']} backend, "
+            f"evaluated on {results.get('evaluated_on', 'native')} MuJoCo: "
+            f"{results['physics_steps']:,} physics steps in {results['wall_s']:.1f} s "
+            f"({results['steps_per_s'] / 1e3:.0f}k steps/s) on {platform.machine()}."
+        )
+        + "</p>",
+        _table(header, rows),
+        "<p>Return before: the initial parameters without exploration noise; return after: "
+        "each seed's learned parameters, likewise. Distances are the torso's forward "
+        "displacement over one episode.</p>",
+    ]
+    for key in ("returns", "progress", "limit_cycles", "snapshots"):
+        if key in figs and (out / figs[key]).is_file():
+            body.append(_figure(figs[key], _CAPTIONS[key]))
+    if "video" in figs and (out / figs["video"]).is_file():
+        best = int(np.argmax(results["distance_after"]))
+        body.append(_video(figs["video"], f"The learned gait of seed {results['seeds'][best]}"))
+    if "render_error" in figs:
+        body.append(f'<p class="note">No pictures: {html.escape(figs["render_error"])}</p>')
+    path = out / "report.html"
+    atomic_write_text(path, _page(title, "\n".join(body)))
+    return path

@@ -8,8 +8,9 @@ results.json       task, learner, backend, seeds, per-seed trial-by-trial mean `
 returns.png        mean and spread over seeds of the trial returns (paper Figs. 6/12)
 progress.png       forward torso position against time, before vs after learning
 limit_cycles.png   y against dy/dt of each learned joint, before vs after (Figs. 7/8/11)
-snapshots.png      a filmstrip of the learned gait (and the baseline above it)
+snapshots.png      before vs after learning from one fixed camera, poses over the episode
 video.mp4          the learned gait of the best seed, offscreen MuJoCo render
+report.html        the table, the figures and the video on one page
 params.npz         theta0, the learned thetas (seeds x P), config JSON
 checkpoints/       orbax checkpoints of the learner states (resume with ``--resume``)
 =================  ==========================================================================
@@ -202,7 +203,14 @@ def write_results(
     if figures:
         results["figures"] = write_figures(engine, results, before, after, out, video=video)
     atomic_write_text(out / RESULTS, dumps_json(results))
+    _write_html(out, results)
     return results
+
+
+def _write_html(out: Path, results: dict) -> None:
+    from cpgjax.experiments.report import write_run_html  # report imports paper imports us
+
+    write_run_html(out, results)
 
 
 def _stop_trial(stopped_col) -> int | None:
@@ -231,6 +239,7 @@ def write_figures(engine: Engine, results: dict, before, after, out: Path, *, vi
             {label: np.asarray(results["returns"], float).T},
             out / "returns.png",
             title=f"{results['robot']}: {label} under Cacla, {len(results['seeds'])} seed(s)",
+            baseline=results.get("return_before"),
         ).name
     )
     cols, names = learned_joint_columns(engine)
@@ -358,4 +367,5 @@ def eval_run(out: str | Path, *, video: bool = False, backend: str | None = None
     )
     results["figures"] = write_figures(engine, results, before, after, out, video=video)
     atomic_write_text(out / RESULTS, dumps_json(results))
+    _write_html(out, results)
     return results
