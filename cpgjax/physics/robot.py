@@ -35,8 +35,11 @@ import numpy as np
 from cpgjax.control import controller, dmp
 from cpgjax.control.gaits import GAITS, Gait, get_gait
 
-#: Folder of the bundled robots: ``robots/<name>/robot.toml``.
-ROBOTS_DIR = Path(__file__).resolve().parents[2] / "robots"
+#: Folder of the bundled robots, ``robots/<name>/robot.toml``: an installed wheel's copy
+#: (package data ``cpgjax/robots/``) if there is one, else the checkout's top-level ``robots/``.
+_PACKAGED_ROBOTS = Path(__file__).resolve().parents[1] / "robots"
+_CHECKOUT_ROBOTS = Path(__file__).resolve().parents[2] / "robots"
+ROBOTS_DIR = _PACKAGED_ROBOTS if _PACKAGED_ROBOTS.is_dir() else _CHECKOUT_ROBOTS
 SPEC_FILE = "robot.toml"
 REWARD_KINDS = ("crawl", "gallop")
 
@@ -90,7 +93,7 @@ def rotate(quat_wxyz, vec):
 def spine_angle(quat_wxyz, spine_axis):
     """Spine-line angle (rad): between the torso's spine axis (torso-local, hips -> shoulders)
     and the world vertical, ``arccos(clip(R(quat) spine_axis . [0, 0, 1]))`` (paper section 3.1;
-    DESIGN section 4: 1.05 rad <-> the paper's "30 deg"). Broadcasts over leading axes."""
+    docs/design.md §3: 1.05 rad <-> the paper's "30 deg"). Broadcasts over leading axes."""
     xp = _xp(quat_wxyz, spine_axis)
     axis = xp.asarray(spine_axis)
     axis = axis / xp.linalg.norm(axis)
