@@ -19,3 +19,23 @@ if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
     _os.environ["MUJOCO_GL"] = "osmesa"
 
 __version__ = "0.1.0"
+
+
+def enable_compilation_cache(path: str | None = None, min_compile_seconds: float = 1.0) -> str:
+    """Turn on JAX's persistent compilation cache, so a second run of the same programs
+    (engines, learners, on-device training) loads them instead of compiling again.
+
+    ``path`` defaults to ``$CPGJAX_CACHE/jax`` (``~/.cache/cpgjax/jax``); programs that
+    compile faster than ``min_compile_seconds`` are not stored. The ``cpgjax`` command calls
+    this at start-up unless ``CPGJAX_NO_COMPILATION_CACHE`` is set; library users opt in.
+    Returns the directory used."""
+    import jax
+
+    if path is None:
+        root = _os.environ.get("CPGJAX_CACHE") or _os.path.expanduser("~/.cache/cpgjax")
+        path = _os.path.join(root, "jax")
+    _os.makedirs(path, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_seconds))
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path

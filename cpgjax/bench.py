@@ -320,7 +320,22 @@ def run_bench(
                 rows.append(row)
                 if partial is not None:
                     partial({"machine": machine, "rows": rows})
-    return {"machine": machine, "rows": rows}
+    return {"machine": machine, "rows": rows, "auto": auto_choices(robots, batches)}
+
+
+def auto_choices(robots, batches) -> list[dict]:
+    """What ``backend="auto"`` picks for each robot and batch on this machine, and from which
+    figures (:mod:`cpgjax.physics.calibrate`: measured step models where an accelerator is
+    present, cached per machine)."""
+    from cpgjax.physics.engine import resolve_auto
+    from cpgjax.physics.robot import load_robot
+
+    out = []
+    for name in robots:
+        robot = load_robot(name)
+        for batch in batches:
+            out.append({"robot": name, "batch": int(batch), **resolve_auto("auto", robot, batch)})
+    return out
 
 
 def write_partial(path):

@@ -32,6 +32,12 @@ bench.register(app)
 
 
 def main() -> None:
+    import os
+
+    if not os.environ.get("CPGJAX_NO_COMPILATION_CACHE"):
+        from cpgjax import enable_compilation_cache
+
+        enable_compilation_cache()
     app()
 
 

@@ -27,26 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
+from cpgjax.experiments.claims import EXPERIMENTS
 from cpgjax.experiments.runs import train_run
 from cpgjax.io import atomic_write_text, dumps_json, jsonable
 from cpgjax.physics.engine import Engine
 from cpgjax.training.trainer import TrainConfig, make_engine
-
-PAPER = {
-    "reshaping": "Three independent runs converge with similar smooth reward curves (Fig. 6) "
-    "but different results (Fig. 7); pitch joints mainly change amplitude, roll joints shift "
-    "amplitude, phase and centre.",
-    "posture": "Limit-cycle centres of the roll joints (especially hip roll) shift between "
-    "postures x0 = 1.03 (31 deg) and 1.08 (28 deg); pitch-joint centres barely move.",
-    "transfer": "With the CPG frequency doubled, 5 of 7 learned crawls transfer to the physical "
-    "NAO (the x0 = 1.03 ones fail); with pitch amplitudes at 70 %, 7 of 7.",
-    "gallop": "PoWER outperforms eNAC in learning speed and final distance (Fig. 12); the rear "
-    "legs' stance phase becomes much longer than their swing phase (Fig. 11).",
-    "lr_sweep": "alpha = 0.1 is stable; failure rates (< 20 accepted updates) ~20 %, 20 %, 40 % "
-    "at alpha = 0.2, 0.3, 0.4; every run fails above 0.5.",
-}
-
-EXPERIMENTS = ("reshaping", "posture", "transfer", "gallop", "lr_sweep")
 
 
 @dataclasses.dataclass
@@ -61,21 +46,41 @@ class Settings:
     # crawl barely moves in 100 trials (measured); the lr sweep runs both.
     enac_feature: str = "paper"
     checkpoints: bool = True  # False: no orbax (e.g. a GPU image without it), no resume
+    # Seeds per condition (every x0, learner, alpha, feature); None: the paper's counts
+    # (3 reshaping, 2 per posture, 3 per gallop learner, 5 per sweep point).
+    seeds_per_condition: int | None = None
 
     def config(self, **kw) -> TrainConfig:
         return TrainConfig(backend=self.backend, n_trials=self.trials, seconds=self.seconds, **kw)
 
 
+def seeds_for(settings: Settings, paper_seeds: list[int]) -> list[int]:
+    """The seeds of one condition: the paper's count, or ``seeds_per_condition`` seeds
+    starting at the same first seed (so a wide study extends the paper's runs)."""
+    n = settings.seeds_per_condition
+    if n is None:
+        return list(paper_seeds)
+    if isinstance(n, bool) or int(n) != n or n < 1:
+        raise ValueError(f"--seeds-per-condition must be an integer >= 1, got {n!r}")
+    return [paper_seeds[0] + i for i in range(int(n))]
+
+
 _ENGINES: dict = {}
 
 
-def engine_for(cfg: TrainConfig) -> Engine:
+def engine_for(cfg: TrainConfig, batch: int | None = None) -> Engine:
     """One engine per (robot, backend, episode, DMP settings), re-rewarded per job: rewards
     are applied outside the compiled episode, so the posture test's two x0 and the
-    reshaping test share one compilation per batch shape."""
+    reshaping test share one compilation per batch shape. ``backend="auto"`` is resolved
+    for the job's ``batch`` (rollouts per trial) first."""
     from cpgjax.physics import rewards
-    from cpgjax.physics.engine import default_reward
+    from cpgjax.physics.engine import default_reward, resolve_backend
+    from cpgjax.training.trainer import robot_for_task
 
+    backend = cfg.backend
+    if backend == "auto":
+        backend = resolve_backend("auto", robot_for_task(cfg.task), batch or cfg.n_rollouts)
+    cfg = cfg.replace(backend=backend)
     key = (
         cfg.task,
         cfg.backend,
@@ -103,7 +108,7 @@ def _train(settings: Settings, out: Path, seeds, cfg: TrainConfig, grid=None) ->
         progress=settings.progress,
         video=settings.video,
         grid=grid,
-        engine=engine_for(cfg),
+        engine=engine_for(cfg, len(seeds) * len(grid or [{}]) * cfg.n_rollouts),
         checkpoints=settings.checkpoints,
     )
 
@@ -115,7 +120,7 @@ def reshaping(settings: Settings, out: Path) -> dict:
     cfg = settings.config(
         task="crawl", learner="enac", feature=settings.enac_feature, target_spine_angle=1.05
     )
-    res = _train(settings, out / "reshaping", [0, 1, 2], cfg)
+    res = _train(settings, out / "reshaping", seeds_for(settings, [0, 1, 2]), cfg)
     return {"results": res, "dir": "reshaping"}
 
 
@@ -140,7 +145,7 @@ def posture(settings: Settings, out: Path) -> dict:
             task="crawl", learner="enac", feature=settings.enac_feature, target_spine_angle=x0
         )
         d = out / f"posture_x0_{x0:g}"
-        res = _train(settings, d, [10, 11], cfg)
+        res = _train(settings, d, seeds_for(settings, [10, 11]), cfg)
         engine = engine_for(cfg).twin("native")
         with np.load(d / "params.npz") as z:
             centres = roll_centres(engine, z["thetas"])
@@ -315,7 +320,7 @@ def gallop(settings: Settings, out: Path) -> dict:
     for learner in ("enac", "power"):
         feature = settings.enac_feature if learner == "enac" else "natural"
         cfg = settings.config(task="gallop", learner=learner, feature=feature)
-        res = _train(settings, out / f"gallop_{learner}", [0, 1, 2], cfg)
+        res = _train(settings, out / f"gallop_{learner}", seeds_for(settings, [0, 1, 2]), cfg)
         engine = engine_for(cfg).twin("native")
         with np.load(out / f"gallop_{learner}" / "params.npz") as z:
             r = engine.rollout(np.concatenate([z["theta0"][None], z["thetas"]]), record=True)
@@ -350,16 +355,17 @@ def lr_sweep(settings: Settings, out: Path) -> dict:
     from cpgjax.experiments.sweeps import run_sweep
 
     grid = [{"lr": a} for a in (0.1, 0.2, 0.3, 0.4, 0.5)]
+    seeds = seeds_for(settings, [0, 1, 2, 3, 4])
     parts = {}
     for feature in ("natural", "paper"):
         cfg = settings.config(task="gallop", learner="enac", feature=feature)
         parts[feature] = run_sweep(
             cfg,
             grid,
-            [0, 1, 2, 3, 4],
+            seeds,
             out / f"lr_sweep_{feature}",
             progress=settings.progress,
-            engine=engine_for(cfg),
+            engine=engine_for(cfg, len(grid) * len(seeds) * cfg.n_rollouts),
         )
     return parts
 

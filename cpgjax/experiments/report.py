@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cpgjax.experiments.paper import EXPERIMENTS, PAPER
+from cpgjax.experiments.claims import EXPERIMENTS, PAPER
+from cpgjax.experiments.stats import format_ci
 from cpgjax.io import atomic_write_text
 
 
@@ -32,6 +33,7 @@ def _run_rows(label: str, res: dict) -> str:
     line = (
         f"| {label} | {len(res['seeds'])} | {_fmt(acc, '{}')} | "
         f"{res['distance_before'][0]:.2f} | {_fmt(res['distance_after'])} | "
+        f"{format_ci(res['distance_after'])} | "
     )
     sa, sb = res.get("spine_angle_after") or [], res.get("spine_angle_before") or []
     line += (
@@ -56,8 +58,8 @@ def write_report(out: Path, summary: dict) -> Path:
         "(the paper: 6-7 hours of Webots per experiment).",
         "",
         "| experiment | seeds | accepted updates | distance before (m) | distance after (m) | "
-        "spine angle (rad) | wall (s) |",
-        "|---|---|---|---|---|---|---|",
+        "distance after: mean [95 % CI] (m) | spine angle (rad) | wall (s) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     rows = []
     if "reshaping" in summary:

@@ -119,7 +119,8 @@ def train_run(
         raise ValueError("--seeds must be at least 1")
     config.validate()
     check_out_dir(out, config, seeds, resume)
-    engine = engine if engine is not None else make_engine(config)
+    batch = len(seeds) * len(grid or [{}]) * int(config.n_rollouts)
+    engine = engine if engine is not None else make_engine(config, batch_hint=batch)
     trainer = Trainer(config, engine)
     bar = _Progress(config.n_trials, len(seeds) * len(grid or [{}])) if progress else None
     with _SignalFlag() as flag:

@@ -90,12 +90,25 @@ def accelerator_available() -> bool:
     return any(d.platform in ("gpu", "cuda", "rocm", "tpu") for d in jax.devices())
 
 
-def resolve_backend(backend: str) -> str:
+def resolve_backend(backend: str, robot=None, batch: int | None = None) -> str:
+    """The concrete backend for ``backend``. ``"auto"``: native without an accelerator;
+    with one, whichever measured faster on this machine for ``batch`` rollouts of ``robot``
+    (:mod:`cpgjax.physics.calibrate`; MJX when no robot is given)."""
+    return resolve_auto(backend, robot, batch)["chosen"]
+
+
+def resolve_auto(backend: str, robot=None, batch: int | None = None) -> dict:
+    """:func:`resolve_backend` with its reasons: ``{"chosen", "reason", ...}``."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; use one of {', '.join(BACKENDS)}")
-    if backend == "auto":
-        return "mjx" if accelerator_available() else "native"
-    return backend
+    if backend != "auto":
+        return {"chosen": backend, "reason": "asked for"}
+    from cpgjax.physics import calibrate
+
+    accelerator = accelerator_available()
+    if accelerator and robot is None:
+        return {"chosen": "mjx", "reason": "accelerator present; no robot to calibrate"}
+    return calibrate.auto_backend(robot, int(batch or 10), accelerator=accelerator)
 
 
 # --- small pure helpers shared by both backends ------------------------------------------
@@ -170,6 +183,8 @@ class Engine:
         mjx_impl: MJX implementation passed to ``mjx.put_model`` (e.g. ``"warp"``).
         shard: MJX backend only: split the batch over every device (:mod:`cpgjax.physics.sharding`);
             ignored by the native backend, which is parallel over C threads.
+        batch_hint: rollouts per call the caller will make; ``backend="auto"`` picks the
+            backend measured faster for it (:mod:`cpgjax.physics.calibrate`).
     """
 
     def __init__(
@@ -190,13 +205,15 @@ class Engine:
         model=None,
         mjx_impl: str | None = None,
         shard: bool = False,
+        batch_hint: int | None = None,
     ):
         from cpgjax.physics.robot import Robot, load_robot
 
         if not isinstance(robot, Robot):
             robot = load_robot(robot)
         self.robot = robot
-        self.backend = resolve_backend(backend)
+        self.auto_decision = resolve_auto(backend, robot, batch_hint)
+        self.backend = self.auto_decision["chosen"]
         if feedback and self.backend == "native":
             raise ValueError(
                 "the native backend computes the whole control sequence before stepping the "
@@ -398,7 +415,8 @@ class Engine:
     def twin(self, backend: str) -> Engine:
         """The same robot, controller, episode and reward on another backend (own caches)."""
         twin = copy.copy(self)
-        twin.backend = resolve_backend(backend)
+        twin.auto_decision = resolve_auto(backend, self.robot, None)
+        twin.backend = twin.auto_decision["chosen"]
         twin._cache, twin._pool = {}, None
         return twin
 

@@ -124,7 +124,9 @@ def robot_for_task(task: str):
     return load_robot(alias.get(task, task))
 
 
-def make_engine(config: TrainConfig, robot=None) -> Engine:
+def make_engine(config: TrainConfig, robot=None, batch_hint: int | None = None) -> Engine:
+    """The engine of a config; ``batch_hint`` (rollouts per trial over all runs) lets
+    ``backend="auto"`` pick the backend measured faster for that batch."""
     from cpgjax.physics import rewards
 
     robot = robot if robot is not None else robot_for_task(config.task)
@@ -139,6 +141,7 @@ def make_engine(config: TrainConfig, robot=None) -> Engine:
     return Engine(
         robot,
         config.backend,
+        batch_hint=batch_hint if batch_hint is not None else config.n_rollouts,
         seconds=config.seconds,
         reward=reward,
         amp_mode=config.amp_mode,
