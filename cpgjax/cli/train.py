@@ -228,6 +228,9 @@ def register(app: typer.Typer) -> None:
         only: list[str] = typer.Option(None, help="run only these experiments"),
         video: bool = typer.Option(True, help="render a video per run"),
         checkpoints: bool = typer.Option(True, help="orbax checkpoints (needed for resume)"),
+        seeds_per_condition: int = typer.Option(
+            None, help="seeds for every condition (default: the paper's 2-5); a wide study"
+        ),
     ):
         """Every experiment of the paper's section 3, as few batched jobs; writes report.md."""
         from cpgjax.experiments.paper import run_paper
@@ -241,6 +244,7 @@ def register(app: typer.Typer) -> None:
             only=only or None,
             video=video,
             checkpoints=checkpoints,
+            seeds_per_condition=seeds_per_condition,
         )
         typer.echo(f"report: {report}")
 

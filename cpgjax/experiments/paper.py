@@ -390,8 +390,11 @@ def run_paper(
     progress: bool = True,
     video: bool = True,
     checkpoints: bool = True,
+    seeds_per_condition: int | None = None,
 ) -> Path:
-    """Run the experiments (all, or ``only``) and write ``out/report.md``; return its path."""
+    """Run the experiments (all, or ``only``) and write ``out/report.md``; return its path.
+    ``seeds_per_condition`` runs every condition with that many seeds (a wide study; the
+    report gives means with 95 % Student-t intervals)."""
     only = list(only or EXPERIMENTS)
     bad = [o for o in only if o not in RUNNERS]
     if bad:
@@ -406,7 +409,9 @@ def run_paper(
         progress=progress,
         video=video,
         checkpoints=checkpoints,
+        seeds_per_condition=seeds_per_condition,
     )
+    seeds_for(settings, [0])  # refuse a bad count before any simulation
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary_path = out / "summary.json"
