@@ -31,7 +31,7 @@ step() {  # step NAME SECONDS CMD...
 if [[ "${PROBE:-0}" == 1 ]]; then
   step probe "${T_PROBE:-540}" "$PY" benchmarks/gpu_probe.py --out "$OUT/probe.json"
 fi
-step bench "${T_BENCH:-200}" "$PY" -m cpgjax bench --backend mjx --backend native \
+[[ -n "${SKIP_BENCH:-}" ]] || step bench "${T_BENCH:-200}" "$PY" -m cpgjax bench --backend mjx --backend native \
   --robot ghostdog --batch 560 16384 --seconds 1 --repeats 2 --json --partial "$OUT/bench.json"
 step on_device "${T_TRAIN:-150}" "$PY" benchmarks/on_device.py --runs 56 --trials 4 \
   --seconds 2 --out "$OUT/on_device.json"

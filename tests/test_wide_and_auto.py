@@ -10,7 +10,7 @@ from scipy import stats
 from cpgjax.experiments import paper
 from cpgjax.experiments.stats import format_ci, mean_ci
 from cpgjax.physics import calibrate, engine
-from cpgjax.physics.calibrate import StepModel, choose_backend, fit_step_model
+from cpgjax.physics.calibrate import choose_backend, fit_step_model
 
 
 def test_mean_ci_is_the_student_t_interval():
@@ -49,8 +49,11 @@ def test_seeds_per_condition():
 def test_step_model_fit_and_choice():
     # MJX-like: 1 ms fixed per step, cheap per world; native-like: no latency, 400 k steps/s
     mjx = fit_step_model([(16, 1e-3 + 16 / 5e6), (512, 1e-3 + 512 / 5e6)])
-    assert mjx.latency == pytest.approx(1e-3) and mjx.throughput == pytest.approx(5e6)
-    native = fit_step_model([(16, 16 / 4e5), (512, 512 / 4e5)])
+    assert mjx.seconds(16) == pytest.approx(1e-3 + 16 / 5e6)
+    assert mjx.seconds(264) == pytest.approx(1e-3 + 264 / 5e6)  # interpolated
+    assert mjx.seconds(2048) == pytest.approx(1e-3 + 2048 / 5e6)  # extrapolated
+    assert mjx.seconds(1) == pytest.approx(mjx.seconds(16))  # no faster than the smallest
+    native = fit_step_model([(512, 512 / 4e5), (16, 16 / 4e5)])  # any order
     models = {"native": native, "mjx": mjx}
     # crossover where 1e-3 + B / 5e6 = B / 4e5: B = 435
     assert choose_backend(models, 10)[0] == "native"
@@ -58,9 +61,22 @@ def test_step_model_fit_and_choice():
     assert choose_backend(models, 480)[0] == "mjx"
     chosen, predicted = choose_backend(models, 16384)
     assert chosen == "mjx" and predicted["mjx"] < predicted["native"]
-    assert StepModel(0.0, 1e6).seconds(100, steps=2500) == pytest.approx(0.25)
+    assert fit_step_model([(10, 1e-4), (20, 2e-4)]).seconds(15, steps=2500) == pytest.approx(
+        2500 * 1.5e-4
+    )
     with pytest.raises(ValueError):
         fit_step_model([(10, 1.0)])
+
+
+def test_choice_follows_a_measured_curve_not_a_line():
+    """MJX's cost per world falls at large batches (H100: 0.93 M rollout-steps/s over
+    16-512 worlds, 2.9 M at 16 k): a line through the small batches would pick native at
+    16 k worlds, three times slower (benchmarks/results/h100_bench.json)."""
+    mjx = fit_step_model([(16, 7.8e-4), (512, 1.31e-3), (8192, 2.9e-3)])
+    native = fit_step_model([(16, 1.0e-4), (512, 6.4e-4), (8192, 8.9e-3)])
+    models = {"native": native, "mjx": mjx}
+    assert choose_backend(models, 560)[0] == "native"
+    assert choose_backend(models, 16384)[0] == "mjx"
 
 
 def test_auto_without_accelerator_never_measures(monkeypatch):
@@ -82,7 +98,7 @@ def test_auto_with_accelerator_uses_cached_measurements(monkeypatch, tmp_path):
         calls.append(backend)
         if backend == "mjx":
             return [(16, 1e-3 + 16 / 5e6), (512, 1e-3 + 512 / 5e6)]
-        return [(16, 16 / 4e5), (512, 512 / 4e5)]
+        return [(16, 16 / 4e5), (512, 512 / 4e5)]  # two points are enough for a model
 
     monkeypatch.setattr(calibrate, "measure", fake_measure)
 

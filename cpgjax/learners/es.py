@@ -67,7 +67,6 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import optax
-from evosax.algorithms import CMA_ES, SNES, Open_ES
 
 from cpgjax.learners.base import (
     Array,
@@ -115,6 +114,9 @@ def _strategy(kind: str, n_rollouts: int, p: int, dtype, settings: tuple):
 
 
 def _build_strategy(kind: str, n_rollouts: int, p: int, dtype, settings: tuple):
+    # evosax is imported where a strategy is built, so eNAC and PoWER need nothing of it.
+    from evosax.algorithms import CMA_ES, SNES, Open_ES
+
     solution = jnp.zeros((p,), dtype)
     opts = dict(settings)
     if kind == "cmaes":

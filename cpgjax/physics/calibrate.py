@@ -1,18 +1,18 @@
 """``backend="auto"``: pick native MuJoCo or MJX by measured speed on this machine.
 
-Whether a GPU pays depends on the batch: MJX's time per batched physics step has a large
-fixed part (kernel launches and the solver's iterations; about 0.3-1.6 ms on an H100 for the
-GhostDog, whatever the batch up to a few hundred worlds), while native MuJoCo's time grows with
-the batch over the host's threads. Both are modelled per physics step as
-
-    t(B) = latency + B / throughput        (seconds per batched physics step, B rollouts)
-
-from two timed runs per backend (:func:`measure`, a fraction of a second of simulated time
-each). ``auto`` then picks the backend whose predicted time for the actual batch is smaller
-(:func:`choose_backend`). Without an accelerator the answer is native without measuring: MJX
-on a CPU is about 70 times slower (BENCHMARKS.md). Measurements are cached per machine, robot
-and library versions in ``$CPGJAX_CACHE`` (default ``~/.cache/cpgjax``), so only the first
-``auto`` run on a machine pays for them (MJX's compilation included, about 20 s).
+Whether a GPU pays depends on the batch: MJX's time per batched physics step has a large fixed
+part (kernel launches and the solver's iterations; about 0.3-1.6 ms on an H100 for the GhostDog,
+whatever the batch up to a few hundred worlds), while native MuJoCo's time grows with the batch
+over the host's threads, and MJX's cost per world falls again at large batches (measured on an
+H100: 0.93 M rollout-steps/s between 16 and 512 worlds, 2.9 M at 16 k). So each backend's
+seconds per batched physics step is measured at a few batches spanning that range
+(:func:`measure`, a fraction of a second of simulated time each) and interpolated piecewise
+linearly in the batch, extrapolated from the last two points beyond them. ``auto`` then picks
+the backend whose predicted time for the actual batch is smaller (:func:`choose_backend`).
+Without an accelerator the answer is native without measuring: MJX on a CPU is about 70 times
+slower (BENCHMARKS.md). Measurements are cached per machine, robot and library versions in
+``$CPGJAX_CACHE`` (default ``~/.cache/cpgjax``), so only the first ``auto`` run on a machine
+pays for them (MJX's compilation included, about 20 s).
 """
 
 from __future__ import annotations
@@ -24,35 +24,38 @@ import time
 from pathlib import Path
 from typing import NamedTuple
 
-#: Batches timed per backend (rollouts); the paper's jobs run 10-600 rollouts per trial.
-CALIBRATION_BATCHES = (16, 512)
+#: Batches timed per backend (rollouts): the paper's jobs run 10-600 rollouts per trial,
+#: wide studies thousands.
+CALIBRATION_BATCHES = (16, 512, 8192)
 #: Simulated seconds per timed run.
 CALIBRATION_SECONDS = 0.5
 
 
 class StepModel(NamedTuple):
-    """Seconds per batched physics step: ``latency + batch / throughput``."""
+    """Seconds per batched physics step against the batch: measured (batch, seconds) points,
+    interpolated piecewise linearly (the first point's time below it, the last segment's
+    line beyond the last point)."""
 
-    latency: float  # s per step, independent of the batch
-    throughput: float  # rollout-steps per s, the slope's inverse
+    batches: tuple[float, ...]
+    seconds_per_step: tuple[float, ...]
 
     def seconds(self, batch: int, steps: int = 1) -> float:
-        return steps * (self.latency + batch / self.throughput)
+        bs, ts = self.batches, self.seconds_per_step
+        if len(bs) == 1 or batch <= bs[0]:
+            return steps * ts[0]
+        i = next((k for k in range(1, len(bs)) if batch <= bs[k]), len(bs) - 1)
+        slope = (ts[i] - ts[i - 1]) / (bs[i] - bs[i - 1])
+        return steps * max(ts[i - 1] + slope * (batch - bs[i - 1]), ts[0])
 
 
 def fit_step_model(points: list[tuple[int, float]]) -> StepModel:
-    """The line through measured (batch, seconds per physics step) points (least squares;
-    a non-positive slope, i.e. the batch is free, is clipped to a tiny one)."""
+    """The model of measured (batch, seconds per physics step) points (two or more)."""
     if len(points) < 2:
         raise ValueError("a step model needs timings at two or more batch sizes")
-    bs = [float(b) for b, _ in points]
-    ts = [float(t) for _, t in points]
-    mb, mt = sum(bs) / len(bs), sum(ts) / len(ts)
-    var = sum((b - mb) ** 2 for b in bs)
-    slope = sum((b - mb) * (t - mt) for b, t in zip(bs, ts, strict=True)) / var if var else 0.0
-    slope = max(slope, 1e-12)
-    latency = max(mt - slope * mb, 0.0)
-    return StepModel(latency=latency, throughput=1.0 / slope)
+    pts = sorted((float(b), float(t)) for b, t in points)
+    if len({b for b, _ in pts}) != len(pts):
+        raise ValueError(f"timings at repeated batch sizes: {points}")
+    return StepModel(tuple(b for b, _ in pts), tuple(t for _, t in pts))
 
 
 def choose_backend(models: dict[str, StepModel], batch: int) -> tuple[str, dict[str, float]]:
