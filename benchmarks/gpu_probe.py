@@ -180,7 +180,7 @@ def probe_engine(robot_name, batch, seconds, emit, tag=""):
 
     eng = Engine(robot_name, "mjx", seconds=seconds)
     thetas = jnp.zeros((batch, eng.n_params), jnp.float32)
-    fn = eng._mjx_fn(False)
+    fn = eng.mjx_fn(False)
     comp, t = _timed(fn, thetas)
     n = eng.n_steps * eng.robot.n_substeps
     emit(

@@ -120,18 +120,6 @@ def peak_device_mb() -> float | None:
 # --- raw baselines ----------------------------------------------------------------------
 
 
-def _initial_state(engine):
-    import mujoco
-
-    model = engine.model
-    data = mujoco.MjData(model)
-    data.qpos[:] = engine.robot.qpos0
-    data.qvel[:] = engine.robot.qvel0
-    data.ctrl[:] = engine.robot.ctrl0
-    mujoco.mj_forward(model, data)
-    return data
-
-
 def raw_native(engine, ctrl: np.ndarray):
     """A callable stepping ``ctrl`` (B, T * n_substeps, nu) with ``mujoco.rollout`` from the
     engine's initial state, ``engine.nthread`` threads; and a closer."""
@@ -139,7 +127,7 @@ def raw_native(engine, ctrl: np.ndarray):
     from mujoco import rollout
 
     model = engine.model
-    data = _initial_state(engine)
+    data = engine.initial_data()
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state0 = np.empty(mujoco.mj_stateSize(model, spec))
     mujoco.mj_getState(model, data, state0, spec)
@@ -161,10 +149,7 @@ def raw_mjx(engine, ctrl: np.ndarray):
     import jax.numpy as jnp
 
     mjx = import_mjx()
-    kw = {} if engine.mjx_impl is None else {"impl": engine.mjx_impl}
-    model = engine.model
-    mjx_model = mjx.put_model(model, **kw)
-    data0 = mjx.put_data(model, _initial_state(engine), **kw)
+    _, mjx_model, data0 = engine.episode_parts()
     dtype = data0.ctrl.dtype
 
     def episode(ctrls):

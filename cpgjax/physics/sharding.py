@@ -15,9 +15,12 @@ per device, with ``jax.sharding``:
 The model and the initial state are closed-over constants, so XLA replicates them on every
 device; nothing is communicated during the episode. On one device this is the plain path.
 
-Use it as ``Engine(robot, "mjx", shard=True)`` (then :meth:`Engine.rollout` shards) or as a
-function, :func:`sharded_rollout` ``(engine, thetas)``. The native backend is already parallel
-over C threads and is not sharded.
+The sharded function is built from the pure episode (:func:`sharded_episodes` takes any
+function of one theta, e.g. :func:`cpgjax.physics.episode.mjx_episode` closed over
+:meth:`Engine.episode_parts`), never from an engine's internals. Use it as
+``Engine(robot, "mjx", shard=True)`` (then :meth:`Engine.rollout` shards) or as a function,
+:func:`sharded_rollout` ``(engine, thetas)`` (compiled once per engine, record flag and
+device set). The native backend is already parallel over C threads and is not sharded.
 
 Try it on a CPU-only machine by faking devices before JAX initialises::
 
@@ -108,10 +111,22 @@ def shard_call(sharded, mesh: Mesh, thetas):
     return jax.tree_util.tree_map(lambda a: a[:n], gather(out))
 
 
+def sharded_episodes(episode, mesh: Mesh):
+    """``jit(vmap(episode))`` over a (B, ...) batch split over the mesh's ``'batch'`` axis;
+    ``episode`` is a pure function of one rollout's input whose outputs are arrays (e.g.
+    :func:`cpgjax.physics.episode.mjx_episode` with its spec, model and data closed over)."""
+    return shard_fn(jax.vmap(episode), mesh)
+
+
 def sharded_rollout(engine, thetas, *, record: bool = False, devices=None):
     """:meth:`Engine.rollout` of an MJX engine with the batch sharded over ``devices``
     (default: all). Same result shape (``thetas.shape[:-1]``) and values as the unsharded
-    call up to float rounding."""
+    call up to float rounding. Built from :meth:`Engine.episode_parts` and cached with
+    :meth:`Engine.cached`."""
+    from functools import partial
+
+    from cpgjax.physics.episode import mjx_episode
+
     if engine.backend != "mjx":
         raise ValueError(
             f"sharded rollouts need the mjx backend (this engine is {engine.backend!r}; the "
@@ -125,8 +140,13 @@ def sharded_rollout(engine, thetas, *, record: bool = False, devices=None):
     lead = thetas.shape[:-1]
     flat = thetas.reshape(-1, engine.n_params)
     mesh = batch_mesh(devices)
+
+    def build():
+        spec, mjx_model, data0 = engine.episode_parts()
+        one = partial(mjx_episode, spec, mjx_model, data0, record=record)
+        return sharded_episodes(lambda theta: one(theta)._replace(final=None), mesh)
+
     key = ("mjx-sharded", record, tuple(int(d.id) for d in mesh.devices.flat))
-    if key not in engine._cache:
-        engine._cache[key] = shard_fn(engine._mjx_fn(record), mesh)
-    res = engine.finish_raw(shard_call(engine._cache[key], mesh, flat))
+    fn = engine.cached(key, build)
+    res = engine.finish(shard_call(fn, mesh, flat))
     return jax.tree_util.tree_map(lambda x: np.asarray(x).reshape(lead + x.shape[1:]), res)

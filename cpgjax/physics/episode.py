@@ -1,0 +1,263 @@
+"""The pure core of a rollout: one MJX episode as a free function of (spec, model, data0, theta).
+
+In the manner of mujoco_playground's free ``step(model, data, action, n_substeps)``: nothing
+here caches, compiles or keeps state. Every function is a pure JAX function of its arguments
+(the ``spec`` is closed over: it holds Python ints and floats that fix shapes and loop
+lengths), so it can be ``jit``-ed, ``vmap``-ped over rollouts, and called inside another
+``jit``/``lax.scan`` (e.g. an on-device training loop over trials).
+:class:`cpgjax.physics.engine.Engine` is the thin shell that builds the pieces once
+(:meth:`~cpgjax.physics.engine.Engine.episode_parts`), caches the compiled functions and
+applies the reward (:func:`finish`).
+
+An episode (paper section 3): from the keyframe, each control step runs the CPG + DMP
+controller (paper Eqs. 1-7, :mod:`cpgjax.control.controller`, RK4 substeps), scatters its
+joint targets into the keyframe ctrl (:func:`ctrl_from_targets`), holds that ctrl for
+``n_substeps`` physics steps (``n_substeps = round(control_dt / timestep)``), and accumulates
+the spine-line angle and the divergence flag in the carry. The return (paper Eq. 8) is applied
+afterwards, outside the compiled episode, so one compilation serves every reward.
+
+Two entry points:
+
+* :func:`mjx_episode` ``(spec, mjx_model, data0, theta (P,), record=False) -> RawEpisode``:
+  controller and physics in one ``lax.scan``.
+* :func:`mjx_episode_from_controls` ``(spec, mjx_model, data0, ctrl (T, nu), record=False)
+  -> RawEpisode``: physics only, fed precomputed full ctrl rows at the control rate. The
+  paper's controller is open loop and affine in theta
+  (:class:`cpgjax.physics.native.AffineControls`), so the controls of a whole batch can be
+  computed first and a scan step can hold physics only.
+
+Divergence (the same rule on both backends; :mod:`cpgjax.physics.engine`): a non-finite or
+huge (``|ctrl| > MAX_CTRL``) control is replaced by the keyframe ctrl before it reaches the
+physics and flags the rollout; so do a non-finite state, a speed above ``max_speed`` on any
+DoF and a torso outside ``|x|, |y| < 1e3, z < 1e2`` (:func:`unstable`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cpgjax.control import controller
+from cpgjax.physics import rewards
+from cpgjax.physics.geometry import forward_distance, spine_angle, xp
+
+Array = jax.Array
+
+DEFAULT_MAX_SPEED = 100.0
+#: Largest control passed to the physics; beyond it (or non-finite) the rollout diverged.
+#: MuJoCo's ``mjMAXVAL``: it calls a larger ctrl a "huge value" and stops the simulation.
+MAX_CTRL = 1e10
+
+
+class EpisodeSpec(NamedTuple):
+    """Everything an episode needs besides the model, the start state and theta.
+
+    Close over it (do not pass it as a traced argument): its ints fix loop lengths and
+    shapes. Arrays are NumPy (float64, as the robot spec has them); the MJX episode casts
+    them to the simulation dtype, the native backend uses them as they are.
+    """
+
+    ctrl_params: controller.ControllerParams
+    ctrl_state0: controller.ControllerState  # controller start state (unbatched)
+    n_basis: int  # DMP basis functions per learned row: theta (P,) -> weights (P // N, N)
+    dt: float  # control step, s
+    substeps: int  # controller RK4 substeps per control step
+    n_substeps: int  # physics steps per control step
+    n_steps: int  # control steps per episode
+    ctrl0: np.ndarray  # (nu,) keyframe ctrl; held by every actuator the controller skips
+    ctrl_index: np.ndarray  # (K,) int32 actuator of each controller target
+    spine_axis: np.ndarray | None  # (3,) torso-local spine axis, or None (angle 0)
+    forward_axis: np.ndarray  # (3,) unit forward direction of the distance D
+    max_speed: float  # divergence threshold on any |qvel|
+
+
+class RawEpisode(NamedTuple):
+    """An episode's physics outcome before the reward; leading batch axes under vmap."""
+
+    distance: Array  # forward displacement of the torso, m (raw: not yet zeroed if diverged)
+    angle_sum: Array  # sum over control steps of the spine-line angle, rad
+    diverged: Array  # bool
+    traj: dict | None = None  # with record=True: arrays (T, ...)
+    final: object = None  # the final mjx.Data (to continue an episode in chunks)
+
+
+class RolloutResult(NamedTuple):
+    """Per-rollout results; every field has the batch's leading shape."""
+
+    ret: Array  # return of the episode
+    distance: Array  # forward displacement of the torso, m
+    spine_angle: Array  # episode-average spine-line angle, rad (0 without a spine axis)
+    diverged: Array  # bool
+    trajectories: dict | None = None  # only with record=True; arrays (..., T, ...)
+
+
+# --- small pure helpers shared by both backends ------------------------------------------
+
+
+def ctrl_from_targets(ctrl0, ctrl_index, targets):
+    """Full ctrl (..., nu) from controller targets (..., K): the keyframe ctrl ``ctrl0``
+    with the targets scattered in at ``ctrl_index``, in the targets' dtype (NumPy or JAX)."""
+    np_ = xp(targets)
+    targets = np_.asarray(targets)
+    base = np_.broadcast_to(
+        np_.asarray(ctrl0, dtype=targets.dtype), targets.shape[:-1] + (len(ctrl0),)
+    )
+    if np_ is np:
+        out = np.array(base)
+        out[..., np.asarray(ctrl_index)] = targets
+        return out
+    return base.at[..., jnp.asarray(ctrl_index)].set(targets)
+
+
+def safe_ctrl(ctrl, ctrl0):
+    """``(ctrl, bad)``: controls with every non-finite or huge entry (``|u| > MAX_CTRL``)
+    replaced by the keyframe ctrl, and the mask of the replaced entries."""
+    np_ = xp(ctrl)
+    bad = ~(np_.abs(ctrl) <= MAX_CTRL)  # NaN compares False
+    return np_.where(bad, np_.asarray(ctrl0, ctrl.dtype), ctrl), bad
+
+
+def unstable(qpos, qvel, max_speed):
+    """True where a state is non-finite, faster than ``max_speed`` on any DoF, or its torso
+    left the box ``|x|, |y| < 1e3, z < 1e2``."""
+    np_ = xp(qpos, qvel)
+    finite = np_.all(np_.isfinite(qpos), axis=-1) & np_.all(np_.isfinite(qvel), axis=-1)
+    fast = np_.any(np_.abs(qvel) > max_speed, axis=-1)
+    far = (np_.abs(qpos[..., 0]) > 1e3) | (np_.abs(qpos[..., 1]) > 1e3) | (qpos[..., 2] > 1e2)
+    return (~finite) | fast | far
+
+
+def finish(raw: RawEpisode, reward: rewards.Reward, n_steps: int) -> RolloutResult:
+    """The return (paper Eq. 8) of raw episode outcomes, with the divergence rule: a
+    diverged rollout (or one whose return is not finite, e.g. exp overflow of a huge
+    distance) gets the reward's ``floor`` and distance and mean angle 0."""
+    diverged = raw.diverged
+    mean_angle = raw.angle_sum / n_steps
+    distance = jnp.where(diverged, 0.0, raw.distance)
+    mean_angle = jnp.where(diverged, 0.0, mean_angle)
+    ret = reward(rewards.EpisodeMetrics(distance=distance, spine_angle=mean_angle))
+    diverged = diverged | ~jnp.isfinite(ret)
+    distance = jnp.where(diverged, 0.0, distance)
+    mean_angle = jnp.where(diverged, 0.0, mean_angle)
+    ret = jnp.where(diverged, reward.floor, ret)
+    return RolloutResult(ret, distance, mean_angle, diverged, raw.traj)
+
+
+# --- the controller, batched ---------------------------------------------------------------
+
+
+def batch_state0(spec: EpisodeSpec, batch: int) -> controller.ControllerState:
+    """Start state of ``batch`` rollouts: the DMP part per rollout; the CPG part once,
+    unbatched, since the CPG does not depend on theta (see :func:`batch_controls`)."""
+    return controller.ControllerState(
+        cpg=spec.ctrl_state0.cpg,
+        dmp=jax.tree_util.tree_map(
+            lambda x: jnp.broadcast_to(x, (batch,) + x.shape), spec.ctrl_state0.dmp
+        ),
+    )
+
+
+def batch_controls(spec: EpisodeSpec, state, thetas, n_steps: int):
+    """``n_steps`` controller steps of a batch: ``state`` from :func:`batch_state0` (or a
+    previous call), ``thetas`` (B, P) -> ``(state, ControllerOutput)`` with outputs
+    (B, n_steps, ...).
+
+    The CPG (and so the DMP basis activations, its costliest part) does not depend on theta:
+    its state stays unbatched, computed once per step for the whole batch instead of once per
+    rollout (5-10x faster on CPU); only the DMPs are per rollout. Same values up to float
+    rounding."""
+
+    def one(state, theta):
+        weights = theta.reshape(-1, spec.n_basis)
+        return controller.rollout(spec.ctrl_params, state, weights, spec.dt, n_steps, spec.substeps)
+
+    axes = controller.ControllerState(cpg=None, dmp=0)
+    return jax.vmap(one, in_axes=(axes, 0), out_axes=(axes, 0))(state, thetas)
+
+
+# --- the MJX episode -----------------------------------------------------------------------
+
+
+def import_mjx():
+    """``mujoco.mjx``, with its import-time prints (mujoco-mjx 3.17 says "Failed to import
+    warp" on stdout when MuJoCo Warp is absent) sent to stderr, so that ``--json`` output
+    stays one JSON document on stdout."""
+    if "mujoco.mjx" in sys.modules:
+        return sys.modules["mujoco.mjx"]
+    with contextlib.redirect_stdout(sys.stderr):
+        from mujoco import mjx
+    return mjx
+
+
+def mjx_control_step(spec: EpisodeSpec, mjx_model, data, ctrl):
+    """One control step: hold ``ctrl`` (nu,) (bad entries -> keyframe, see :func:`safe_ctrl`)
+    for ``n_substeps`` ``mjx.step``; returns ``(data, angle, diverged_now)``."""
+    mjx = import_mjx()
+    ctrl0 = jnp.asarray(spec.ctrl0, data.ctrl.dtype)
+    ctrl, bad = safe_ctrl(ctrl.astype(ctrl0.dtype), ctrl0)
+    data = data.replace(ctrl=ctrl)
+    data = jax.lax.fori_loop(0, spec.n_substeps, lambda _, d: mjx.step(mjx_model, d), data)
+    if spec.spine_axis is None:
+        angle = jnp.zeros((), data.qpos.dtype)
+    else:
+        angle = spine_angle(data.qpos[3:7], jnp.asarray(spec.spine_axis, data.qpos.dtype))
+    angle = jnp.where(jnp.isfinite(angle), angle, 0.0)
+    diverged = jnp.any(bad) | unstable(data.qpos, data.qvel, spec.max_speed)
+    return data, angle, diverged
+
+
+def _raw(spec, data0, final, angle_sum, diverged, traj):
+    dtype = data0.qpos.dtype
+    distance = forward_distance(
+        data0.qpos[0:3], final.qpos[0:3], jnp.asarray(spec.forward_axis, dtype)
+    )
+    return RawEpisode(distance, angle_sum, diverged, traj, final)
+
+
+def mjx_episode(spec: EpisodeSpec, mjx_model, data0, theta, record: bool = False) -> RawEpisode:
+    """One episode of the controller with parameters ``theta`` (P,) in MJX from ``data0``
+    (``mjx.Data`` at the keyframe). Pure; ``vmap`` it over a batch of thetas. With
+    ``record``, ``traj`` holds the controller's ``y``, ``y_dot``, ``targets`` and the torso
+    ``qpos`` at the end of each control step, (T, ...)."""
+    weights = theta.reshape(-1, spec.n_basis)
+    ctrl0 = jnp.asarray(spec.ctrl0, data0.ctrl.dtype)
+
+    def body(carry, _):
+        cstate, d, angle_sum, diverged = carry
+        cstate, out = controller.step(spec.ctrl_params, cstate, weights, spec.dt, spec.substeps)
+        ctrl = ctrl_from_targets(ctrl0, spec.ctrl_index, out.targets.astype(ctrl0.dtype))
+        d, angle, div = mjx_control_step(spec, mjx_model, d, ctrl)
+        rec = (out.y, out.y_dot, out.targets, d.qpos) if record else None
+        return (cstate, d, angle_sum + angle, diverged | div), rec
+
+    init = (spec.ctrl_state0, data0, jnp.zeros(()), jnp.zeros((), bool))
+    (_, d, angle_sum, diverged), rec = jax.lax.scan(body, init, None, length=spec.n_steps)
+    traj = None
+    if record:
+        traj = {"y": rec[0], "y_dot": rec[1], "targets": rec[2], "qpos": rec[3]}
+    return _raw(spec, data0, d, angle_sum, diverged, traj)
+
+
+def mjx_episode_from_controls(
+    spec: EpisodeSpec, mjx_model, data0, ctrl, record: bool = False
+) -> RawEpisode:
+    """Physics only: an episode in MJX from ``data0`` under precomputed full ctrl rows
+    ``ctrl`` (T, nu), one per control step, each held for ``n_substeps`` physics steps
+    (T may differ from ``spec.n_steps``). With ``record``, ``traj`` holds ``qpos`` (T, nq),
+    ``qvel`` (T, nv) and ``act`` (T, na) at the end of each control step. Pure; ``vmap`` it
+    over a batch of control sequences."""
+
+    def body(carry, u):
+        d, angle_sum, diverged = carry
+        d, angle, div = mjx_control_step(spec, mjx_model, d, u)
+        rec = {"qpos": d.qpos, "qvel": d.qvel, "act": d.act} if record else None
+        return (d, angle_sum + angle, diverged | div), rec
+
+    init = (data0, jnp.zeros(()), jnp.zeros((), bool))
+    (d, angle_sum, diverged), traj = jax.lax.scan(body, init, ctrl)
+    return _raw(spec, data0, d, angle_sum, diverged, traj)
