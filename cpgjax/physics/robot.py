@@ -25,15 +25,22 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
-import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 
 from cpgjax.control import controller, dmp
 from cpgjax.control.gaits import GAITS, Gait, get_gait
+from cpgjax.physics import geometry
+from cpgjax.physics.episode import ctrl_from_targets
+from cpgjax.physics.geometry import (  # noqa: F401  (re-exported for tools and tests)
+    quat_rotate,
+    spine_angle,
+    tilt_angle,
+    torso_pose,
+)
 
 #: Folder of the bundled robots: ``robots/<name>/robot.toml``.
 ROBOTS_DIR = Path(__file__).resolve().parents[2] / "robots"
@@ -59,54 +66,6 @@ _GAIT_KEYS = {"name", "ascending_freq", "descending_freq"}
 _REWARD_KEYS = {"kind", "target_spine_angle"}
 _JOINT_KEYS = {"joint", "actuator", "cell", "weights", "offset", "scale"}
 _FOLLOWER_KEYS = {"actuator", "leader", "gain", "offset"}
-
-
-# --- pose helpers (numpy and jax) ----------------------------------------------------------
-
-
-def _xp(*xs):
-    return jnp if any(isinstance(x, jax.Array) for x in xs) else np
-
-
-def torso_pose(qpos):
-    """Torso position (..., 3) and unit quaternion w, x, y, z (..., 4) from ``qpos[..., 0:7]``.
-
-    Valid for any :class:`Robot`: the torso is the free-joint root (checked on load).
-    """
-    return qpos[..., 0:3], qpos[..., 3:7]
-
-
-def rotate(quat_wxyz, vec):
-    """Rotate ``vec`` (..., 3) by unit quaternions (..., 4) in w, x, y, z order."""
-    xp = _xp(quat_wxyz, vec)
-    quat_wxyz = xp.asarray(quat_wxyz)
-    vec = xp.asarray(vec, dtype=quat_wxyz.dtype)
-    w = quat_wxyz[..., :1]
-    u = quat_wxyz[..., 1:]
-    t = 2.0 * xp.cross(u, vec)
-    return vec + w * t + xp.cross(u, t)
-
-
-def spine_angle(quat_wxyz, spine_axis):
-    """Spine-line angle (rad): between the torso's spine axis (torso-local, hips -> shoulders)
-    and the world vertical, ``arccos(clip(R(quat) spine_axis . [0, 0, 1]))`` (paper section 3.1;
-    DESIGN section 4: 1.05 rad <-> the paper's "30 deg"). Broadcasts over leading axes."""
-    xp = _xp(quat_wxyz, spine_axis)
-    axis = xp.asarray(spine_axis)
-    axis = axis / xp.linalg.norm(axis)
-    up = rotate(quat_wxyz, xp.broadcast_to(axis, xp.shape(quat_wxyz)[:-1] + (3,)))[..., 2]
-    return xp.arccos(xp.clip(up, -1.0, 1.0))
-
-
-def tilt_angle(quat_wxyz, quat0_wxyz):
-    """Angle (rad) by which the torso's up direction at ``quat0`` has tilted away from the world
-    vertical at ``quat`` (0 at the keyframe; heading changes do not count; pi = upside down)."""
-    xp = _xp(quat_wxyz, quat0_wxyz)
-    q0 = xp.asarray(quat0_wxyz)
-    conj = q0 * xp.asarray([1.0, -1.0, -1.0, -1.0], dtype=q0.dtype)
-    up_local = rotate(conj, xp.asarray([0.0, 0.0, 1.0], dtype=q0.dtype))
-    up = rotate(quat_wxyz, xp.broadcast_to(up_local, xp.shape(quat_wxyz)[:-1] + (3,)))[..., 2]
-    return xp.arccos(xp.clip(up, -1.0, 1.0))
 
 
 # --- the robot -----------------------------------------------------------------------------
@@ -243,38 +202,37 @@ class Robot:
         """Controller start state: CPG at :meth:`initial_phases`, DMPs at rest (y = 0)."""
         return controller.init_state(params, self.initial_phases())
 
-    def make_data(self) -> mujoco.MjData:
-        """A fresh ``MjData`` reset to the keyframe (qpos, qvel, act, ctrl) with derived
-        quantities. Resetting qpos/qvel/ctrl alone leaves ``act`` at 0, which is wrong for
-        actuators with dynamics (the GhostDog's filtered hip servos): use this or set
-        ``data.act[:] = robot.act0`` too."""
-        data = mujoco.MjData(self.model)
-        mujoco.mj_resetDataKeyframe(self.model, data, self.keyframe_id)
-        mujoco.mj_forward(self.model, data)
+    def make_data(self, model: mujoco.MjModel | None = None) -> mujoco.MjData:
+        """A fresh ``MjData`` of ``model`` (default: the robot's; else one of the same
+        structure, e.g. a perturbed copy) reset to the robot's keyframe (qpos, qvel, act,
+        ctrl) with derived quantities. Resetting qpos/qvel/ctrl alone leaves ``act`` at 0,
+        which is wrong for actuators with dynamics (the GhostDog's filtered hip servos): use
+        this or set ``data.act[:] = robot.act0`` too."""
+        model = self.model if model is None else model
+        data = mujoco.MjData(model)
+        if self.keyframe_id < model.nkey:
+            mujoco.mj_resetDataKeyframe(model, data, self.keyframe_id)
+        data.qpos[:] = self.qpos0  # the robot's keyframe, whatever ``model``'s says
+        data.qvel[:] = self.qvel0
+        data.act[:] = self.act0
+        data.ctrl[:] = self.ctrl0
+        mujoco.mj_forward(model, data)
         return data
 
     def ctrl_from_targets(self, targets):
         """Full ctrl (..., nu) from controller targets (..., J + F): the keyframe ctrl with the
-        targets scattered in at ``ctrl_index`` (numpy or jax)."""
-        xp = _xp(targets)
-        targets = xp.asarray(targets)
-        base = xp.broadcast_to(
-            xp.asarray(self.ctrl0, dtype=targets.dtype), targets.shape[:-1] + (self.model.nu,)
-        )
-        if xp is np:
-            out = np.array(base)
-            out[..., self.ctrl_index] = targets
-            return out
-        return base.at[..., self.ctrl_index].set(targets)
+        targets scattered in at ``ctrl_index`` (numpy or jax;
+        :func:`cpgjax.physics.episode.ctrl_from_targets`)."""
+        return ctrl_from_targets(self.ctrl0, self.ctrl_index, targets)
 
     def torso_height(self, qpos):
         return torso_pose(qpos)[0][..., 2]
 
     def forward_distance(self, qpos_start, qpos_end):
         """Torso displacement along ``forward_axis`` (m) between two states (the paper's D)."""
-        xp = _xp(qpos_start, qpos_end)
-        delta = torso_pose(qpos_end)[0] - torso_pose(qpos_start)[0]
-        return delta @ xp.asarray(self.forward_axis, dtype=delta.dtype)
+        return geometry.forward_distance(
+            torso_pose(qpos_start)[0], torso_pose(qpos_end)[0], self.forward_axis
+        )
 
     def spine_angle(self, qpos):
         """Spine-line angle (rad) of states ``qpos`` (..., nq); needs ``spine_axis``."""
@@ -397,19 +355,45 @@ def load_model(mjcf: Path, spec_path: Path | None = None) -> mujoco.MjModel:
         raise ValueError(f"{where}MuJoCo cannot load {mjcf}: {_one_line(exc)}") from None
 
 
-def load_robot(name_or_path: str | Path) -> Robot:
-    """Load and validate a robot by bundled name (``"nao"``, ``"ghostdog"``) or spec path."""
-    path = resolve_spec(name_or_path).resolve()
-    spec = load_spec(path)
-    ck = _Checker(path)
-    ck.unknown_keys(spec, _TOP_KEYS, "the top level")
+class _Timing(NamedTuple):
+    control_dt: float
+    n_substeps: int
+    episode_seconds: float
 
-    name = ck.get(spec, "name", str, "robot")
-    mjcf = path.parent / ck.get(spec, "mjcf", str, "robot")
-    model = load_model(mjcf, path)
-    m = model
 
-    # keyframe
+class _GaitSpec(NamedTuple):
+    gait: Gait
+    asc: float
+    desc: float
+
+
+class _RewardSpec(NamedTuple):
+    kind: str
+    target_spine: float | None
+
+
+class _Joints(NamedTuple):
+    """The [[joints]] map in spec order (0-based cells, learned-row indices, -1 = none)."""
+
+    names: list[str]
+    act: list[int]
+    cell: list[int]
+    row: list[int]
+    offset: list[float]
+    scale: list[float]
+    rows: list[str]  # learned-row names in order of first use
+    used_act: dict[int, str]  # actuator id -> the entry using it
+
+
+class _Followers(NamedTuple):
+    names: list[str]
+    act: list[int]
+    leader: list[int]
+    gain: list[float]
+    offset: list[float]
+
+
+def _parse_keyframe(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path) -> int:
     key_name = ck.get(spec, "keyframe", str, "robot")
     key_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, key_name)
     if key_id < 0:
@@ -417,8 +401,11 @@ def load_robot(name_or_path: str | Path) -> Robot:
             f"keyframe {key_name!r} is not in {mjcf.name}; keyframes: "
             f"{', '.join(_names(m, mujoco.mjtObj.mjOBJ_KEY, m.nkey)) or 'none'}"
         )
+    return int(key_id)
 
-    # torso: the free-joint root body, qpos[0:7]
+
+def _parse_torso(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path) -> int:
+    """The torso: the free-joint root body, qpos[0:7]."""
     torso_name = ck.get(spec, "torso_body", str, "robot")
     torso_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, torso_name)
     if torso_id < 0:
@@ -445,11 +432,10 @@ def load_robot(name_or_path: str | Path) -> Robot:
             f"the world whose only joint is the model's single freejoint, first in qpos); "
             f"bodies with a free joint: {', '.join(map(str, free_bodies)) or 'none'}"
         )
+    return int(torso_id)
 
-    spine_axis = ck.get(spec, "spine_axis", "vec3", "robot", None)
-    forward_axis = ck.get(spec, "forward_axis", "vec3", "robot", np.array([1.0, 0.0, 0.0]))
 
-    # timing
+def _parse_timing(ck: _Checker, spec: dict, m: mujoco.MjModel) -> _Timing:
     control_dt = ck.get(spec, "control_dt", float, "robot")
     ts = float(m.opt.timestep)
     if control_dt <= 0:
@@ -463,8 +449,10 @@ def load_robot(name_or_path: str | Path) -> Robot:
     episode_seconds = ck.get(spec, "episode_seconds", float, "robot", 10.0)
     if episode_seconds <= 0:
         ck.fail(f"episode_seconds must be positive, got {episode_seconds}")
+    return _Timing(float(control_dt), n_sub, float(episode_seconds))
 
-    # gait
+
+def _parse_gait(ck: _Checker, spec: dict) -> _GaitSpec:
     gt = ck.get(spec, "gait", dict, "robot")
     ck.unknown_keys(gt, _GAIT_KEYS, "[gait]")
     gait_name = ck.get(gt, "name", str, "[gait]")
@@ -475,8 +463,10 @@ def load_robot(name_or_path: str | Path) -> Robot:
     desc = ck.get(gt, "descending_freq", float, "[gait]", asc)
     if asc <= 0 or desc <= 0:
         ck.fail(f"[gait] frequencies must be positive (Hz), got {asc} and {desc}")
+    return _GaitSpec(gait, float(asc), float(desc))
 
-    # reward
+
+def _parse_reward(ck: _Checker, spec: dict, spine_axis) -> _RewardSpec:
     rw = ck.get(spec, "reward", dict, "robot")
     ck.unknown_keys(rw, _REWARD_KEYS, "[reward]")
     kind = ck.get(rw, "kind", str, "[reward]")
@@ -491,29 +481,31 @@ def load_robot(name_or_path: str | Path) -> Robot:
             ck.fail(f"[reward] target_spine_angle must be in [0, pi] rad, got {target_spine}")
     elif "target_spine_angle" in rw:
         target_spine = ck.get(rw, "target_spine_angle", float, "[reward]")
+    return _RewardSpec(kind, target_spine)
 
-    # joints
+
+def _parse_actuator(ck: _Checker, m: mujoco.MjModel, mjcf: Path, entry: dict, where: str) -> int:
+    a = ck.get(entry, "actuator", str, where)
+    aid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
+    if aid < 0:
+        act_names = _names(m, mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu)
+        ck.fail(
+            f"{where} actuator {a!r} is not in {mjcf.name}; actuators: "
+            f"{', '.join(act_names) or 'none'}"
+        )
+    return aid
+
+
+def _parse_joints(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path, gait: Gait) -> _Joints:
     joint_names = _names(m, mujoco.mjtObj.mjOBJ_JOINT, m.njnt)
     one_dof = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
     hinge_like = [joint_names[j] for j in range(m.njnt) if int(m.jnt_type[j]) in one_dof]
     act_names = _names(m, mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu)
 
-    def actuator(entry: dict, where: str) -> int:
-        a = ck.get(entry, "actuator", str, where)
-        aid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
-        if aid < 0:
-            ck.fail(
-                f"{where} actuator {a!r} is not in {mjcf.name}; actuators: "
-                f"{', '.join(act_names) or 'none'}"
-            )
-        return aid
-
     joints = ck.get(spec, "joints", list, "robot")
     if not joints:
         ck.fail("[[joints]] is empty; a controller needs at least one joint")
-    used_act: dict[int, str] = {}
-    j_names, j_act, j_cell, j_row, j_off, j_scale = [], [], [], [], [], []
-    rows: list[str] = []
+    out = _Joints([], [], [], [], [], [], [], {})
     for k, entry in enumerate(joints):
         where = f"[[joints]] #{k + 1}"
         ck.unknown_keys(entry, _JOINT_KEYS, where)
@@ -524,17 +516,17 @@ def load_robot(name_or_path: str | Path) -> Robot:
                 f"{where} joint {jn!r} is not a hinge/slide joint of {mjcf.name}; joints: "
                 f"{', '.join(hinge_like)}"
             )
-        if jn in j_names:
+        if jn in out.names:
             ck.fail(f"{where} joint {jn!r} is listed twice in [[joints]]")
         where = f"[[joints]] {jn!r}"
-        aid = actuator(entry, where)
+        aid = _parse_actuator(ck, m, mjcf, entry, where)
         on_joint = int(m.actuator_trntype[aid]) == int(mujoco.mjtTrn.mjTRN_JOINT)
         if not on_joint or m.actuator_trnid[aid, 0] != jid:
             driven = joint_names[m.actuator_trnid[aid, 0]] if on_joint else "no joint"
             ck.fail(f"{where} actuator {act_names[aid]!r} drives {driven!r}, not {jn!r}")
-        if aid in used_act:
-            ck.fail(f"{where} actuator {act_names[aid]!r} is already used by {used_act[aid]}")
-        used_act[aid] = where
+        if aid in out.used_act:
+            ck.fail(f"{where} actuator {act_names[aid]!r} is already used by {out.used_act[aid]}")
+        out.used_act[aid] = where
         cell = ck.get(entry, "cell", int, where)
         if not 1 <= cell <= gait.n_cells:
             ck.fail(
@@ -542,8 +534,8 @@ def load_robot(name_or_path: str | Path) -> Robot:
                 f"1..{gait.n_cells}"
             )
         row = ck.get(entry, "weights", str, where, None)
-        if row is not None and row not in rows:
-            rows.append(row)
+        if row is not None and row not in out.rows:
+            out.rows.append(row)
         offset = ck.get(entry, "offset", float, where)
         scale = ck.get(entry, "scale", float, where)
         if m.actuator_ctrllimited[aid]:
@@ -553,28 +545,36 @@ def load_robot(name_or_path: str | Path) -> Robot:
                     f"{where} offset {offset:g} is outside actuator {act_names[aid]!r} ctrlrange "
                     f"[{lo:.4g}, {hi:.4g}]"
                 )
-        j_names.append(jn)
-        j_act.append(aid)
-        j_cell.append(cell - 1)
-        j_row.append(-1 if row is None else rows.index(row))
-        j_off.append(offset)
-        j_scale.append(scale)
+        out.names.append(jn)
+        out.act.append(aid)
+        out.cell.append(cell - 1)
+        out.row.append(-1 if row is None else out.rows.index(row))
+        out.offset.append(offset)
+        out.scale.append(scale)
+    return out
 
+
+def _parse_followers(
+    ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path, joints: _Joints
+) -> _Followers:
+    """[[followers]]; marks their actuators used in ``joints.used_act``."""
+    act_names = _names(m, mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu)
+    used_act = joints.used_act
     followers = ck.get(spec, "followers", list, "robot", [])
-    f_names, f_act, f_leader, f_gain, f_off = [], [], [], [], []
+    out = _Followers([], [], [], [], [])
     for k, entry in enumerate(followers):
         where = f"[[followers]] #{k + 1}"
         ck.unknown_keys(entry, _FOLLOWER_KEYS, where)
-        aid = actuator(entry, where)
+        aid = _parse_actuator(ck, m, mjcf, entry, where)
         where = f"[[followers]] {act_names[aid]!r}"
         if aid in used_act:
             ck.fail(f"{where}: actuator {act_names[aid]!r} is already used by {used_act[aid]}")
         used_act[aid] = where
         leader = ck.get(entry, "leader", str, where)
-        if leader not in j_names:
+        if leader not in joints.names:
             ck.fail(
                 f"{where} leader {leader!r} is not a joint of [[joints]]; "
-                f"joints: {', '.join(j_names)}"
+                f"joints: {', '.join(joints.names)}"
             )
         offset = ck.get(entry, "offset", float, where)
         if m.actuator_ctrllimited[aid]:
@@ -584,60 +584,89 @@ def load_robot(name_or_path: str | Path) -> Robot:
                     f"{where} offset {offset:g} is outside the actuator's ctrlrange "
                     f"[{lo:.4g}, {hi:.4g}]"
                 )
-        f_names.append(act_names[aid])
-        f_act.append(aid)
-        f_leader.append(j_names.index(leader))
-        f_gain.append(ck.get(entry, "gain", float, where))
-        f_off.append(offset)
+        out.names.append(act_names[aid])
+        out.act.append(aid)
+        out.leader.append(joints.names.index(leader))
+        out.gain.append(ck.get(entry, "gain", float, where))
+        out.offset.append(offset)
+    return out
 
-    # Every entry is validated; let the controller validate the assembled map once too.
+
+def _check_controller_map(ck: _Checker, g: _GaitSpec, j: _Joints, f: _Followers) -> None:
+    """Every entry is validated; let the controller validate the assembled map once too."""
     try:
         controller.make_params(
-            gait,
-            j_cell,
-            j_row,
-            j_off,
-            j_scale,
-            follower_leader=f_leader,
-            follower_gain=f_gain,
-            follower_offset=f_off,
-            ascending_freq=asc,
-            descending_freq=desc,
+            g.gait,
+            j.cell,
+            j.row,
+            j.offset,
+            j.scale,
+            follower_leader=f.leader,
+            follower_gain=f.gain,
+            follower_offset=f.offset,
+            ascending_freq=g.asc,
+            descending_freq=g.desc,
         )
     except ValueError as exc:
         ck.fail(f"invalid controller map: {exc}")
+
+
+def load_robot(name_or_path: str | Path) -> Robot:
+    """Load and validate a robot by bundled name (``"nao"``, ``"ghostdog"``) or spec path.
+
+    The spec's sections are read in order (top level, model, keyframe, torso, axes, timing,
+    [gait], [reward], [[joints]], [[followers]], the assembled controller map); the first
+    problem raises."""
+    path = resolve_spec(name_or_path).resolve()
+    spec = load_spec(path)
+    ck = _Checker(path)
+    ck.unknown_keys(spec, _TOP_KEYS, "the top level")
+
+    name = ck.get(spec, "name", str, "robot")
+    mjcf = path.parent / ck.get(spec, "mjcf", str, "robot")
+    model = m = load_model(mjcf, path)
+    key_id = _parse_keyframe(ck, spec, m, mjcf)
+    torso_id = _parse_torso(ck, spec, m, mjcf)
+    spine_axis = ck.get(spec, "spine_axis", "vec3", "robot", None)
+    forward_axis = ck.get(spec, "forward_axis", "vec3", "robot", np.array([1.0, 0.0, 0.0]))
+    timing = _parse_timing(ck, spec, m)
+    g = _parse_gait(ck, spec)
+    rw = _parse_reward(ck, spec, spine_axis)
+    j = _parse_joints(ck, spec, m, mjcf, g.gait)
+    f = _parse_followers(ck, spec, m, mjcf, j)
+    _check_controller_map(ck, g, j, f)
 
     return Robot(
         name=name,
         spec=spec,
         model=model,
-        keyframe_id=int(key_id),
+        keyframe_id=key_id,
         qpos0=_readonly(m.key_qpos[key_id]),
         qvel0=_readonly(m.key_qvel[key_id]),
         ctrl0=_readonly(m.key_ctrl[key_id]),
         act0=_readonly(m.key_act[key_id]),
-        ctrl_index=_readonly(j_act + f_act, np.int32),
-        torso_body_id=int(torso_id),
+        ctrl_index=_readonly(j.act + f.act, np.int32),
+        torso_body_id=torso_id,
         spine_axis=None if spine_axis is None else _readonly(spine_axis),
         forward_axis=_readonly(forward_axis),
-        control_dt=float(control_dt),
-        n_substeps=n_sub,
-        episode_seconds=float(episode_seconds),
-        gait=gait,
-        ascending_freq=float(asc),
-        descending_freq=float(desc),
-        reward_kind=kind,
-        target_spine_angle=target_spine,
-        learned_rows=tuple(rows),
-        joint_names=tuple(j_names),
-        joint_cell=tuple(j_cell),
-        weight_row=tuple(j_row),
-        offset=tuple(j_off),
-        scale=tuple(j_scale),
-        follower_names=tuple(f_names),
-        follower_leader=tuple(f_leader),
-        follower_gain=tuple(f_gain),
-        follower_offset=tuple(f_off),
+        control_dt=timing.control_dt,
+        n_substeps=timing.n_substeps,
+        episode_seconds=timing.episode_seconds,
+        gait=g.gait,
+        ascending_freq=g.asc,
+        descending_freq=g.desc,
+        reward_kind=rw.kind,
+        target_spine_angle=rw.target_spine,
+        learned_rows=tuple(j.rows),
+        joint_names=tuple(j.names),
+        joint_cell=tuple(j.cell),
+        weight_row=tuple(j.row),
+        offset=tuple(j.offset),
+        scale=tuple(j.scale),
+        follower_names=tuple(f.names),
+        follower_leader=tuple(f.leader),
+        follower_gain=tuple(f.gain),
+        follower_offset=tuple(f.offset),
         spec_path=path,
         mjcf_path=mjcf.resolve(),
     )
