@@ -4,11 +4,16 @@ MJX on a CPU is ~70x slower than native MuJoCo (DESIGN section 6) and compiles f
 so the MJX engines are module-scoped and their episodes short.
 """
 
+import contextlib
+
+import jax
 import numpy as np
 import pytest
 
+from cpgjax.physics import engine as engine_mod
 from cpgjax.physics import rewards
-from cpgjax.physics.engine import Engine, quat_rotate, resolve_backend, spine_angle
+from cpgjax.physics.engine import Engine, resolve_backend
+from cpgjax.physics.geometry import quat_rotate, spine_angle
 from cpgjax.physics.robot import load_robot
 
 ROBOTS = ("ghostdog", "nao")
@@ -88,14 +93,46 @@ def test_leading_axes_are_preserved(native_gallop, thetas):
     np.testing.assert_array_equal(res.ret[0], res.ret[1][::-1])
 
 
-def test_no_recompilation_across_trials(native_gallop, thetas):
-    rng = np.random.RandomState(1)
-    native_gallop.rollout(thetas["ghostdog"])
-    fn = native_gallop._controls_fn(native_gallop.segment_steps)
-    size = fn._cache_size()
+@contextlib.contextmanager
+def count_compiles():
+    """Counts JAX traces and XLA compilations (every jit cache miss, eager ops included)
+    while the block runs: ``with count_compiles() as n: ...; n[0]``."""
+    n = [0]
+
+    def listener(event, duration, **kw):
+        if event in (
+            "/jax/core/compile/jaxpr_trace_duration",
+            "/jax/core/compile/backend_compile_duration",
+        ):
+            n[0] += 1
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield n
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+
+
+def _new_trials(engine, shape, seed=1):
+    rng = np.random.RandomState(seed)
     for _ in range(3):  # new parameters each "trial": traced, not static
-        native_gallop.rollout((0.2 * rng.randn(*thetas["ghostdog"].shape)).astype(np.float32))
-    assert fn._cache_size() == size  # no new compilation for new parameter values
+        engine.rollout((0.2 * rng.randn(*shape)).astype(np.float32))
+
+
+def test_no_recompilation_across_trials(native_gallop, thetas):
+    th = thetas["ghostdog"]
+    native_gallop.rollout(th)
+    native_gallop.rollout(th, record=True)
+    with count_compiles() as n:
+        _new_trials(native_gallop, th.shape)
+        native_gallop.rollout(th[::-1] * 0.5, record=True)
+    assert n[0] == 0  # nothing traced or compiled for new parameter values
+
+
+def test_counter_sees_compilations():
+    with count_compiles() as n:
+        jax.jit(lambda x: x * 3.0 + 1.0)(np.arange(3.0))
+    assert n[0] >= 1
 
 
 @pytest.fixture(scope="module")
@@ -105,12 +142,49 @@ def mjx_gallop(robots):
 
 def test_mjx_batched_equals_loop_and_compiles_once(mjx_gallop, thetas):
     batched = mjx_gallop.rollout(thetas["ghostdog"])
-    fn = mjx_gallop._mjx_fn(False)
+    fn = mjx_gallop.mjx_fn(False)
     size = fn._cache_size()
     singles = [mjx_gallop.rollout(th[None]).ret[0] for th in thetas["ghostdog"]]
     np.testing.assert_allclose(singles, batched.ret, rtol=1e-5, atol=1e-6)
-    mjx_gallop.rollout(thetas["ghostdog"] * 0.5)
     assert fn._cache_size() == size + 1  # only the batch-1 shape was new
+    with count_compiles() as n:
+        _new_trials(mjx_gallop, thetas["ghostdog"].shape)
+    assert n[0] == 0  # no trace or compilation for new parameter values
+
+
+def test_mjx_from_controls_equals_the_episode(mjx_gallop, thetas):
+    """Physics fed the precomputed controls gives the controller episode's results."""
+    th = thetas["ghostdog"]
+    ctrl, _ = mjx_gallop.controls(th)
+    a = mjx_gallop.rollout(th)
+    b = mjx_gallop.rollout_controls(ctrl, record=True)
+    np.testing.assert_allclose(b.ret, a.ret, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(b.distance, a.distance, rtol=1e-5, atol=1e-6)
+    assert b.trajectories["qpos"].shape == (3, mjx_gallop.n_steps, mjx_gallop.model.nq)
+
+
+def test_native_from_controls_equals_the_rollout(native_gallop, thetas):
+    th = thetas["ghostdog"]
+    ctrl, _ = native_gallop.controls(th)
+    a = native_gallop.rollout(th, record=True)
+    b = native_gallop.rollout_controls(ctrl, record=True)
+    np.testing.assert_array_equal(b.ret, a.ret)  # the same scan controls, the same C steps
+    np.testing.assert_array_equal(b.trajectories["qpos"], a.trajectories["qpos"])
+
+
+def test_with_reward_copies_survive_each_others_close(robots, thetas):
+    th = thetas["ghostdog"][:2]
+    a = Engine(robots["ghostdog"], "native", seconds=0.2, nthread=2)
+    b = a.with_reward(rewards.gallop())
+    t = a.twin("native")
+    ref = a.rollout(th).ret
+    a.close()
+    np.testing.assert_array_equal(b.rollout(th).ret, ref)  # b's pool is still open
+    b.close()
+    np.testing.assert_array_equal(t.rollout(th).ret, ref)  # the twin has its own
+    np.testing.assert_array_equal(a.rollout(th).ret, ref)  # a closed engine reopens
+    a.close()
+    t.close()
 
 
 def test_record_gives_trajectories(native_gallop, thetas):
@@ -133,8 +207,15 @@ def test_wrong_parameter_shape_is_refused(native_gallop):
         native_gallop.rollout(np.zeros((3, 7)))
 
 
-def test_backend_names():
-    assert resolve_backend("auto") == "native"  # no accelerator in CI
+def test_backend_names(monkeypatch):
+    assert resolve_backend("auto", has_accelerator=lambda: False) == "native"
+    assert resolve_backend("auto", has_accelerator=lambda: True) == "mjx"
+    assert resolve_backend("native", has_accelerator=lambda: True) == "native"
+    monkeypatch.setattr(engine_mod, "accelerator_available", lambda: False)
+    assert resolve_backend("auto") == "native"
+    assert Engine("ghostdog", "auto", seconds=0.05).backend == "native"
+    monkeypatch.setattr(engine_mod, "accelerator_available", lambda: True)
+    assert resolve_backend("auto") == "mjx"
     with pytest.raises(ValueError, match="unknown backend 'cuda'"):
         resolve_backend("cuda")
 
@@ -172,6 +253,6 @@ def test_affine_controls_equal_the_controller_scan(robots):
         engine = Engine(robot, "native", seconds=1.0)
         th = (0.5 * np.random.RandomState(2).randn(3, engine.n_params)).astype(np.float32)
         ctrl, out = engine.controls(th)
-        affine = engine._affine_controls()
+        affine = engine.affine_controls()
         got = affine.targets(affine.row_weights(th.astype(np.float64)), 0, engine.n_steps)
         np.testing.assert_allclose(got, np.asarray(out.targets), atol=2e-5, err_msg=name)

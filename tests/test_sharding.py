@@ -64,6 +64,15 @@ def test_shard_call_on_one_device_is_the_plain_call():
     np.testing.assert_allclose(out["x"], 2 * x)
 
 
+def test_sharded_episodes_vmaps_a_per_rollout_function():
+    mesh = sharding.batch_mesh(jax.devices()[:1])
+    fn = sharding.sharded_episodes(lambda x: (jnp.sum(x), x[0] * 2.0), mesh)
+    x = np.arange(12.0, dtype=np.float32).reshape(3, 4)
+    s, first = sharding.shard_call(fn, mesh, x)
+    np.testing.assert_allclose(s, x.sum(axis=1))
+    np.testing.assert_allclose(first, 2 * x[:, 0])
+
+
 def test_sharded_rollout_refuses_native():
     from cpgjax.physics.engine import Engine
 
@@ -103,7 +112,7 @@ def test_batch_is_split_over_four_devices_and_padding_stripped():
 def test_sharded_mjx_rollout_equals_unsharded():
     """Ghostdog, MJX, 0.1 s episodes, batch (2, 3) = 6 rollouts over 4 devices (padded to 8):
     every result equals the single-device call to float rounding (compiles twice: ~40 s on
-    the 2-core machine)."""
+    the 2-core machine; ``sharded_rollout`` reuses the option's compiled function)."""
     out = run_with_devices(
         """
         import json, numpy as np
@@ -113,10 +122,9 @@ def test_sharded_mjx_rollout_equals_unsharded():
         engine = Engine("ghostdog", "mjx", seconds=0.1)
         thetas = (0.3 * rng.standard_normal((2, 3, engine.n_params))).astype(np.float32)
         plain = engine.rollout(thetas)
-        sharded = sharded_rollout(engine, thetas)
         via_option = Engine("ghostdog", "mjx", seconds=0.1, shard=True)
-        via_option._cache = engine._cache   # reuse the compiled functions
         opt = via_option.rollout(thetas)
+        sharded = sharded_rollout(via_option, thetas)   # the same compiled function
         f = lambda r: {k: np.asarray(getattr(r, k), float).tolist()
                        for k in ("ret", "distance", "spine_angle", "diverged")}
         import jax
