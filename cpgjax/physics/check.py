@@ -3,17 +3,23 @@
 ``cpgjax robot check NAME`` is a thin wrapper over :func:`check_robot` and
 :func:`baseline_rollout`; pictures are in :mod:`cpgjax.physics.render`.
 
-* **Hold.** From the keyframe, every actuator holds its keyframe ctrl for ``seconds``; the
-  check reports NaNs, the drift of the torso height and the spine-line angle (paper section
-  3.1) in native MuJoCo, and the same in MJX (``jit(lax.scan(mjx.step))``) over the span that
-  fits the MJX time budget (MJX on a CPU runs at ~1-2 k steps/s, DESIGN section 6).
-* **MJX vs C.** ``max |qpos_mjx - qpos_c|`` after ``compare_steps`` physics steps from the
-  keyframe under the same held controls. MJX runs in JAX's default float32 unless
-  ``jax_enable_x64`` is on; the result says which.
-* **Unlearned gait.** :func:`baseline_rollout` runs the paper's controller with all learned
-  weights at zero (f = 0, the pure CPG-clocked DMP output, paper Fig. 5 "pre-learning"),
-  scattered into the keyframe ctrl at ``Robot.ctrl_index``, and steps native MuJoCo
-  ``n_substeps`` per control step.
+Everything runs through the engine (:mod:`cpgjax.physics.engine`) at the control rate (one
+ctrl row per control step, held for ``n_substeps`` physics steps), so the check exercises the
+code that training runs:
+
+* **Hold.** From the keyframe, every actuator holds its keyframe ctrl for ``seconds``
+  (:meth:`Engine.rollout_controls`, native backend); the check reports NaNs, the drift of the
+  torso height (at the end of each control step) and the spine-line angle (paper section
+  3.1) in native MuJoCo, and the same in MJX
+  (:func:`cpgjax.physics.episode.mjx_episode_from_controls` in chunks, each continued from
+  the last one's final data) over the span that fits the MJX time budget (MJX on a CPU runs
+  at ~1-2 k steps/s, DESIGN section 6).
+* **MJX vs C.** ``max |qpos_mjx - qpos_c|`` after ``compare_steps`` physics steps (rounded up
+  to whole control steps) from the keyframe under the same held controls. MJX runs in JAX's
+  default float32 unless ``jax_enable_x64`` is on; the result says which.
+* **Unlearned gait.** :func:`baseline_rollout` is the engine's native rollout with all
+  learned weights at zero (f = 0, the pure CPG-clocked DMP output, paper Fig. 5
+  "pre-learning"), trajectories recorded.
 """
 
 from __future__ import annotations
@@ -26,8 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cpgjax.physics.engine import import_mjx
-from cpgjax.physics.robot import Robot, load_robot, spine_angle, tilt_angle, torso_pose
+from cpgjax.physics.engine import Engine, import_mjx  # noqa: F401  (import_mjx: re-exported)
+from cpgjax.physics.geometry import forward_distance, spine_angle, tilt_angle, torso_pose
+from cpgjax.physics.robot import Robot, load_robot
 
 #: A rollout "fell" if the torso dropped below this fraction of its keyframe height ...
 FALL_HEIGHT_FRACTION = 0.5
@@ -85,42 +92,15 @@ def controller_targets(
     ascending_freq: float | None = None,
     descending_freq: float | None = None,
 ) -> np.ndarray:
-    """Controller targets (T, J + F) at ``control_dt`` for one episode; ``weights`` (L, N)
-    default to zeros (the unlearned baseline)."""
-    import jax
-    import jax.numpy as jnp
-
-    from cpgjax.control import controller
-
-    params = robot.controller_params(
-        amp_mode=amp_mode, ascending_freq=ascending_freq, descending_freq=descending_freq
-    )
-    state = robot.controller_init(params)
-    n_basis = int(params.dmp.centers.shape[0])
-    if weights is None:
-        weights = jnp.zeros((len(robot.learned_rows), n_basis), params.dmp.alpha.dtype)
-    run = jax.jit(controller.rollout, static_argnums=(3, 4, 5))
-    _, out = run(
-        params, state, weights, robot.control_dt, robot.n_steps(seconds), robot.controller_substeps
-    )
-    return np.asarray(out.targets, np.float64)
-
-
-def simulate_targets(robot: Robot, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Step native MuJoCo from the keyframe: control step t holds ``ctrl_from_targets(
-    targets[t])`` for ``n_substeps`` physics steps. Returns qpos (T + 1, nq) and ctrl (T, nu)."""
-    import mujoco
-
-    m = robot.model
-    d = robot.make_data()
-    ctrl = robot.ctrl_from_targets(np.asarray(targets, np.float64))
-    qpos = np.empty((len(ctrl) + 1, m.nq))
-    qpos[0] = d.qpos
-    for t in range(len(ctrl)):
-        d.ctrl[:] = ctrl[t]
-        mujoco.mj_step(m, d, nstep=robot.n_substeps)
-        qpos[t + 1] = d.qpos
-    return qpos, ctrl
+    """Controller targets (T, J + F) at ``control_dt`` for one episode (:meth:`Engine.controls`);
+    ``weights`` (L, N) default to zeros (the unlearned baseline)."""
+    kw = dict(amp_mode=amp_mode, ascending_freq=ascending_freq, descending_freq=descending_freq)
+    if weights is not None:
+        kw["n_basis"] = int(np.shape(weights)[-1])
+    engine = Engine(robot, "native", seconds=seconds, nthread=1, **kw)
+    theta = np.zeros((1, engine.n_params)) if weights is None else np.reshape(weights, (1, -1))
+    _, out = engine.controls(np.asarray(theta, np.float32))
+    return np.asarray(out.targets[0], np.float64)
 
 
 def summarize(robot: Robot, qpos: np.ndarray, targets: np.ndarray, ctrl: np.ndarray) -> Rollout:
@@ -131,7 +111,7 @@ def summarize(robot: Robot, qpos: np.ndarray, targets: np.ndarray, ctrl: np.ndar
     tilt = tilt_angle(quat, robot.qpos0[3:7])
     delta = pos[-1] - pos[0]
     fwd = robot.forward_axis
-    distance = float(delta @ fwd)
+    distance = float(forward_distance(pos[0], pos[-1], fwd))
     side = delta - distance * fwd
     side[2] = 0.0
     spine = None if robot.spine_axis is None else spine_angle(quat, robot.spine_axis)
@@ -163,11 +143,17 @@ def summarize(robot: Robot, qpos: np.ndarray, targets: np.ndarray, ctrl: np.ndar
 
 def baseline_rollout(robot: Robot | str | Path, seconds: float | None = 10.0, **kw) -> Rollout:
     """The unlearned gait (all learned weights 0) for ``seconds`` (default 10 s; None = the
-    spec's episode) in native MuJoCo. Keyword arguments go to :func:`controller_targets`."""
+    spec's episode): the engine's native rollout, recorded. Keyword arguments go to
+    :class:`Engine` (``amp_mode``, ``ascending_freq``, ``descending_freq``)."""
     robot = _as_robot(robot)
-    targets = controller_targets(robot, seconds, **kw)
-    qpos, ctrl = simulate_targets(robot, targets)
-    return summarize(robot, qpos, targets, ctrl)
+    engine = Engine(robot, "native", seconds=seconds, nthread=1, **kw)
+    try:
+        res = engine.rollout(np.zeros((1, engine.n_params), np.float32), record=True)
+    finally:
+        engine.close()
+    targets = np.asarray(res.trajectories["targets"][0], np.float64)
+    qpos = np.concatenate([robot.qpos0[None], res.trajectories["qpos"][0]])
+    return summarize(robot, qpos, targets, robot.ctrl_from_targets(targets))
 
 
 # --- holding the keyframe in C and MJX -----------------------------------------------------
@@ -217,11 +203,12 @@ def check_robot(
 ) -> dict:
     """Hold the keyframe for ``seconds`` in C MuJoCo and MJX and report (JSON-ready dict).
 
-    MJX runs in chunks of ``compare_steps`` steps (one compilation) until it has covered
-    ``seconds`` or spent ``mjx_budget_s`` wall-clock seconds; ``mjx_full_span`` says which.
-    ``gait=True`` adds the unlearned-gait figures of :func:`baseline_rollout` over the spec's
-    episode and ``mjx_vs_c_gait_max_qpos_err``, the MJX-vs-C error after ``compare_steps``
-    physics steps of that gait's controls (the same compiled MJX chunk).
+    Control-rate throughout (:mod:`cpgjax.physics.engine`): ``compare_steps`` physics steps
+    are rounded up to whole control steps. MJX runs in chunks of that many steps (one
+    compilation) until it has covered ``seconds`` or spent ``mjx_budget_s`` wall-clock
+    seconds; ``mjx_full_span`` says which. ``gait=True`` adds the unlearned-gait figures of
+    :func:`baseline_rollout` over the spec's episode and ``mjx_vs_c_gait_max_qpos_err``, the
+    MJX-vs-C error after those steps of that gait's controls (the same compiled MJX chunk).
 
     ``hold_max_ctrl_minus_qpos_rad`` is the static deflection of the position servos under
     load at the end of the hold (|ctrl - joint angle|, joint-driven actuators).
@@ -234,28 +221,26 @@ def check_robot(
     if compare_steps < 1:
         raise ValueError(f"compare_steps must be >= 1, got {compare_steps}")
     m = robot.model
-    n_hold = max(1, int(round(seconds / m.opt.timestep)))
+    n_sub = robot.n_substeps
+    n_hold = robot.n_steps(seconds)  # control steps
+    n_cmp = -(-compare_steps // n_sub)  # control steps of the MJX-vs-C comparison
     spine_of = (lambda q: None) if robot.spine_axis is None else robot.spine_angle
 
-    # --- native MuJoCo ---
-    d = robot.make_data()
-    h0 = float(d.qpos[2])
-    spine0 = spine_of(d.qpos)
-    ncon0 = int(d.ncon)
-    z = np.empty(n_hold + 1)
-    z[0] = h0
-    q_cmp = None
-    t0 = time.perf_counter()
-    for k in range(n_hold):
-        mujoco.mj_step(m, d)
-        z[k + 1] = d.qpos[2]
-        if k + 1 == compare_steps:
-            q_cmp = d.qpos.copy()
-    native_rate = n_hold / (time.perf_counter() - t0)
-    if q_cmp is None:  # hold shorter than the comparison: extend C to compare_steps
-        dc = robot.make_data()
-        mujoco.mj_step(m, dc, nstep=compare_steps)
-        q_cmp = dc.qpos.copy()
+    # --- native MuJoCo, through the engine ---
+    d0 = robot.make_data()
+    h0 = float(d0.qpos[2])
+    engine = Engine(robot, "native", seconds=seconds, nthread=1)
+    hold = np.broadcast_to(robot.ctrl0, (1, max(n_hold, n_cmp), m.nu))
+    try:
+        t0 = time.perf_counter()
+        res = engine.rollout_controls(hold, record=True)
+        native_rate = hold.shape[1] * n_sub / (time.perf_counter() - t0)
+    finally:
+        engine.close()
+    traj = {k: v[0] for k, v in res.trajectories.items()}
+    z = np.concatenate([[h0], traj["qpos"][:n_hold, 2]])
+    q_cmp = traj["qpos"][n_cmp - 1]
+    d = _data_at(robot, traj, n_hold - 1)
     c_nan_free = bool(np.isfinite(d.qpos).all() and np.isfinite(z).all())
     on_joint = np.flatnonzero(m.actuator_trntype == int(mujoco.mjtTrn.mjTRN_JOINT))
     joint_q = d.qpos[m.jnt_qposadr[m.actuator_trnid[on_joint, 0]]]
@@ -271,13 +256,13 @@ def check_robot(
         "mass_kg": float(m.body_subtreemass[robot.torso_body_id]),
         "timestep_s": float(m.opt.timestep),
         "control_dt_s": robot.control_dt,
-        "n_substeps": robot.n_substeps,
-        "seconds": n_hold * float(m.opt.timestep),
-        "contacts": {"active_at_keyframe": ncon0, "active_after_hold": int(d.ncon)}
+        "n_substeps": n_sub,
+        "seconds": n_hold * robot.control_dt,
+        "contacts": {"active_at_keyframe": int(d0.ncon), "active_after_hold": int(d.ncon)}
         | _contacts_summary(robot),
         "torso_height_m": h0,
         "torso_height_drift_m": float(np.nanmax(np.abs(z - h0))),
-        "spine_angle_rad": spine0,
+        "spine_angle_rad": spine_of(d0.qpos),
         "spine_angle_end_rad": spine_of(d.qpos),
         "hold_max_actuator_force": float(np.abs(d.actuator_force).max()) if m.nu else 0.0,
         "hold_max_ctrl_minus_qpos_rad": float(ctrl_err.max()) if ctrl_err.size else 0.0,
@@ -288,17 +273,13 @@ def check_robot(
     base = baseline_rollout(robot, seconds=robot.episode_seconds) if gait else None
     gait_ref = None
     if base is not None:
-        # C reference of the first compare_steps physics steps of the unlearned gait.
-        per_step = np.repeat(base.ctrl, robot.n_substeps, axis=0)[:compare_steps]
-        dg = robot.make_data()
-        for u in per_step:
-            dg.ctrl[:] = u
-            mujoco.mj_step(m, dg)
-        gait_ref = (per_step, dg.qpos.copy())
+        # C reference: the unlearned gait's state after n_cmp control steps.
+        k = min(n_cmp, len(base.ctrl))
+        gait_ref = (base.ctrl[:k], base.qpos[k])
 
     # --- MJX ---
     if mjx:
-        result |= _check_mjx(robot, n_hold, compare_steps, q_cmp, mjx_budget_s, spine_of, gait_ref)
+        result |= _check_mjx(robot, n_hold, n_cmp, q_cmp, mjx_budget_s, spine_of, gait_ref)
         result["nan_free"] = c_nan_free and result["nan_free_mjx"]
     else:
         result["nan_free"] = c_nan_free
@@ -307,63 +288,78 @@ def check_robot(
     return result
 
 
-def _check_mjx(robot, n_hold, compare_steps, q_cmp, budget_s, spine_of, gait_ref=None) -> dict:
+def _data_at(robot: Robot, traj: dict, t: int):
+    """MjData at recorded control step ``t`` of :meth:`Engine.rollout_controls` (qpos, qvel,
+    act; ctrl = the keyframe's) with its derived quantities (contacts, actuator forces)."""
+    import mujoco
+
+    d = robot.make_data()
+    d.qpos[:] = traj["qpos"][t]
+    d.qvel[:] = traj["qvel"][t]
+    d.act[:] = traj["act"][t]
+    mujoco.mj_forward(robot.model, d)
+    return d
+
+
+def _check_mjx(robot, n_hold, n_cmp, q_cmp, budget_s, spine_of, gait_ref=None) -> dict:
+    """MJX hold in chunks of ``n_cmp`` control steps (one compilation of the pure
+    :func:`~cpgjax.physics.episode.mjx_episode_from_controls`, each chunk continued from the
+    last one's final data) until ``n_hold`` steps are covered or the budget is spent."""
     import jax
     import jax.numpy as jnp
 
-    mjx = import_mjx()
+    from cpgjax.physics.episode import mjx_episode_from_controls
+
     m = robot.model
-    d = robot.make_data()
-    mx = mjx.put_model(m)
-    dx0 = mjx.put_data(m, d)
+    engine = Engine(robot, "mjx", seconds=n_cmp * robot.control_dt)
+    spec, mx, dx0 = engine.episode_parts()
 
-    def chunk(dx, ctrl):  # ctrl: (compare_steps, nu), one row per physics step
-        def body(dx, u):
-            dx = mjx.step(mx, dx.replace(ctrl=u))
-            return dx, dx.qpos
+    def chunk(dx, ctrl):  # ctrl: (n_cmp, nu), one row per control step
+        raw = mjx_episode_from_controls(spec, mx, dx, ctrl, record=True)
+        return raw.final, raw.traj["qpos"]
 
-        return jax.lax.scan(body, dx, ctrl)
-
-    hold = jnp.broadcast_to(jnp.asarray(d.ctrl, dx0.qpos.dtype), (compare_steps, m.nu))
+    hold = jnp.broadcast_to(jnp.asarray(robot.ctrl0, dx0.qpos.dtype), (n_cmp, m.nu))
     t0 = time.perf_counter()
     run = jax.jit(chunk).lower(dx0, hold).compile()
     compile_s = time.perf_counter() - t0
-    zs, done, chunks = [np.asarray([d.qpos[2]])], 0, 0
-    q_at_cmp, final_q = None, np.asarray(d.qpos)
+    h0 = float(robot.qpos0[2])
+    zs, done, chunks = [np.asarray([h0])], 0, 0
+    q_at_cmp, final_q = None, np.asarray(robot.qpos0)
     dx = dx0
     t0 = time.perf_counter()
-    while done < max(n_hold, compare_steps):
+    while done < max(n_hold, n_cmp):
         dx, qs = run(dx, hold)
         qs = np.asarray(jax.block_until_ready(qs), np.float64)
         chunks += 1
         if q_at_cmp is None:
             q_at_cmp = qs[-1]
-        take = min(compare_steps, max(n_hold - done, 0))
+        take = min(n_cmp, max(n_hold - done, 0))
         if take:
             zs.append(qs[:take, 2])
             final_q = qs[take - 1]
-        done += compare_steps
+        done += n_cmp
         elapsed = time.perf_counter() - t0
         if elapsed * (chunks + 1) / chunks > budget_s and done < n_hold:
             break
     run_s = time.perf_counter() - t0
     z = np.concatenate(zs)
-    h0 = float(d.qpos[2])
     n_ok = min(done, n_hold)
     ncon = int(np.asarray(dx.contact.dist).shape[0])
     extra = {}
     if gait_ref is not None:
-        per_step, q_ref = gait_ref
-        _, qs = run(dx0, jnp.asarray(per_step, dx0.qpos.dtype))
+        ctrl, q_ref = gait_ref
+        ctrl = jnp.asarray(ctrl, dx0.qpos.dtype)
+        fn = run if ctrl.shape == hold.shape else jax.jit(chunk)
+        _, qs = fn(dx0, ctrl)
         extra["mjx_vs_c_gait_max_qpos_err"] = float(np.abs(np.asarray(qs[-1]) - q_ref).max())
     return {
         "mjx_dtype": str(jnp.asarray(dx.qpos).dtype),
         "mjx_contacts": ncon,
         "mjx_compile_s": compile_s,
-        "mjx_steps_per_s": chunks * compare_steps / run_s,
-        "mjx_seconds": n_ok * float(m.opt.timestep),
+        "mjx_steps_per_s": chunks * n_cmp * robot.n_substeps / run_s,
+        "mjx_seconds": n_ok * robot.control_dt,
         "mjx_full_span": bool(done >= n_hold),
-        "mjx_vs_c_steps": compare_steps,
+        "mjx_vs_c_steps": n_cmp * robot.n_substeps,
         "mjx_vs_c_max_qpos_err": float(np.abs(q_at_cmp - q_cmp).max()),
         "nan_free_mjx": bool(np.isfinite(z).all() and np.isfinite(final_q).all()),
         "torso_height_drift_mjx_m": float(np.nanmax(np.abs(z - h0))),
