@@ -199,7 +199,7 @@ class Engine:
                 f"functions), got {tuple(thetas.shape)}"
             )
         lead = thetas.shape[:-1]
-        flat = thetas.reshape(-1, self.n_params)
+        flat = thetas.reshape(math.prod(lead), self.n_params)  # P may be 0 (nothing learned)
         if self.backend == "mjx":
             res = self._rollout_mjx(flat, record)
         else:
