@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from cpgjax.learners.base import Learner
+from cpgjax.physics.episode import mjx_episode
 
 #: Per-trial metrics a chunk returns, one (n, runs) array each (``Trainer`` history keys).
 CHUNK_METRICS = ("mean_return", "accepted", "delta", "value", "stopped", "n_accepted")
@@ -36,10 +37,15 @@ def split_keys(keys: jax.Array) -> tuple[jax.Array, jax.Array]:
 
 
 def batched_returns(engine, population: jax.Array) -> jax.Array:
-    """Returns (R, H) of a population (R, H, P) through the engine's pure MJX episode."""
+    """Returns (R, H) of a population (R, H, P): the pure MJX episode
+    (:func:`cpgjax.physics.episode.mjx_episode`) vmapped over every rollout, then the
+    engine's reward."""
+    spec, mjx_model, data0 = engine.episode_parts()
     runs, h, p = population.shape
-    raw = engine.mjx_raw_fn()(population.reshape(runs * h, p))
-    return engine.finish_raw(raw).ret.reshape(runs, h).astype(jnp.float32)
+    raw = jax.vmap(lambda theta: mjx_episode(spec, mjx_model, data0, theta))(
+        population.reshape(runs * h, p)
+    )
+    return engine.finish(raw).ret.reshape(runs, h).astype(jnp.float32)
 
 
 def make_chunk(engine, learner: Learner, n_trials: int):
