@@ -24,7 +24,11 @@ import numpy as np
 
 from cpgjax.io import atomic_write_text
 
+#: The per-trial histories of a batch of runs, each (trials, runs): the one list, used by the
+#: trainer (what it records) and here (what a checkpoint holds).
 HISTORY_KEYS = ("mean_return", "accepted", "delta", "value", "stopped")
+#: Those of them that are boolean.
+BOOL_HISTORY_KEYS = ("accepted", "stopped")
 DIGESTS = "digests.json"
 
 
@@ -165,7 +169,7 @@ class RunCheckpointer:
             ) from None
         hist = {
             k: [
-                np.asarray(row, np.bool_ if k in ("accepted", "stopped") else np.float64)
+                np.asarray(row, np.bool_ if k in BOOL_HISTORY_KEYS else np.float64)
                 for row in np.asarray(tree["history"][k])
             ]
             for k in HISTORY_KEYS

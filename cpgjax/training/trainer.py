@@ -20,8 +20,6 @@ latest one and ends bit-identical to an uninterrupted run on the native backend.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -33,86 +31,16 @@ import numpy as np
 
 from cpgjax import learners as L
 from cpgjax.control import controller
-from cpgjax.control.dmp import AMP_MODES
-from cpgjax.learners.enac import FEATURES
-from cpgjax.physics.engine import BACKENDS, Engine
-
-#: Hyperparameters that are traced (vmappable in one batched job).
-TRACED_KEYS = ("lr", "sigma", "beta")
-
-
-@dataclasses.dataclass(frozen=True)
-class TrainConfig:
-    """Settings of a learning run. Defaults are the paper's where it gives them."""
-
-    task: str = "gallop"  # robot name (nao/crawl -> NAO, ghostdog/gallop) or a robot.toml path
-    learner: str = "enac"  # enac | power (always wrapped in Cacla)
-    n_trials: int = 100  # trial budget (the Cacla stop usually ends a run earlier)
-    n_rollouts: int = 10  # H
-    lr: float = 0.1  # eNAC alpha
-    sigma: float = 0.1  # exploration std
-    beta: float = 0.5  # Cacla critic rate (not given by the paper; DESIGN section 3)
-    patience: int = 20  # stop after this many consecutive rejected trials
-    delta_tol: float | None = None  # None: 1e-4 for eNAC, off for PoWER (paper 3.3.2)
-    feature: str = "natural"  # eNAC feature scale: natural | paper
-    ridge: float = 0.0  # eNAC ridge (0 = minimum-norm pseudo-inverse)
-    memory: int = 0  # PoWER importance-sampling memory K (0 = current trial only)
-    backend: str = "auto"
-    seconds: float | None = None  # episode length (default: robot spec)
-    amp_mode: str = "unit"
-    n_basis: int = 50
-    target_spine_angle: float | None = None  # crawl x0 override
-    ascending_freq: float | None = None
-    descending_freq: float | None = None
-    checkpoint_every: int = 10
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> TrainConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown config keys {unknown}; known: {', '.join(sorted(known))}")
-        return cls(**d)
-
-    def replace(self, **kw) -> TrainConfig:
-        return dataclasses.replace(self, **kw)
-
-    def validate(self) -> None:
-        if self.learner not in L.LEARNERS:
-            raise ValueError(
-                f"unknown learner {self.learner!r}; use one of {', '.join(L.LEARNERS)}"
-            )
-        if int(self.n_trials) != self.n_trials or self.n_trials < 1:
-            raise ValueError(f"n_trials must be a positive integer, got {self.n_trials!r}")
-        if int(self.patience) != self.patience or self.patience < 1:
-            raise ValueError(f"patience must be a positive integer, got {self.patience!r}")
-        if int(self.checkpoint_every) != self.checkpoint_every or self.checkpoint_every < 1:
-            raise ValueError(f"checkpoint_every must be >= 1, got {self.checkpoint_every!r}")
-        for name in ("lr", "sigma", "beta"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-        if self.beta > 1:
-            raise ValueError(f"beta must be in (0, 1], got {self.beta!r}")
-        if int(self.n_rollouts) != self.n_rollouts or self.n_rollouts < 2:
-            raise ValueError(
-                f"n_rollouts (H) must be an integer >= 2, got {self.n_rollouts!r}; one rollout "
-                "cannot separate the gradient from the baseline"
-            )
-        choices = {"backend": BACKENDS, "feature": FEATURES, "amp_mode": AMP_MODES}
-        for name, known in choices.items():
-            if getattr(self, name) not in known:
-                raise ValueError(
-                    f"unknown {name} {getattr(self, name)!r}; use one of {', '.join(known)}"
-                )
-        for name in ("seconds", "ascending_freq", "descending_freq"):
-            v = getattr(self, name)
-            if v is not None and not (math.isfinite(v) and v > 0):
-                unit = "s" if name == "seconds" else "Hz"
-                raise ValueError(f"{name} must be a finite number > 0 ({unit}), got {v!r}")
+from cpgjax.physics.engine import Engine
+from cpgjax.training.checkpoint import HISTORY_KEYS
+from cpgjax.training.config import (  # TrainConfig re-exported: it lived here
+    TRACED_KEYS,  # noqa: F401 -- re-exported: the batchable config fields
+    ConfigError,
+    TrainConfig,
+    check_rollouts,
+    learner_kwargs,
+    traced_keys,
+)
 
 
 def robot_for_task(task: str):
@@ -148,41 +76,105 @@ def make_engine(config: TrainConfig, robot=None) -> Engine:
 
 
 def make_learner(config: TrainConfig, engine: Engine | None = None) -> L.Learner:
-    """The Cacla-gated learner of a config (eNAC's ``paper`` feature gets the episode Gram)."""
-    if config.learner == "enac":
-        gram = None
-        if config.feature == "paper":
-            if engine is None:
-                raise ValueError("eNAC feature='paper' needs the engine's basis Gram matrix")
-            gram = np.asarray(
-                controller.basis_gram(
-                    engine.ctrl_params,
-                    engine.ctrl_state0,
-                    engine.robot.control_dt,
-                    engine.n_steps,
-                )
+    """The Cacla-gated learner of a config, built by name through
+    :func:`cpgjax.learners.make_learner` with only the settings that learner has
+    (:func:`cpgjax.training.config.learner_kwargs`); eNAC's ``paper`` feature gets the
+    episode's basis Gram matrix from ``engine``."""
+    config.validate()
+    kw = learner_kwargs(config)
+    if "gram" in kw:
+        if engine is None:
+            raise ValueError("eNAC feature='paper' needs the engine's basis Gram matrix")
+        kw["gram"] = np.asarray(
+            controller.basis_gram(
+                engine.ctrl_params, engine.ctrl_state0, engine.robot.control_dt, engine.n_steps
             )
-        inner = L.enac(
-            lr=config.lr,
-            sigma=config.sigma,
-            n_rollouts=config.n_rollouts,
-            feature=config.feature,
-            ridge=config.ridge,
-            gram=gram,
         )
-    else:
-        inner = L.power(sigma=config.sigma, n_rollouts=config.n_rollouts, memory=config.memory)
-    return L.cacla(inner, beta=config.beta, patience=config.patience, delta_tol=config.delta_tol)
+    return L.make_learner(f"cacla_{config.learner}", **kw)
 
 
 def make_hyper(learner: L.Learner, values: dict[str, float]):
-    """The Cacla hyper NamedTuple with ``lr``/``sigma``/``beta`` taken from ``values``."""
+    """The Cacla hyper NamedTuple with the inner learner's traced fields and ``beta`` taken
+    from ``values``."""
     h = learner.default_hyper
     inner = h.inner
     fields = {k: jnp.asarray(v, jnp.float32) for k, v in values.items() if k in inner._fields}
     inner = inner._replace(**fields)
     beta = jnp.asarray(values.get("beta", h.beta), jnp.float32)
     return h._replace(inner=inner, beta=beta)
+
+
+#: Memory budget of one batch: this fraction of the available memory.
+MEMORY_FRACTION = 0.5
+
+
+def rollout_bytes(engine: Engine) -> int:
+    """Bytes one rollout of ``engine`` holds at once (the per-rollout state of a batch).
+
+    native: ``8 * segment_steps * (n_substeps * (nstate + nu) + 2 nu)``, the float64
+    full-physics state trajectory and the controls of one time segment, which the C pool
+    returns for the whole batch at once (plus the segment's targets).
+    mjx: ``4 * bytes(mjx.Data)``, the scan carry of one episode and (estimated) the step's
+    temporaries, from the size of one MjData.
+    """
+    import mujoco
+
+    model = engine.model
+    if engine.backend == "native":
+        nstate = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        sub = engine.robot.n_substeps
+        return int(8 * engine.segment_steps * (sub * (nstate + model.nu) + 2 * model.nu))
+    data = mujoco.MjData(model)
+    size = sum(
+        getattr(data, a).nbytes for a in dir(data) if isinstance(getattr(data, a, None), np.ndarray)
+    )
+    return int(4 * size)
+
+
+def available_memory(engine: Engine) -> int:
+    """Bytes available to a batch: MemAvailable of the host (native), the accelerator's
+    memory limit (mjx, where JAX reports it)."""
+    if engine.backend == "mjx":
+        try:
+            stats = jax.devices()[0].memory_stats() or {}
+            if stats.get("bytes_limit"):
+                return int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0))
+        except Exception:  # noqa: BLE001 -- a backend without memory stats: use the host's
+            pass
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    import os
+
+    return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES"))
+
+
+def max_rollouts(engine: Engine, n_runs: int) -> int:
+    """The largest H for a batch of ``n_runs`` runs:
+    ``floor(MEMORY_FRACTION * available_memory / (n_runs * rollout_bytes))``."""
+    return int(
+        MEMORY_FRACTION * available_memory(engine) // (max(n_runs, 1) * rollout_bytes(engine))
+    )
+
+
+def check_batch(engine: Engine, n_rollouts: int, n_runs: int) -> None:
+    """Refuse an H whose batch of ``n_runs x H`` rollouts would not fit in memory."""
+    check_rollouts(n_rollouts)
+    top = max_rollouts(engine, n_runs)
+    if n_rollouts > top:
+        per = rollout_bytes(engine)
+        raise ConfigError(
+            lambda name: (
+                f"{name('n_rollouts')} (H) = {n_rollouts} is above the maximum {top} for "
+                f"{n_runs} run(s) on the {engine.backend} backend: H <= "
+                f"{MEMORY_FRACTION:g} x {available_memory(engine) / 2**30:.1f} GiB available / "
+                f"({n_runs} runs x {per / 2**20:.2f} MiB per rollout)"
+            )
+        )
 
 
 class TrialReport(NamedTuple):
@@ -216,7 +208,7 @@ class Trainer:
     """A batch of learning runs sharing compiled steps (see module docstring)."""
 
     def __init__(self, config: TrainConfig, engine: Engine | None = None):
-        config.validate()
+        config = config.resolved()  # validates; records the learner defaults actually used
         self.config = config
         self.engine = engine if engine is not None else make_engine(config)
         self.learner = make_learner(config, self.engine)
@@ -244,20 +236,26 @@ class Trainer:
     ) -> TrainResult:
         """Run every (seed, grid point) combination as one batch.
 
-        ``grid`` is a list of dicts of traced hyperparameters (``lr``, ``sigma``, ``beta``);
-        each is crossed with every seed. ``should_stop()`` is polled after each trial (e.g. a
-        signal flag): when it returns True a checkpoint is written and the run returns early.
+        ``grid`` is a list of dicts of the learner's traced hyperparameters
+        (:func:`cpgjax.training.config.traced_keys`: ``sigma`` and ``beta`` for every learner,
+        ``lr`` for eNAC and the ES); each is crossed with every seed. All runs share H
+        (``config.n_rollouts``): a batch has one shape (a sweep over H runs one batch per H);
+        an H above :func:`max_rollouts` is refused before anything is simulated or written.
+        ``should_stop()`` is polled after each trial (e.g. a signal flag): when it returns True
+        a checkpoint is written and the run returns early.
         """
         cfg = self.config
         grid = list(grid) if grid else [{}]
+        traced = traced_keys(cfg.learner)
         for g in grid:
-            bad = sorted(set(g) - set(TRACED_KEYS))
+            bad = sorted(set(g) - set(traced))
             if bad:
                 raise ValueError(
-                    f"grid keys {bad} are not batchable; batchable keys: {', '.join(TRACED_KEYS)}"
+                    f"grid keys {bad} are not batchable for learner {cfg.learner!r}; batchable "
+                    f"keys: {', '.join(traced)}"
                 )
         runs = [
-            {"seed": int(s), **{k: float(g.get(k, getattr(cfg, k))) for k in TRACED_KEYS}}
+            {"seed": int(s), **{k: float(g.get(k, getattr(cfg, k))) for k in traced}}
             for g in grid
             for s in seeds
         ]
@@ -265,6 +263,7 @@ class Trainer:
             lambda *xs: jnp.stack(xs), *[make_hyper(self.learner, r) for r in runs]
         )
         n_runs = len(runs)
+        check_batch(self.engine, self.learner_rollouts(), n_runs)  # before anything is written
         ckpt = None
         if checkpoint_dir is not None:  # refuse a foreign checkpoint before any simulation
             from cpgjax.training import checkpoint as C
@@ -276,7 +275,7 @@ class Trainer:
         physics_steps = steps_per_episode
 
         start_trial = 0
-        history = {k: [] for k in ("mean_return", "accepted", "delta", "value", "stopped")}
+        history = {k: [] for k in HISTORY_KEYS}
         keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
         restored = None
         if ckpt is not None and resume:  # a corrupt step fails here too, before any physics
@@ -305,12 +304,10 @@ class Trainer:
             states, metrics = self._tell(pop, ret, states, hypers)
             physics_steps += int(n_runs * pop.shape[1] * steps_per_episode)
             mean_ret = np.asarray(ret).mean(axis=1)
-            history["mean_return"].append(mean_ret)
-            history["accepted"].append(np.asarray(metrics["accepted"]))
-            history["delta"].append(np.asarray(metrics["delta"]))
-            history["value"].append(np.asarray(metrics["value"]))
             stopped = np.asarray(states.stopped)
-            history["stopped"].append(stopped)
+            row = {"mean_return": mean_ret, "stopped": stopped}
+            for k in HISTORY_KEYS:
+                history[k].append(row[k] if k in row else np.asarray(metrics[k]))
             best = np.maximum(best, mean_ret)
             trial += 1
             dt = time.perf_counter() - t0

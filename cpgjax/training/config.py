@@ -1,0 +1,282 @@
+"""Settings of a learning run (:class:`TrainConfig`) and the one place they are validated.
+
+Every learner registered in :data:`cpgjax.learners.LEARNERS` (enac, power, cmaes, openes, snes,
+pibb) runs under the Cacla gate; the learner is built by name through
+:func:`cpgjax.learners.make_learner` from :func:`learner_kwargs`, which passes only the
+settings that learner has:
+
+=============  ========================================================================
+field          learner(s) that have it (``None`` = that learner's default)
+=============  ========================================================================
+lr             enac (alpha, 0.1), cmaes (c_mean, 1), openes (0.05), snes (1)
+sigma          all (0.1: exploration std / initial std)
+feature        enac (``paper``: the paper's Psi_h = sigma^2 G eps_h, the training default;
+               ``natural``: eps_h / sigma^2)
+ridge          enac (0 = minimum-norm pseudo-inverse)
+baseline       enac (``free``: unpenalised intercept; ``joint``: the literal pseudo-inverse
+               of [psi, 1])
+memory         power (K best rollouts kept, 0 = current trial only)
+transform      power (``clip`` | ``shift``: returns -> non-negative weights)
+n_rollouts     all (H; the ES population size is H)
+beta, patience, delta_tol   the Cacla gate around every learner
+=============  ========================================================================
+
+A setting given (not ``None``) to a learner that does not have it is refused, never dropped:
+``TrainConfig(learner="power", lr=0.3).validate()`` raises. :meth:`TrainConfig.resolved`
+fills the ``None`` settings the learner has with its defaults, so run.json and results.json
+record the values a run actually used.
+
+Validation. :meth:`TrainConfig.validate` checks the run's own settings and then builds the
+learner, so the learners' factories stay the single source of their hyperparameters' ranges.
+Every refusal is a :class:`ConfigError` whose message names the offending setting; the CLI
+renders the same message with the flag instead of the field (``n_trials`` -> ``--trials``,
+:data:`FLAGS`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import math
+import re
+from collections.abc import Callable
+
+import numpy as np
+
+#: Config fields whose CLI flag is not ``--`` + the field with dashes.
+FLAGS = {"n_trials": "--trials", "n_rollouts": "--rollouts", "task": "TASK"}
+
+#: Names of config fields on a sweep's ``--grid``.
+GRID_NAMES = {"n_rollouts": "rollouts"}
+
+#: Config fields that are learner hyperparameters, passed only to learners that have them.
+LEARNER_FIELDS = ("lr", "sigma", "feature", "ridge", "baseline", "memory", "transform")
+#: Settings of the Cacla gate (every learner has them).
+GATE_FIELDS = ("beta", "patience", "delta_tol")
+#: Traced hyperparameters (batchable in one job) among the config fields.
+TRACED_KEYS = ("lr", "sigma", "beta")
+
+#: Training defaults that differ from the learner factory's default, with the reason.
+TRAIN_DEFAULTS: dict[str, dict] = {}
+
+
+def flag(field: str) -> str:
+    """The CLI flag of a config field: ``n_trials`` -> ``--trials``, ``amp_mode`` ->
+    ``--amp-mode``."""
+    return FLAGS.get(field, "--" + field.replace("_", "-"))
+
+
+def grid_name(field: str) -> str:
+    return GRID_NAMES.get(field, field)
+
+
+class ConfigError(ValueError):
+    """A refused setting. ``str()`` names config fields; :meth:`render` names them with
+    another function (the CLI's :func:`flag`, a sweep's :func:`grid_name`)."""
+
+    def __init__(self, render: Callable[[Callable[[str], str]], str]):
+        self._render = render
+        super().__init__(render(lambda f: f))
+
+    def render(self, name: Callable[[str], str]) -> str:
+        return self._render(name)
+
+    def cli_message(self) -> str:
+        return self.render(flag)
+
+
+def _err(template: str, *fields: str, **values) -> ConfigError:
+    """ConfigError from a template whose ``{0}``, ``{1}`` ... are the named fields."""
+    return ConfigError(lambda name: template.format(*(name(f) for f in fields), **values))
+
+
+def learner_keys(learner: str) -> tuple[str, ...]:
+    """The keywords the named learner's factory accepts (``cpgjax.learners.learner_keys``
+    where that exists, else the factory's signature)."""
+    from cpgjax import learners as L
+
+    if hasattr(L, "learner_keys"):
+        return tuple(L.learner_keys(learner))
+    return tuple(inspect.signature(L.LEARNERS[learner]).parameters)
+
+
+def config_keys(learner: str) -> tuple[str, ...]:
+    """The config fields a learner uses: its hyperparameters among :data:`LEARNER_FIELDS`,
+    ``n_rollouts`` and the gate's settings."""
+    keys = set(learner_keys(learner))
+    return (*(f for f in LEARNER_FIELDS if f in keys), "n_rollouts", *GATE_FIELDS)
+
+
+def traced_keys(learner: str) -> tuple[str, ...]:
+    """The batchable (traced) config hyperparameters of a learner, e.g. power: sigma, beta."""
+    return tuple(k for k in TRACED_KEYS if k in config_keys(learner))
+
+
+def _factory_defaults(learner: str) -> dict:
+    from cpgjax import learners as L
+
+    params = inspect.signature(L.LEARNERS[learner]).parameters
+    return {k: p.default for k, p in params.items() if p.default is not inspect.Parameter.empty}
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Settings of a learning run. Defaults are the paper's where it gives them; a learner
+    hyperparameter left ``None`` takes the learner's default (see the module docstring)."""
+
+    task: str = "gallop"  # robot name (nao/crawl -> NAO, ghostdog/gallop) or a robot.toml path
+    learner: str = "enac"  # any of cpgjax.learners.LEARNERS (always wrapped in Cacla)
+    n_trials: int = 100  # trial budget (the Cacla stop usually ends a run earlier)
+    n_rollouts: int = 10  # H, rollouts per trial (paper 10); the ES population size
+    lr: float | None = None  # eNAC alpha (0.1); ES mean learning rate
+    sigma: float | None = None  # exploration std (0.1)
+    beta: float = 0.5  # Cacla critic rate (not given by the paper; DESIGN section 3)
+    patience: int = 20  # stop after this many consecutive rejected trials
+    delta_tol: float | None = None  # None: 1e-4 for eNAC, off otherwise (paper 3.3.2)
+    feature: str | None = None  # eNAC feature scale: paper (training default) | natural
+    ridge: float | None = None  # eNAC ridge (0 = minimum-norm pseudo-inverse)
+    baseline: str | None = None  # eNAC intercept: free (default) | joint (literal pinv)
+    memory: int | None = None  # PoWER importance-sampling memory K (0 = current trial only)
+    transform: str | None = None  # PoWER returns -> weights: clip (default) | shift
+    backend: str = "auto"
+    seconds: float | None = None  # episode length (default: robot spec)
+    amp_mode: str = "unit"
+    n_basis: int = 50
+    target_spine_angle: float | None = None  # crawl x0 override
+    ascending_freq: float | None = None
+    descending_freq: float | None = None
+    checkpoint_every: int = 10
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown config keys {unknown}; known: {', '.join(sorted(known))}")
+        return cls(**d)
+
+    def replace(self, **kw) -> TrainConfig:
+        return dataclasses.replace(self, **kw)
+
+    def resolved(self) -> TrainConfig:
+        """This config with the learner's ``None`` hyperparameters set to the training
+        defaults (:data:`TRAIN_DEFAULTS`, then the factory's); validates first."""
+        self.validate()
+        defaults = {**_factory_defaults(self.learner), **TRAIN_DEFAULTS.get(self.learner, {})}
+        fill = {
+            k: defaults[k]
+            for k in config_keys(self.learner)
+            if k in LEARNER_FIELDS and getattr(self, k) is None and k in defaults
+        }
+        return self.replace(n_rollouts=int(self.n_rollouts), **fill)
+
+    def validate(self) -> None:
+        """Refuse a bad setting with a :class:`ConfigError` (one line, naming the setting)."""
+        from cpgjax import learners as L
+        from cpgjax.control.dmp import AMP_MODES
+        from cpgjax.physics.engine import BACKENDS
+
+        if self.learner not in L.LEARNERS:
+            raise _err(
+                "unknown {0} {v!r}; use one of {k}",
+                "learner",
+                v=self.learner,
+                k=", ".join(L.LEARNERS),
+            )
+        for name in ("n_trials", "checkpoint_every", "n_basis"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or int(v) != v or v < 1:
+                raise _err("{0} must be a positive integer, got {v!r}", name, v=v)
+        check_rollouts(self.n_rollouts)
+        choices = {"backend": BACKENDS, "amp_mode": AMP_MODES}
+        for name, known in choices.items():
+            if getattr(self, name) not in known:
+                raise _err(
+                    "unknown {0} {v!r}; use one of {k}",
+                    name,
+                    v=getattr(self, name),
+                    k=", ".join(known),
+                )
+        for name in ("seconds", "ascending_freq", "descending_freq"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                unit = "s" if name == "seconds" else "Hz"
+                raise _err("{0} must be a finite number > 0 ({u}), got {v!r}", name, u=unit, v=v)
+        has = config_keys(self.learner)
+        foreign = [f for f in LEARNER_FIELDS if getattr(self, f) is not None and f not in has]
+        if foreign:
+            raise foreign_key_error(self.learner, foreign[0])
+        # The learner's own ranges (lr, sigma > 0, beta in (0, 1], choices, ...): build it.
+        try:
+            L.make_learner(f"cacla_{self.learner}", **learner_kwargs(self, gram=_GRAM_STANDIN))
+        except ConfigError:
+            raise
+        except (ValueError, TypeError) as exc:
+            raise _named(str(exc)) from None
+
+
+def foreign_key_error(learner: str, field: str, name=None) -> ConfigError:
+    """``learner 'power' has no hyperparameter --lr; its hyperparameters: --sigma, ...``"""
+    own = [f for f in config_keys(learner) if f not in GATE_FIELDS]
+
+    def render(name):
+        return (
+            f"learner {learner!r} has no hyperparameter {name(field)}; its hyperparameters: "
+            f"{', '.join(name(f) for f in own)} (and the Cacla gate's "
+            f"{', '.join(name(f) for f in GATE_FIELDS)})"
+        )
+
+    return ConfigError(render)
+
+
+def check_rollouts(h) -> int:
+    """H, the rollouts per trial, must be an integer >= 2 (one rollout cannot separate the
+    gradient from the baseline). The upper bound depends on the engine and the batch:
+    :func:`cpgjax.training.trainer.max_rollouts`."""
+    ok = not isinstance(h, bool) and isinstance(h, int | float) and math.isfinite(h)
+    if not ok or int(h) != h or h < 2:
+        raise _err(
+            "{0} (H) must be an integer >= 2, got {v!r}; one rollout cannot separate the "
+            "gradient from the baseline",
+            "n_rollouts",
+            v=h,
+        )
+    return int(h)
+
+
+def learner_kwargs(config: TrainConfig, gram=None) -> dict:
+    """Keywords of ``cpgjax.learners.make_learner("cacla_<learner>", ...)`` for a config:
+    only the settings this learner has, ``None`` ones left to the factory. ``gram`` is the
+    basis Gram matrix eNAC's ``paper`` feature needs."""
+    has = config_keys(config.learner)
+    kw = {
+        f: getattr(config, f) for f in LEARNER_FIELDS if f in has and getattr(config, f) is not None
+    }
+    feature = kw.get("feature", TRAIN_DEFAULTS.get(config.learner, {}).get("feature"))
+    if "feature" in has and feature is not None:
+        kw["feature"] = feature
+    if feature == "paper":
+        kw["gram"] = gram
+    kw["n_rollouts"] = int(config.n_rollouts)
+    kw.update(beta=config.beta, patience=config.patience, delta_tol=config.delta_tol)
+    return kw
+
+
+#: A square stand-in for eNAC's Gram matrix while validating (the factory only checks that
+#: it is square; the real one needs the engine).
+_GRAM_STANDIN = np.eye(1, dtype=np.float32)
+
+
+def _named(message: str) -> ConfigError:
+    """A learner factory's message with its config field names rendered as names."""
+    fields = sorted({*LEARNER_FIELDS, *GATE_FIELDS, "n_rollouts"}, key=len, reverse=True)
+    pattern = re.compile(r"(?<![\w-])(" + "|".join(fields) + r")(?![\w-])")
+    parts = pattern.split(message)  # odd items are field names
+
+    def render(name):
+        return "".join(name(p) if i % 2 else p for i, p in enumerate(parts))
+
+    return ConfigError(render)
