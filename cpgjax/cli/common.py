@@ -24,7 +24,9 @@ def user_errors(fn):
         try:
             return fn(*args, **kwargs)
         except (UserError, *USER_ERRORS) as exc:
-            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            # a refused setting names its flag (--trials), not the config field (n_trials)
+            text = exc.cli_message() if hasattr(exc, "cli_message") else str(exc)
+            msg = text.strip().splitlines()[0] if text.strip() else type(exc).__name__
             if isinstance(exc, KeyError):
                 msg = msg.strip("'\"")
             typer.echo(f"error: {msg}", err=True)

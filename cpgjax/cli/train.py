@@ -18,14 +18,16 @@ def _parse_seeds(seeds: int, seed: int) -> list[int]:
 
 
 def _config(task, learner, trials, backend, **kw):
-    from cpgjax.training.trainer import TrainConfig
+    """The validated TrainConfig of a command's options (None = not given). Validation lives
+    in :meth:`TrainConfig.validate`; its errors name the flags (``--trials``, not
+    ``n_trials``) when printed by :func:`cpgjax.cli.common.user_errors`."""
+    from cpgjax.training.config import TrainConfig
 
-    learner = learner.lower()
-    if learner not in ("enac", "power"):
-        raise UserError(f"unknown learner {learner!r}; use enac or power")
-    cfg = TrainConfig(task=task, learner=learner, n_trials=trials, backend=backend)
+    cfg = TrainConfig(task=task, learner=learner.lower(), n_trials=trials, backend=backend)
     cfg = cfg.replace(**{k: v for k, v in kw.items() if v is not None})
     cfg.validate()
+    if "n_rollouts" in kw and kw["n_rollouts"] is not None:
+        cfg = cfg.replace(n_rollouts=int(cfg.n_rollouts))
     return cfg
 
 
@@ -60,189 +62,220 @@ def _summary_table(results: dict) -> None:
     )
 
 
-def register(app: typer.Typer) -> None:
-    @app.command()
-    @user_errors
-    def train(
-        task: str = typer.Argument(..., help="crawl, gallop, a robot name, or a robot.toml path"),
-        learner: str = typer.Option("enac", help="enac or power (always under Cacla)"),
-        seeds: int = typer.Option(1, help="number of seeds, run as one batch"),
-        seed: int = typer.Option(0, help="first seed"),
-        trials: int = typer.Option(100, help="trial budget (Cacla may stop earlier)"),
-        backend: str = typer.Option("auto", help="auto, mjx or native"),
-        out: Path = typer.Option(None, help="output directory (default runs/<task>-<learner>)"),
-        resume: bool = typer.Option(False, help="continue the run in --out from its checkpoint"),
-        seconds: float = typer.Option(None, help="episode length (s); default from the spec"),
-        lr: float = typer.Option(None, help="eNAC learning rate (paper 0.1)"),
-        sigma: float = typer.Option(None, help="exploration std (paper 0.1)"),
-        beta: float = typer.Option(None, help="Cacla critic rate (default 0.5)"),
-        patience: int = typer.Option(None, help="stop after this many rejected trials"),
-        feature: str = typer.Option(None, help="eNAC feature: natural or paper"),
-        amp_mode: str = typer.Option(None, help="DMP amp: unit (default) or paper (27)"),
-        target_spine_angle: float = typer.Option(None, help="crawl posture target x0 (rad)"),
-        checkpoint_every: int = typer.Option(None, help="checkpoint every K trials"),
-        video: bool = typer.Option(True, help="render video.mp4"),
-        figures: bool = typer.Option(True, help="write the figures (returns, limit cycles, ...)"),
-        as_json: bool = typer.Option(False, "--json", help="print results.json to stdout"),
-    ):
-        """Learn a gait; write results.json, figures, video, params and checkpoints to --out."""
-        from cpgjax.experiments.runs import Interrupted, train_run
+@user_errors
+def train(
+    task: str = typer.Argument(..., help="crawl, gallop, a robot name, or a robot.toml path"),
+    learner: str = typer.Option(
+        "enac", help="enac, power, cmaes, openes, snes or pibb (always under Cacla)"
+    ),
+    seeds: int = typer.Option(1, help="number of seeds, run as one batch"),
+    seed: int = typer.Option(0, help="first seed"),
+    trials: int = typer.Option(100, help="trial budget (Cacla may stop earlier)"),
+    rollouts: float = typer.Option(
+        None,
+        metavar="H",
+        help="rollouts per trial (paper 10; the ES population size); an integer >= 2, at most "
+        "0.5 x available memory / (seeds x per-rollout bytes)",
+    ),
+    backend: str = typer.Option("auto", help="auto, mjx or native"),
+    out: Path = typer.Option(None, help="output directory (default runs/<task>-<learner>)"),
+    resume: bool = typer.Option(False, help="continue the run in --out from its checkpoint"),
+    seconds: float = typer.Option(None, help="episode length (s); default from the spec"),
+    lr: float = typer.Option(None, help="learning rate: eNAC alpha (0.1), ES mean rate"),
+    sigma: float = typer.Option(None, help="exploration std (paper 0.1)"),
+    beta: float = typer.Option(None, help="Cacla critic rate (default 0.5)"),
+    patience: int = typer.Option(None, help="stop after this many rejected trials (20)"),
+    delta_tol: float = typer.Option(None, help="Cacla stop at |delta| < this (eNAC 1e-4)"),
+    feature: str = typer.Option(None, help="eNAC feature: paper (default) or natural"),
+    baseline: str = typer.Option(
+        None, help="eNAC intercept: free (default) or joint (the literal pseudo-inverse)"
+    ),
+    ridge: float = typer.Option(None, help="eNAC ridge (0 = minimum-norm pseudo-inverse)"),
+    memory: int = typer.Option(None, help="PoWER memory: K best rollouts kept (0 = off)"),
+    transform: str = typer.Option(None, help="PoWER return weights: clip (default) or shift"),
+    amp_mode: str = typer.Option(None, help="DMP amp: unit (default) or paper (27)"),
+    target_spine_angle: float = typer.Option(None, help="crawl posture target x0 (rad)"),
+    checkpoint_every: int = typer.Option(None, help="checkpoint every K trials"),
+    video: bool = typer.Option(True, help="render video.mp4"),
+    figures: bool = typer.Option(True, help="write the figures (returns, limit cycles, ...)"),
+    as_json: bool = typer.Option(False, "--json", help="print results.json to stdout"),
+):
+    """Learn a gait; write results.json, figures, video, params and checkpoints to --out."""
+    from cpgjax.experiments.runs import Interrupted, train_run
 
-        cfg = _config(
-            task,
-            learner,
-            trials,
-            backend,
-            seconds=seconds,
-            lr=lr,
-            sigma=sigma,
-            beta=beta,
-            patience=patience,
-            feature=feature,
-            amp_mode=amp_mode,
-            target_spine_angle=target_spine_angle,
-            checkpoint_every=checkpoint_every,
-        )
-        out = out or Path("runs") / f"{Path(task).stem}-{cfg.learner}"
-        try:
-            results = train_run(
-                cfg,
-                _parse_seeds(seeds, seed),
-                out,
-                resume=resume,
-                video=video,
-                figures=figures,
-                progress=sys.stderr.isatty() or not as_json,
-            )
-        except Interrupted as exc:
-            typer.echo(str(exc), err=True)
-            raise typer.Exit(128 + exc.signum) from None
-        except KeyboardInterrupt:  # a second signal: stop at once, keep the last checkpoint
-            typer.echo(
-                f"interrupted; the last complete checkpoint in {out / 'checkpoints'} is kept; "
-                f"to continue, rerun the same command with --resume --out {out}",
-                err=True,
-            )
-            raise typer.Exit(130) from None
-        if as_json:
-            emit_json(results)
-        else:
-            _summary_table(results)
-            typer.echo(f"results in {out}/ (results.json, returns.png, limit_cycles.png, ...)")
-
-    @app.command("eval")
-    @user_errors
-    def eval_cmd(
-        out: Path = typer.Argument(..., help="a finished run directory"),
-        video: bool = typer.Option(False, help="also render video.mp4"),
-        backend: str = typer.Option(None, help="replay on another backend"),
-        as_json: bool = typer.Option(False, "--json"),
-    ):
-        """Replay a run's learned parameters, print the gait's metrics, redo the figures."""
-        from cpgjax.experiments.runs import eval_run
-
-        results = eval_run(out, video=video, backend=backend)
-        if as_json:
-            emit_json(results)
-        else:
-            _summary_table(results)
-
-    @app.command()
-    @user_errors
-    def sweep(
-        task: str = typer.Argument(..., help="crawl, gallop, a robot name or a robot.toml path"),
-        grid: list[str] = typer.Option(
-            ..., help="KEY=V1,V2,... over lr, sigma, beta (repeatable; crossed)"
-        ),
-        learner: str = typer.Option("enac"),
-        seeds: int = typer.Option(5),
-        trials: int = typer.Option(100),
-        backend: str = typer.Option("auto"),
-        seconds: float = typer.Option(None),
-        fail_below: int = typer.Option(20, help="failure = fewer accepted updates than this"),
-        out: Path = typer.Option(Path("runs/sweep")),
-        as_json: bool = typer.Option(False, "--json"),
-    ):
-        """A hyperparameter grid x seeds as one batched job; writes sweep.json + sweep.md."""
-        from cpgjax.experiments.sweeps import parse_grid, run_sweep
-
-        cfg = _config(task, learner, trials, backend, seconds=seconds)
-        table = run_sweep(
+    cfg = _config(
+        task,
+        learner,
+        trials,
+        backend,
+        seconds=seconds,
+        n_rollouts=rollouts,
+        lr=lr,
+        sigma=sigma,
+        beta=beta,
+        patience=patience,
+        delta_tol=delta_tol,
+        feature=feature,
+        baseline=baseline,
+        ridge=ridge,
+        memory=memory,
+        transform=transform,
+        amp_mode=amp_mode,
+        target_spine_angle=target_spine_angle,
+        checkpoint_every=checkpoint_every,
+    )
+    out = out or Path("runs") / f"{Path(task).stem}-{cfg.learner}"
+    try:
+        results = train_run(
             cfg,
-            parse_grid(grid),
-            _parse_seeds(seeds, 0),
+            _parse_seeds(seeds, seed),
             out,
-            fail_below=fail_below,
-            progress=not as_json,
-        )
-        if as_json:
-            emit_json(table)
-        else:
-            typer.echo((out / "sweep.md").read_text())
-
-    @app.command()
-    @user_errors
-    def demo(
-        out: Path = typer.Option(Path("runs/demo"), help="output directory (replaced)"),
-        trials: int = typer.Option(100, help="trial budget"),
-        seeds: int = typer.Option(3),
-        learner: str = typer.Option("power"),
-        backend: str = typer.Option("auto"),
-    ):
-        """The main job: learn the GhostDog gallop in a few minutes; figures and video."""
-        import shutil
-
-        from cpgjax.experiments.runs import train_run
-
-        cfg = _config("gallop", learner, trials, backend)
-        if out.exists():
-            if not (out / "results.json").exists() and not (out / "checkpoints").exists():
-                raise UserError(f"{out} exists and is not a cpgjax demo directory; choose --out")
-            shutil.rmtree(out)
-        typer.echo(
-            f"learning the GhostDog gallop with {cfg.learner} under Cacla: {seeds} seeds x "
-            f"{cfg.n_rollouts} rollouts x up to {trials} trials of {10:g} s episodes"
-        )
-        results = train_run(cfg, _parse_seeds(seeds, 0), out)
-        _summary_table(results)
-        best = max(range(len(results["seeds"])), key=lambda i: results["distance_after"][i])
-        typer.echo(
-            f"\ndistance in 10 s: {results['distance_before'][best]:.2f} m before learning, "
-            f"{results['distance_after'][best]:.2f} m after (best seed)\n"
-            f"figures: {out}/returns.png {out}/progress.png {out}/limit_cycles.png "
-            f"{out}/snapshots.png"
-        )
-        if "video" in results["figures"]:
-            typer.echo(f"video:   {out}/video.mp4")
-        elif "render_error" in results["figures"]:
-            typer.echo(f"no video: {results['figures']['render_error']}")
-
-    @app.command()
-    @user_errors
-    def paper(
-        out: Path = typer.Option(Path("runs/paper"), help="output directory"),
-        backend: str = typer.Option("auto"),
-        trials: int = typer.Option(None, help="trial budget per run (default 100)"),
-        seconds: float = typer.Option(None, help="episode length (default 10 s)"),
-        quick: bool = typer.Option(False, help="CPU-sized: fewer trials, shorter episodes"),
-        only: list[str] = typer.Option(None, help="run only these experiments"),
-        video: bool = typer.Option(True, help="render a video per run"),
-        checkpoints: bool = typer.Option(True, help="orbax checkpoints (needed for resume)"),
-    ):
-        """Every experiment of the paper's section 3, as few batched jobs; writes report.md."""
-        from cpgjax.experiments.paper import run_paper
-
-        report = run_paper(
-            out,
-            backend=backend,
-            trials=trials,
-            seconds=seconds,
-            quick=quick,
-            only=only or None,
+            resume=resume,
             video=video,
-            checkpoints=checkpoints,
+            figures=figures,
+            progress=sys.stderr.isatty() or not as_json,
         )
-        typer.echo(f"report: {report}")
+    except Interrupted as exc:
+        typer.echo(str(exc), err=True)
+        raise typer.Exit(128 + exc.signum) from None
+    except KeyboardInterrupt:  # a second signal: stop at once, keep the last checkpoint
+        typer.echo(
+            f"interrupted; the last complete checkpoint in {out / 'checkpoints'} is kept; "
+            f"to continue, rerun the same command with --resume --out {out}",
+            err=True,
+        )
+        raise typer.Exit(130) from None
+    if as_json:
+        emit_json(results)
+    else:
+        _summary_table(results)
+        typer.echo(f"results in {out}/ (results.json, returns.png, limit_cycles.png, ...)")
+
+
+@user_errors
+def eval_cmd(
+    out: Path = typer.Argument(..., help="a finished run directory"),
+    video: bool = typer.Option(False, help="also render video.mp4"),
+    backend: str = typer.Option(None, help="replay on another backend"),
+    as_json: bool = typer.Option(False, "--json"),
+):
+    """Replay a run's learned parameters, print the gait's metrics, redo the figures."""
+    from cpgjax.experiments.runs import eval_run
+
+    results = eval_run(out, video=video, backend=backend)
+    if as_json:
+        emit_json(results)
+    else:
+        _summary_table(results)
+
+
+@user_errors
+def sweep(
+    task: str = typer.Argument(..., help="crawl, gallop, a robot name or a robot.toml path"),
+    grid: list[str] = typer.Option(
+        ...,
+        help="KEY=V1,V2,... (repeatable; crossed) over the learner's traced hyperparameters "
+        "(sigma, beta; lr for enac and the ES) and rollouts (H). Each H is a different batch "
+        "shape: the sweep runs one batch (one compilation) per H, all else in that batch",
+    ),
+    learner: str = typer.Option("enac", help="enac, power, cmaes, openes, snes or pibb"),
+    seeds: int = typer.Option(5),
+    trials: int = typer.Option(100),
+    rollouts: float = typer.Option(None, metavar="H", help="H where the grid has no rollouts"),
+    backend: str = typer.Option("auto"),
+    seconds: float = typer.Option(None),
+    fail_below: int = typer.Option(20, help="failure = fewer accepted updates than this"),
+    out: Path = typer.Option(Path("runs/sweep")),
+    as_json: bool = typer.Option(False, "--json"),
+):
+    """A hyperparameter grid x seeds, one batched job per H; writes sweep.json + sweep.md."""
+    from cpgjax.experiments.sweeps import parse_grid, run_sweep
+
+    cfg = _config(task, learner, trials, backend, seconds=seconds, n_rollouts=rollouts)
+    table = run_sweep(
+        cfg,
+        parse_grid(grid, cfg),
+        _parse_seeds(seeds, 0),
+        out,
+        fail_below=fail_below,
+        progress=not as_json,
+    )
+    if as_json:
+        emit_json(table)
+    else:
+        typer.echo((out / "sweep.md").read_text())
+
+
+def demo(
+    out: Path = typer.Option(Path("runs/demo"), help="output directory (replaced)"),
+    trials: int = typer.Option(100, help="trial budget"),
+    seeds: int = typer.Option(3),
+    learner: str = typer.Option("power"),
+    backend: str = typer.Option("auto"),
+):
+    """The main job: learn the GhostDog gallop in a few minutes; figures and video."""
+    import shutil
+
+    from cpgjax.experiments.runs import train_run
+
+    cfg = _config("gallop", learner, trials, backend)
+    if out.exists():
+        if not (out / "results.json").exists() and not (out / "checkpoints").exists():
+            raise UserError(f"{out} exists and is not a cpgjax demo directory; choose --out")
+        shutil.rmtree(out)
+    typer.echo(
+        f"learning the GhostDog gallop with {cfg.learner} under Cacla: {seeds} seeds x "
+        f"{cfg.n_rollouts} rollouts x up to {trials} trials of {10:g} s episodes"
+    )
+    results = train_run(cfg, _parse_seeds(seeds, 0), out)
+    _summary_table(results)
+    best = max(range(len(results["seeds"])), key=lambda i: results["distance_after"][i])
+    typer.echo(
+        f"\ndistance in 10 s: {results['distance_before'][best]:.2f} m before learning, "
+        f"{results['distance_after'][best]:.2f} m after (best seed)\n"
+        f"figures: {out}/returns.png {out}/progress.png {out}/limit_cycles.png "
+        f"{out}/snapshots.png"
+    )
+    if "video" in results["figures"]:
+        typer.echo(f"video:   {out}/video.mp4")
+    elif "render_error" in results["figures"]:
+        typer.echo(f"no video: {results['figures']['render_error']}")
+
+
+@user_errors
+def paper(
+    out: Path = typer.Option(Path("runs/paper"), help="output directory"),
+    backend: str = typer.Option("auto"),
+    trials: int = typer.Option(None, help="trial budget per run (default 100)"),
+    seconds: float = typer.Option(None, help="episode length (default 10 s)"),
+    quick: bool = typer.Option(False, help="CPU-sized: fewer trials, shorter episodes"),
+    only: list[str] = typer.Option(None, help="run only these experiments"),
+    video: bool = typer.Option(True, help="render a video per run"),
+    checkpoints: bool = typer.Option(True, help="orbax checkpoints (needed for resume)"),
+):
+    """Every experiment of the paper's section 3, as few batched jobs; writes report.md."""
+    from cpgjax.experiments.paper import run_paper
+
+    report = run_paper(
+        out,
+        backend=backend,
+        trials=trials,
+        seconds=seconds,
+        quick=quick,
+        only=only or None,
+        video=video,
+        checkpoints=checkpoints,
+    )
+    typer.echo(f"report: {report}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add the learning commands to ``app``."""
+    app.command()(train)
+    app.command("eval")(eval_cmd)
+    app.command()(sweep)
+    app.command()(demo)
+    app.command()(paper)
 
 
 # Let SIGPIPE end the process quietly when piped into head & co.
