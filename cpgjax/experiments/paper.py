@@ -313,7 +313,7 @@ def gallop(settings: Settings, out: Path) -> dict:
 
     parts = {}
     for learner in ("enac", "power"):
-        feature = settings.enac_feature if learner == "enac" else "natural"
+        feature = settings.enac_feature if learner == "enac" else None  # PoWER has none
         cfg = settings.config(task="gallop", learner=learner, feature=feature)
         res = _train(settings, out / f"gallop_{learner}", [0, 1, 2], cfg)
         engine = engine_for(cfg).twin("native")

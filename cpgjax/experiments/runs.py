@@ -31,6 +31,15 @@ from cpgjax.physics.engine import Engine
 from cpgjax.training.trainer import TrainConfig, Trainer, TrainResult, make_engine
 
 RESULTS = "results.json"
+#: How the figures name the learners.
+LABELS = {
+    "enac": "eNAC",
+    "power": "PoWER",
+    "cmaes": "CMA-ES",
+    "openes": "OpenAI-ES",
+    "snes": "SNES",
+    "pibb": "PI^BB",
+}
 
 
 class Interrupted(Exception):
@@ -45,14 +54,19 @@ class Interrupted(Exception):
 
 
 def check_out_dir(out: Path, config: TrainConfig, seeds, resume: bool) -> None:
-    """Refuse an output directory holding another run (or any run, without --resume)."""
+    """Refuse an output directory holding another run (or any run, without --resume), and
+    ``--resume`` with nothing to resume (a missing or empty directory)."""
     if not out.exists():
+        if resume:
+            raise ValueError(f"--resume: {out} does not exist, so there is nothing to resume")
         return
     if not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a directory")
     meta = out / "checkpoints" / "run.json"
     entries = [p for p in out.iterdir() if not p.name.startswith(".")]
     if not entries:
+        if resume:
+            raise ValueError(f"--resume: {out} is empty, so there is nothing to resume")
         return
     if not meta.exists() and not (out / RESULTS).exists():
         raise ValueError(
@@ -172,6 +186,7 @@ def write_results(
         "n_params": int(engine.n_params),
         "episode_seconds": engine.seconds,
         "initial_return": result.initial_return,
+        "n_rollouts": int(cfg.n_rollouts),
         "returns": [[float(v) for v in hist[:, i]] for i in range(len(seeds))],
         "accepted_updates": [int(a) for a in result.accepted_updates],
         "trials_run": int(result.n_trials_run),
@@ -225,7 +240,7 @@ def write_figures(engine: Engine, results: dict, before, after, out: Path, *, vi
     from cpgjax.experiments import plots
 
     figs = {}
-    label = "eNAC" if results["learner"] == "enac" else "PoWER"
+    label = LABELS.get(results["learner"], results["learner"])
     figs["returns"] = str(
         plots.plot_returns(
             {label: np.asarray(results["returns"], float).T},

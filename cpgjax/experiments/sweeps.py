@@ -1,10 +1,13 @@
-"""Hyperparameter sweeps: a grid of traced hyperparameters x seeds as one batched job.
+"""Hyperparameter sweeps: a grid of hyperparameters x seeds as batched jobs.
 
-``lr``, ``sigma`` and ``beta`` are traced in the learners' ``hyper`` NamedTuples, so every
-grid point and seed shares one compiled ask/tell and one engine call per trial. The outcome
-table has, per run: the grid point, the seed, the final and best trial return, the number of
-accepted updates and a failure flag (paper section 3.3.2: a run with fewer than 20 accepted
-updates is a failure).
+The learner's traced hyperparameters (``sigma`` and ``beta`` for every learner, ``lr`` for eNAC
+and the ES; :func:`cpgjax.training.config.traced_keys`) live in its ``hyper`` NamedTuple, so
+every grid point and seed of one H shares one compiled ask/tell and one engine call per
+trial. ``rollouts`` (H) is a grid key too, but a different H is a different batch shape: the
+sweep runs one batch per H (compiling the engine and the learner once per shape), the other
+grid keys batched inside it. The outcome table has, per run: the grid point, H, the seed, the
+final and best trial return, the number of accepted updates and a failure flag (paper section
+3.3.2: a run with fewer than 20 accepted updates is a failure).
 """
 
 from __future__ import annotations
@@ -15,20 +18,38 @@ from pathlib import Path
 import numpy as np
 
 from cpgjax.io import atomic_write_text, dumps_json
-from cpgjax.training.trainer import TRACED_KEYS, TrainConfig, Trainer
+from cpgjax.training.config import (
+    GRID_NAMES,
+    TRACED_KEYS,
+    ConfigError,
+    TrainConfig,
+    config_keys,
+    foreign_key_error,
+    grid_name,
+    traced_keys,
+)
+from cpgjax.training.trainer import Trainer, check_batch, make_engine
+
+#: Grid key -> config field (``rollouts`` -> ``n_rollouts``).
+GRID_FIELDS = {v: k for k, v in GRID_NAMES.items()}
 
 
-def parse_grid(items: list[str]) -> list[dict]:
-    """``["lr=0.1,0.2", "sigma=0.05,0.1"]`` -> the crossed list of dicts."""
+def parse_grid(items: list[str], config: TrainConfig | None = None) -> list[dict]:
+    """``["lr=0.1,0.2", "sigma=0.05,0.1"]`` -> the crossed list of dicts. With ``config``,
+    keys the config's learner does not have are refused (naming its hyperparameters)."""
+    batchable = [*(traced_keys(config.learner) if config else TRACED_KEYS), "rollouts"]
     axes = {}
     for item in items:
         key, sep, values = item.partition("=")
         key = key.strip()
         if not sep or not values.strip():
             raise ValueError(f"--grid {item!r} must look like KEY=V1,V2,...")
-        if key not in TRACED_KEYS:
+        if key not in batchable:
+            if config is not None and key in TRACED_KEYS:  # another learner's hyperparameter
+                err = foreign_key_error(config.learner, key)
+                raise ValueError(f"--grid key {key!r}: {err.render(grid_name)}")
             raise ValueError(
-                f"--grid key {key!r} cannot be batched; use one of {', '.join(TRACED_KEYS)} "
+                f"--grid key {key!r} cannot be batched; use one of {', '.join(batchable)} "
                 "(run separate jobs for other settings)"
             )
         try:
@@ -42,6 +63,21 @@ def parse_grid(items: list[str]) -> list[dict]:
     return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*axes.values())]
 
 
+def _check_point(config: TrainConfig, point: dict) -> TrainConfig:
+    """The config of one grid point, validated (its errors name the grid key)."""
+    fields = {GRID_FIELDS.get(k, k): v for k, v in point.items()}
+    unknown = sorted(set(fields) - set(config_keys(config.learner)))
+    if unknown:
+        raise foreign_key_error(config.learner, unknown[0])
+    cfg = config.replace(**fields)
+    try:
+        cfg.validate()
+    except ConfigError as exc:
+        shown = ",".join(f"{k}={v:g}" for k, v in point.items())
+        raise ValueError(f"--grid {shown}: {exc.render(grid_name)}") from None
+    return cfg.replace(n_rollouts=int(cfg.n_rollouts))
+
+
 def run_sweep(
     config: TrainConfig,
     grid: list[dict],
@@ -52,40 +88,49 @@ def run_sweep(
     progress: bool = True,
     engine=None,
 ) -> dict:
-    """Run the grid x seeds batch; write ``sweep.json`` and ``sweep.md`` to ``out``."""
-    for point in grid:
-        for k, v in point.items():
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"--grid {k}={v}: values must be finite and > 0")
-            if k == "beta" and v > 1:
-                raise ValueError(f"--grid beta={v}: the Cacla critic rate must be in (0, 1]")
+    """Run the grid x seeds, one batch per H; write ``sweep.json`` and ``sweep.md`` to
+    ``out``. Every grid point and every batch's size is checked before any simulation."""
     out = Path(out)
-    trainer = Trainer(config, engine)
-    bar = None
-    if progress:
-        from cpgjax.experiments.runs import _Progress
+    grid = list(grid) or [{}]
+    by_h: dict[int, list[dict]] = {}
+    for point in grid:
+        h = _check_point(config, point).n_rollouts
+        by_h.setdefault(h, []).append({k: v for k, v in point.items() if k != "rollouts"})
+    engine = engine if engine is not None else make_engine(config)
+    for h, points in by_h.items():
+        check_batch(engine, h, len(points) * len(seeds))
+    rows, returns, wall, steps, trials = [], [], 0.0, 0, 0
+    for h, points in by_h.items():
+        trainer = Trainer(config.replace(n_rollouts=h), engine)
+        bar = None
+        if progress:
+            from cpgjax.experiments.runs import _Progress
 
-        bar = _Progress(config.n_trials, len(grid) * len(seeds))
-    try:
-        result = trainer.run(seeds, grid, callback=bar.update if bar else None)
-    finally:
-        if bar:
-            bar.close()
-    hist = result.history["mean_return"]
-    rows = []
-    for i, run in enumerate(result.hypers):
-        col = hist[:, i]
-        acc = int(result.accepted_updates[i])
-        rows.append(
-            {
-                **run,
-                "final_return": float(col[-1]),
-                "best_return": float(col.max()),
-                "initial_return": float(result.initial_return),
-                "accepted_updates": acc,
-                "failed": acc < fail_below,
-            }
-        )
+            bar = _Progress(config.n_trials, len(points) * len(seeds))
+        try:
+            result = trainer.run(seeds, points, callback=bar.update if bar else None)
+        finally:
+            if bar:
+                bar.close()
+        hist = result.history["mean_return"]
+        wall += float(result.wall_s)
+        steps += int(result.physics_steps)
+        trials = max(trials, int(result.n_trials_run))
+        for i, run in enumerate(result.hypers):
+            col = hist[:, i]
+            acc = int(result.accepted_updates[i])
+            rows.append(
+                {
+                    **run,
+                    "rollouts": h,
+                    "final_return": float(col[-1]),
+                    "best_return": float(col.max()),
+                    "initial_return": float(result.initial_return),
+                    "accepted_updates": acc,
+                    "failed": acc < fail_below,
+                }
+            )
+            returns.append(col.tolist())
     keys = sorted({k for p in grid for k in p})
     by_point = {}
     for r in rows:
@@ -103,14 +148,15 @@ def run_sweep(
     table = {
         "task": config.task,
         "learner": config.learner,
-        "backend": trainer.engine.backend,
+        "backend": engine.backend,
         "fail_below": fail_below,
-        "trials": int(result.n_trials_run),
-        "wall_s": float(result.wall_s),
-        "physics_steps": int(result.physics_steps),
+        "trials": trials,
+        "batches": [{"rollouts": h, "runs": len(p) * len(seeds)} for h, p in by_h.items()],
+        "wall_s": wall,
+        "physics_steps": steps,
         "runs": rows,
         "summary": summary,
-        "returns": hist.T.tolist(),
+        "returns": returns,
     }
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "sweep.json", dumps_json(table))
