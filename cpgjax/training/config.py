@@ -57,7 +57,16 @@ GATE_FIELDS = ("beta", "patience", "delta_tol")
 TRACED_KEYS = ("lr", "sigma", "beta")
 
 #: Training defaults that differ from the learner factory's default, with the reason.
-TRAIN_DEFAULTS: dict[str, dict] = {}
+#: eNAC: the paper's own features (Algorithm 2.2.3, Psi_h = sigma^2 G eps_h, the ones the
+#: paper's experiments use; the factory's default is the textbook natural gradient). With
+#: ``natural`` features the paper's alpha = sigma = 0.1 give a step of alpha sigma^2 grad J =
+#: 1e-3 grad J: after 30 gallop trials |theta| was 0.002, against an exploration radius
+#: sigma sqrt(P) = 1, and the trial return rose by 1-5 % (native, seeds 0-1). ``paper``
+#: preconditions the step by (sigma^2 G)^-1 (G = basis Gram over the episode, eigenvalues
+#: 0.1-25): the same alpha moved |theta| to ~4 and the return rose 1.7-5x on each of 5 seeds.
+#: Scaling the natural step to the same size (alpha = 190) instead was erratic (0.96x / 2.0x).
+#: ``--feature natural`` keeps the textbook eNAC.
+TRAIN_DEFAULTS = {"enac": {"feature": "paper"}}
 
 
 def flag(field: str) -> str:
