@@ -29,9 +29,10 @@ def test_gallop_return_rises(gallop_engine, learner):
     mean_ret = res.history["mean_return"]
     late = mean_ret[-5:].mean(axis=0)
     # Measured (native, deterministic): R0 = 0.231; mean of the last 5 trials 0.271 / 0.267
-    # (eNAC, natural features, alpha = 0.1) and 0.263 / 0.304 (PoWER) for seeds 0 / 1, with
-    # 14-18 accepted updates. The perturbed rollouts' mean return of the first trials is
-    # ~0.25, so a late mean above R0 + 0.025 is learning, not exploration noise.
+    # (eNAC with the natural features, alpha = 0.1, the default before the paper features
+    # became the training default, which climbs faster) and 0.263 / 0.304 (PoWER) for seeds
+    # 0 / 1, with 14-18 accepted updates. The perturbed rollouts' mean return of the first
+    # trials is ~0.25, so a late mean above R0 + 0.025 is learning, not exploration noise.
     assert np.all(late > res.initial_return + 0.025), (res.initial_return, late)
     assert np.all(late > mean_ret[:3].mean(axis=0))
     assert np.all(res.accepted_updates >= 10)
