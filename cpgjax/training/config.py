@@ -61,9 +61,9 @@ TRACED_KEYS = ("lr", "sigma", "beta")
 #: paper's experiments use; the factory's default is the textbook natural gradient). With
 #: ``natural`` features the paper's alpha = sigma = 0.1 give a step of alpha sigma^2 grad J =
 #: 1e-3 grad J: after 30 gallop trials |theta| was 0.002, against an exploration radius
-#: sigma sqrt(P) = 1, and the trial return rose by 1-5 % (native, seeds 0-1). ``paper``
-#: preconditions the step by (sigma^2 G)^-1 (G = basis Gram over the episode, eigenvalues
-#: 0.1-25): the same alpha moved |theta| to ~4 and the return rose 1.7-5x on each of 5 seeds.
+#: sigma sqrt(P) = 1, and the last/first trial return was 0.88-1.10 (native, seeds 0-4).
+#: ``paper`` preconditions the step by (sigma^2 G)^-1 (G = basis Gram over the episode,
+#: eigenvalues 0.1-25): the same alpha moved |theta| to ~4 and the ratio was 1.71-5.04.
 #: Scaling the natural step to the same size (alpha = 190) instead was erratic (0.96x / 2.0x).
 #: ``--feature natural`` keeps the textbook eNAC.
 TRAIN_DEFAULTS = {"enac": {"feature": "paper"}}
