@@ -274,3 +274,13 @@ def test_sweep_runs_one_batch_per_h(tmp_path):
         (6, 0.2),
     ]
     assert all("lr" not in r for r in table["runs"])
+
+
+def test_resume_with_another_h_names_the_flag(tmp_path):
+    out = tmp_path / "run"
+    args = ["train", "gallop", *CHEAP, "--learner", "power", "--rollouts", "4", "--json"]
+    assert cli(*args, "--out", str(out)).exit_code == 0
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    res = cli(*args[:-2], "6", "--resume", "--out", str(out))
+    assert_one_line_exit_2(res, "belong to another run", "--rollouts: 4 there vs 6 now")
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == before

@@ -291,7 +291,7 @@ CLI_CASES: list[CliCase] = [
     CliCase(
         "train: --resume with other settings",
         [*BASE_TRAIN, "--sigma", "0.2", "--resume", "--out", "run"],
-        ["belong to another run", "sigma", "0.1 there vs 0.2 now"],
+        ["belong to another run", "--sigma: 0.1 there vs 0.2 now"],
         _copy_base,
         needs_base=True,
     ),
@@ -400,7 +400,7 @@ CLI_CASES: list[CliCase] = [
     CliCase(
         "sweep: --grid with a negative value",
         ["sweep", "gallop", "--grid", "sigma=0.1,-0.1", *CHEAP[:-1], "--out", "out"],
-        ["sigma=-0.1", "finite and > 0"],
+        ["--grid sigma=-0.1", "sigma must be a finite number > 0"],
         out="out",
     ),
     CliCase(
@@ -686,7 +686,7 @@ LIB_CASES: list[LibCase] = [
         "RunCheckpointer(dir, TrainConfig(learner='power'), runs)  # dir holds an eNAC run",
         _foreign_checkpoint,
         ValueError,
-        r"belong to another run \(config\.learner: 'enac' there vs 'power' now\)",
+        r"belong to another run \(learner: 'enac' there vs 'power' now\)",
     ),
     LibCase(
         "bad grid string",

@@ -83,11 +83,7 @@ class RunCheckpointer:
                     "directory or choose another --out"
                 ) from None
             if old != json.loads(json.dumps(self.meta)):
-                diff = _first_difference(old, json.loads(json.dumps(self.meta)))
-                raise ValueError(
-                    f"checkpoints in {self.dir} belong to another run ({diff}); use a new --out "
-                    "directory or the same settings"
-                )
+                raise _another_run(self.dir, old, json.loads(json.dumps(self.meta)))
         else:
             self.dir.mkdir(parents=True, exist_ok=True)
             atomic_write_text(meta_path, json.dumps(self.meta, indent=2))
@@ -178,6 +174,25 @@ class RunCheckpointer:
 
     def close(self) -> None:
         self.manager.close()
+
+
+def _another_run(directory: Path, old: dict, new: dict) -> ValueError:
+    """The refusal of a checkpoint of other settings, naming the first difference (a config
+    field as its CLI flag when printed by the CLI: ``--rollouts: 10 there vs 4 now``)."""
+    from cpgjax.training.config import ConfigError
+
+    diff = _first_difference(old, new)
+    head, _, rest = diff.partition(":")
+    field = head[len("config.") :] if head.startswith("config.") else None
+
+    def render(name):
+        where = f"{name(field)}:{rest}" if field else diff
+        return (
+            f"checkpoints in {directory} belong to another run ({where}); use a new --out "
+            "directory or the same settings"
+        )
+
+    return ConfigError(render)
 
 
 def _first_difference(a, b, path="") -> str:
