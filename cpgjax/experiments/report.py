@@ -28,6 +28,23 @@ def _fmt(xs, f="{:.2f}"):
     return ", ".join(f.format(x) if x is not None else "-" for x in xs)
 
 
+def _real_robot_rows(r: dict, n: int) -> list[str]:
+    """The transfer test under perturbations closer to a real robot (each alone, then all)."""
+    v = r.get("real_robot_variants")
+    if not v:
+        return []
+    rows = [
+        "",
+        "Perturbations closer to a real robot, each applied to the training simulator alone, "
+        "then together (servo gain = position-servo stiffness; delay at the 10 ms control rate):",
+        "",
+        "| perturbation | still crawl | distances (m) |",
+        "|---|---|---|",
+    ]
+    rows += [f"| {k} | {x['n_crawl']} of {n} | {_fmt(x['distance'])} |" for k, x in v.items()]
+    return rows
+
+
 def _run_rows(label: str, res: dict) -> str:
     acc = res["accepted_updates"]
     line = (
@@ -129,6 +146,7 @@ def _section(name: str, r: dict) -> list[str]:
             f"simulator: {_fmt(r['training_simulator_distance'])} m.",
             "",
             *rows,
+            *_real_robot_rows(r, n),
         ]
     if name == "gallop":
         out = []
@@ -151,6 +169,12 @@ def _section(name: str, r: dict) -> list[str]:
         return [
             "**Ours:**",
             *out,
+            "",
+            "Stance and swing are measured per foot from its contact with the floor: a foot is "
+            "in stance while the lowest point of its sphere is within 5 mm of the floor, read "
+            "at every 16 ms control step over the episode's last seconds; the durations are the "
+            "means of the complete stance and swing phases there (incomplete first and last "
+            "phases dropped). Rear-right durations are in summary.json.",
             "",
             "![gallop returns](gallop_returns.png)",
             "![eNAC limit cycles](gallop_enac/limit_cycles.png)",
