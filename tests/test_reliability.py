@@ -1,11 +1,11 @@
-"""Reliability: bad input fails in one line and writes nothing; physics divergence is contained;
-an interrupted ``cpgjax train`` resumes bit-identical; the same seed gives the same results;
-wide parameter ranges stay finite or are refused.
+"""Reliability: bad input fails in one line and writes nothing; physics divergence is contained; an
+interrupted ``cpgjax train`` resumes bit-identical; the same seed gives the same results; wide
+parameter ranges stay finite or are refused.
 
-The bad inputs are the cases of ``tools/reliability_table.py``, which also writes
-``docs/reliability.md`` from them. The ``cpgjax`` subprocesses run in a background pool that
-starts with this module, so they overlap the in-process tests on a 2-core machine; they share
-a JAX persistent compilation cache in the test's scratch directory.
+The bad inputs are the cases of ``tests/reliability_cases.py``; ``tools/reliability_table.py``
+writes ``docs/reliability.md`` from them. The ``cpgjax`` subprocesses run in a background pool
+that starts with this module, so they overlap the in-process tests on a 2-core machine; they
+share a JAX persistent compilation cache in the test's scratch directory.
 """
 
 from __future__ import annotations
@@ -37,8 +37,8 @@ from cpgjax.physics import rewards
 from cpgjax.physics.engine import Engine
 from cpgjax.physics.robot import load_robot
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
-import reliability_table as RT  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import reliability_cases as RT  # noqa: E402
 
 BASE = RT.BASE_TRAIN  # --seconds 0.5 --trials 6 --checkpoint-every 2 --backend native
 CLI_CASES = [c for c in RT.CLI_CASES if c.in_tests]  # the script also runs a few variants

@@ -135,7 +135,7 @@ class TrainConfig:
 
     task: str = "gallop"  # robot name (nao/crawl -> NAO, ghostdog/gallop) or a robot.toml path
     learner: str = "enac"  # any of cpgjax.learners.LEARNERS (always wrapped in Cacla)
-    n_trials: int = 100  # trial budget (the Cacla stop usually ends a run earlier)
+    n_trials: int = 100  # trial budget (the Cacla stop can end a run after trial 60)
     n_rollouts: int = 10  # H, rollouts per trial (paper 10); the ES population size
     lr: float | None = None  # eNAC alpha (0.1); ES mean learning rate
     sigma: float | None = None  # exploration std (0.1)
