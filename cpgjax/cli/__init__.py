@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import typer
 
-from cpgjax.cli import bench, gait, robot, train
+from cpgjax.cli import arena, bench, gait, robot, train
 
 app = typer.Typer(
     add_completion=False,
@@ -29,6 +29,7 @@ gait.register(app)
 app.add_typer(robot.app, name="robot")
 train.register(app)
 bench.register(app)
+arena.register(app)
 
 
 def main() -> None:
