@@ -74,7 +74,6 @@ SCHEMA = "cpgjax.arena/1"
 ENAC_LR = 0.1
 ENAC_FEATURE = "paper"
 CACLA_BETA = 0.5
-CACLA_PATIENCE = 20
 
 INTERVAL_DOC = (
     "95 % two-sided Student-t interval over seeds: mean +- t_{0.975, n-1} * s / sqrt(n), "
@@ -214,7 +213,7 @@ def build_learner(
     """One arena contestant: its factory at ``sigma`` and H = ``n_rollouts`` (other settings
     at their defaults; eNAC at the paper's alpha = 0.1 with ``enac_feature``, whose ``paper``
     mode gets the engine's basis Gram matrix), optionally inside the Cacla gate with the
-    trainer's beta = 0.5 and patience = 20 (delta_tol automatic: 1e-4 for eNAC)."""
+    trainer's settings (beta = 0.5 and the gate's default stop rule, as in ``TrainConfig``)."""
     if name == "enac":
         gram = None
         if enac_feature == "paper":
@@ -232,7 +231,7 @@ def build_learner(
         inner = L.LEARNERS[name](sigma=sigma, n_rollouts=n_rollouts)
     if not gate:
         return inner
-    return L.cacla(inner, beta=CACLA_BETA, patience=CACLA_PATIENCE)
+    return L.cacla(inner, beta=CACLA_BETA)
 
 
 def _hyper_dict(h) -> dict:
@@ -468,9 +467,7 @@ def run_arena(
             "episode_seconds": float(engine.seconds),
             "n_params": int(p),
             "gate": "cacla" if gate else "none",
-            "cacla": {"beta": CACLA_BETA, "patience": CACLA_PATIENCE, "delta_tol": "auto"}
-            if gate
-            else None,
+            "cacla": {"beta": CACLA_BETA, "stop_window": 60, "stop_tol": 0.3} if gate else None,
             "enac": {"lr": ENAC_LR, "feature": enac_feature},
             "theta0": "zeros",
         },
