@@ -114,7 +114,7 @@ def test_make_learner_takes_every_key_and_refuses_others():
     signature, plus the gate's), each of them is accepted, anything else is refused."""
     import inspect
 
-    from cpgjax.learners import known_learners, learner_keys
+    from cpgjax.learners import LEARNERS, known_learners, learner_keys
 
     assert learner_keys("power") == ("sigma", "n_rollouts", "memory", "transform")
     gate = ("beta", "stop_window", "stop_tol", "critic")
@@ -123,7 +123,8 @@ def test_make_learner_takes_every_key_and_refuses_others():
     assert {"lr", "feature", "ridge", "gram", "optimizer", "baseline"} <= set(learner_keys("enac"))
     assert not set(learner_keys("enac")) & set(gate)  # routing by key is unambiguous
     for name in known_learners():
-        factories = [enac if "enac" in name else power] + ([cacla] if "cacla" in name else [])
+        base = name.removeprefix("cacla_")
+        factories = [LEARNERS[base]] + ([cacla] if name.startswith("cacla_") else [])
         defaults = {
             k: v.default
             for f in factories

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from cpgjax.experiments import paper
+from cpgjax.experiments import claims, paper
 from cpgjax.physics.robot import load_robot
 
 
@@ -22,9 +22,9 @@ def report(tmp_path_factory):
 @pytest.mark.slow
 def test_every_experiment_reports(report):
     out, text, summary = report
-    for name in paper.EXPERIMENTS:
+    for name in claims.EXPERIMENTS:
         assert f"## {name}" in text
-        assert paper.PAPER[name] in text
+        assert claims.PAPER[name] in text
         assert summary[name]["wall_s"] > 0
     assert (out / "gallop_returns.png").stat().st_size > 5000
     assert (out / "posture_limit_cycles.png").stat().st_size > 5000

@@ -101,7 +101,7 @@ def test_resolved_config_records_the_defaults_used():
     assert (enac.lr, enac.sigma, enac.feature, enac.baseline) == (0.1, 0.1, "paper", "free")
     assert enac.memory is None and enac.transform is None
     power = TrainConfig(learner="power").resolved()
-    assert (power.sigma, power.memory, power.transform, power.lr) == (0.1, 0, "clip", None)
+    assert (power.sigma, power.memory, power.transform, power.lr) == (0.1, 0, "shift", None)
 
 
 # ---------------------------------------------------------------- 5. --resume with nothing
@@ -243,7 +243,7 @@ def test_h_reaches_results_json(tmp_path):
     assert res.exit_code == 0, res.output
     results = json.loads((out / "results.json").read_text())
     assert results["n_rollouts"] == 4 and results["config"]["n_rollouts"] == 4
-    assert results["config"]["lr"] is None and results["config"]["transform"] == "clip"
+    assert results["config"]["lr"] is None and results["config"]["transform"] == "shift"
 
 
 def test_sweep_runs_one_batch_per_h(tmp_path):

@@ -96,7 +96,7 @@ def train(
     ),
     ridge: float = typer.Option(None, help="eNAC ridge (0 = minimum-norm pseudo-inverse)"),
     memory: int = typer.Option(None, help="PoWER memory: K best rollouts kept (0 = off)"),
-    transform: str = typer.Option(None, help="PoWER return weights: clip (default) or shift"),
+    transform: str = typer.Option(None, help="PoWER return weights: shift (default) or clip"),
     amp_mode: str = typer.Option(None, help="DMP amp: unit (default) or paper (27)"),
     target_spine_angle: float = typer.Option(None, help="crawl posture target x0 (rad)"),
     checkpoint_every: int = typer.Option(None, help="checkpoint every K trials"),

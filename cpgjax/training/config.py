@@ -146,7 +146,7 @@ class TrainConfig:
     ridge: float | None = None  # eNAC ridge (0 = minimum-norm pseudo-inverse)
     baseline: str | None = None  # eNAC intercept: free (default) | joint (literal pinv)
     memory: int | None = None  # PoWER importance-sampling memory K (0 = current trial only)
-    transform: str | None = None  # PoWER returns -> weights: clip (default) | shift
+    transform: str | None = None  # PoWER returns -> weights: shift (default) | clip
     backend: str = "auto"
     seconds: float | None = None  # episode length (default: robot spec)
     amp_mode: str = "unit"
