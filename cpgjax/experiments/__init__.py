@@ -1,0 +1,2 @@
+"""The paper's experiments (section 3), the learner arena, sweeps, statistics, figures and
+reports."""
