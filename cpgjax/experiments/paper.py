@@ -273,19 +273,22 @@ def real_robot_variants(robot, thetas, sets, seconds) -> dict:
         ctrl, _ = engine.controls(thetas)
         res = engine.rollout_controls(delayed(ctrl, int(round(delay / robot.control_dt))))
         engine.close()
-        ok = [
-            crawls(
-                float(res.distance[i]), float(res.spine_angle[i]), s["x0"], bool(res.diverged[i])
-            )
-            for i, s in enumerate(sets)
-        ]
-        out[name] = {
-            "distance": [float(v) for v in res.distance],
-            "spine_angle": [float(v) for v in res.spine_angle],
-            "crawls": ok,
-            "n_crawl": int(sum(ok)),
-        }
+        out[name] = crawl_outcome(res, sets)
     return out
+
+
+def crawl_outcome(res, sets) -> dict:
+    """Distances, spine angles and which of the learned crawls still crawl (:func:`crawls`)."""
+    ok = [
+        crawls(float(res.distance[i]), float(res.spine_angle[i]), s["x0"], bool(res.diverged[i]))
+        for i, s in enumerate(sets)
+    ]
+    return {
+        "distance": [float(v) for v in res.distance],
+        "spine_angle": [float(v) for v in res.spine_angle],
+        "crawls": ok,
+        "n_crawl": int(sum(ok)),
+    }
 
 
 def crawls(distance: float, angle: float, x0: float, diverged: bool) -> bool:
@@ -329,18 +332,7 @@ def transfer(settings: Settings, out: Path) -> dict:
             descending_freq=robot.descending_freq * freq_mult,
         )
         res = engine.rollout(thetas)
-        ok = [
-            crawls(
-                float(res.distance[i]), float(res.spine_angle[i]), s["x0"], bool(res.diverged[i])
-            )
-            for i, s in enumerate(sets)
-        ]
-        variants[name] = {
-            "distance": [float(v) for v in res.distance],
-            "spine_angle": [float(v) for v in res.spine_angle],
-            "crawls": ok,
-            "n_crawl": int(sum(ok)),
-        }
+        variants[name] = crawl_outcome(res, sets)
     train_engine = Engine(robot, "native", seconds=settings.seconds)
     base = train_engine.rollout(thetas)
     return {
