@@ -215,15 +215,7 @@ def build_learner(
     mode gets the engine's basis Gram matrix), optionally inside the Cacla gate with the
     trainer's settings (beta = 0.5 and the gate's default stop rule, as in ``TrainConfig``)."""
     if name == "enac":
-        gram = None
-        if enac_feature == "paper":
-            from cpgjax.control import controller
-
-            gram = np.asarray(
-                controller.basis_gram(
-                    engine.ctrl_params, engine.ctrl_state0, engine.robot.control_dt, engine.n_steps
-                )
-            )
+        gram = engine.basis_gram() if enac_feature == "paper" else None
         inner = L.enac(
             lr=ENAC_LR, sigma=sigma, n_rollouts=n_rollouts, feature=enac_feature, gram=gram
         )

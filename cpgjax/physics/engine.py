@@ -294,6 +294,18 @@ class Engine:
         (:func:`cpgjax.physics.episode.finish`; ``n_steps`` defaults to the episode's)."""
         return ep.finish(raw, self.reward, self.n_steps if n_steps is None else n_steps)
 
+    def basis_gram(self) -> np.ndarray:
+        """(P, P) Gram matrix of the DMP basis activations over this engine's episode, the
+        matrix of eNAC's ``paper`` features (paper Algorithm 2.2.3); computed once."""
+        return self.cached(
+            "basis_gram",
+            lambda: np.asarray(
+                controller.basis_gram(
+                    self.ctrl_params, self.ctrl_state0, self.robot.control_dt, self.n_steps
+                )
+            ),
+        )
+
     def cached(self, key, build: Callable[[], object]):
         """``build()``, memoised under ``key`` in this engine's cache (for helpers built on
         :meth:`episode_parts`, e.g. :mod:`cpgjax.physics.sharding`)."""

@@ -30,7 +30,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpgjax import learners as L
-from cpgjax.control import controller
 from cpgjax.physics.engine import Engine
 from cpgjax.training import on_device
 from cpgjax.training.checkpoint import HISTORY_KEYS
@@ -89,11 +88,7 @@ def make_learner(config: TrainConfig, engine: Engine | None = None) -> L.Learner
     if "gram" in kw:
         if engine is None:
             raise ValueError("eNAC feature='paper' needs the engine's basis Gram matrix")
-        kw["gram"] = np.asarray(
-            controller.basis_gram(
-                engine.ctrl_params, engine.ctrl_state0, engine.robot.control_dt, engine.n_steps
-            )
-        )
+        kw["gram"] = engine.basis_gram()
     return L.make_learner(f"cacla_{config.learner}", **kw)
 
 
