@@ -73,9 +73,10 @@ def test_installed_wheel_loads_both_robots(tmp_path):
     cwd.mkdir()
 
     pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
-    # Build isolation fetches setuptools>=77 from the configured index (a local one works).
+    # No build isolation: the venv's setuptools (a dev dependency) builds it, so the test
+    # needs no package index.
     built = subprocess.run(
-        [*pip, "wheel", "--no-deps", "-w", str(dist), str(src)],
+        [*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", str(dist), str(src)],
         capture_output=True,
         text=True,
         timeout=300,
