@@ -1,4 +1,4 @@
-"""Command-line interface: ``cpgjax gait|robot|train|eval|sweep|paper|bench|demo``.
+"""Command-line interface: ``cpgjax gait|robot|train|eval|sweep|paper|bench|demo|arena|width``.
 
 User errors (``ValueError``/``TypeError``/``FileNotFoundError`` raised by the library with a
 message that says what is wrong) are printed as one line, ``error: ...``, with exit status 2
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import typer
 
-from cpgjax.cli import arena, bench, gait, robot, train
+from cpgjax.cli import arena, bench, gait, robot, train, width
 
 app = typer.Typer(
     add_completion=False,
@@ -30,6 +30,7 @@ app.add_typer(robot.app, name="robot")
 train.register(app)
 bench.register(app)
 arena.register(app)
+width.register(app)
 
 
 def main() -> None:

@@ -264,6 +264,7 @@ class _Contestant:
         self.init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, 0, None)))
         self.state = None
         self.mean_return: list[np.ndarray] = []  # per trial (S,)
+        self.mean_distance: list[np.ndarray] = []  # per trial (S,)
         self.diverged: list[np.ndarray] = []  # per trial (S,) diverged rollouts
         self.accepted: list[np.ndarray] = []
         self.stopped_hist: list[np.ndarray] = []
@@ -283,10 +284,12 @@ class _Contestant:
         pop, self.state = self.ask(ask_keys, self.state, self.hyper)
         return pop
 
-    def learn(self, pop, ret, diverged) -> None:
+    def learn(self, pop, ret, diverged, distance=None) -> None:
         ret = jnp.asarray(ret, jnp.float32)
         self.state, metrics = self.tell(pop, ret, self.state, self.hyper)
         self.mean_return.append(np.asarray(ret).mean(axis=1))
+        if distance is not None:
+            self.mean_distance.append(np.asarray(distance, np.float64).mean(axis=1))
         self.diverged.append(np.asarray(diverged).sum(axis=1))
         if self.gated:
             self.accepted.append(np.asarray(metrics["accepted"]))
@@ -431,9 +434,10 @@ def run_arena(
         res = rollout(jnp.concatenate(pops, axis=0))
         ret = np.asarray(res.ret, np.float32)
         div = np.asarray(res.diverged)
+        dist = np.asarray(res.distance)
         for i, (c, pop) in enumerate(zip(live, pops, strict=True)):
             sl = slice(i * n_seeds, (i + 1) * n_seeds)
-            c.learn(pop, ret[sl], div[sl])
+            c.learn(pop, ret[sl], div[sl], dist[sl])
         episodes += len(live) * n_seeds * n_rollouts
         if report is not None:
             means = {c.name: float(c.mean_return[-1].mean()) for c in live}
@@ -507,6 +511,11 @@ def _summarise(*, task, engine, contestants, final, r0, d0, settings) -> dict:
                 "hyper": _hyper_dict(c.learner.default_hyper),
                 "trials_run": int(cv.shape[1]),
                 "mean_returns": [[float(v) for v in cv[s]] for s in range(n_seeds)],
+                "mean_distances": [
+                    [float(v) for v in np.stack(c.mean_distance, axis=1)[s]] for s in range(n_seeds)
+                ]
+                if c.mean_distance
+                else None,
                 "curve": {"mean": mean.tolist(), "lo": lo.tolist(), "hi": hi.tolist()},
                 "last_trial_return": _interval_dict(cv[:, -1]),
                 "final_return": _interval_dict(fret[i]),
@@ -537,6 +546,7 @@ def _summarise(*, task, engine, contestants, final, r0, d0, settings) -> dict:
             "failed_runs": FAILURE_DOC,
             "trials_to_90": TRIALS90_DOC,
             "mean_returns": "per seed, per trial: mean return of that trial's H rollouts",
+            "mean_distances": "per seed, per trial: mean distance (m) of that trial's H rollouts",
             "final_return": "return of one unperturbed rollout of each seed's final parameters",
         },
         "learners": rows,
