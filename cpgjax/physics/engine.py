@@ -20,7 +20,11 @@ Backends
     in a persistent thread pool; the same reward terms are computed from the returned
     states. The episode runs in time segments (``segment_seconds``) so memory stays flat
     as episodes grow. A controller with feedback could not be split this way; this backend
-    refuses one (``feedback=True``). The CPU backend.
+    refuses one (``feedback=True``). The CPU backend. With the gait's fixed frequencies the
+    controls are affine in theta and are built as ``f0 + J theta``
+    (:class:`cpgjax.physics.native.AffineControls`); with learned frequencies
+    (``frequency=``, :mod:`cpgjax.control.frequency`) they are not, and the vmapped scan
+    computes them, segment by segment.
 ``auto``
     Native without an accelerator; with one, the backend measured faster on this machine for
     the caller's batch (``batch_hint``; :mod:`cpgjax.physics.calibrate`).
@@ -60,6 +64,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpgjax.control import controller
+from cpgjax.control import frequency as freq
 from cpgjax.physics import episode as ep
 from cpgjax.physics import native, rewards
 from cpgjax.physics.episode import (  # noqa: F401  (re-exported: the engine's public names)
@@ -136,6 +141,10 @@ class Engine:
             ignored by the native backend, which is parallel over C threads.
         batch_hint: rollouts per call the caller will make; ``backend="auto"`` picks the
             backend measured faster for it (:mod:`cpgjax.physics.calibrate`).
+        frequency: learn the CPG frequencies: a
+            :class:`cpgjax.control.frequency.FrequencyLearning`; theta then ends with two
+            frequency coordinates after the ``n_weights`` DMP weights (``n_params =
+            n_weights + 2``). None (default): the gait's frequencies, theta = the weights.
     """
 
     def __init__(
@@ -157,6 +166,7 @@ class Engine:
         mjx_impl: str | None = None,
         shard: bool = False,
         batch_hint: int | None = None,
+        frequency: freq.FrequencyLearning | None = None,
     ):
         from cpgjax.physics.robot import Robot, load_robot
 
@@ -185,11 +195,21 @@ class Engine:
             ascending_freq=ascending_freq,
             descending_freq=descending_freq,
         )
-        self.n_params = controller.n_params(self.ctrl_params)
+        if frequency is not None and not isinstance(frequency, freq.FrequencyLearning):
+            raise TypeError(
+                f"frequency must be a cpgjax.control.frequency.FrequencyLearning or None, got "
+                f"{type(frequency).__name__}"
+            )
+        self.frequency = frequency
+        self.n_weights = controller.n_params(self.ctrl_params)
+        self.n_params = self.n_weights + (0 if frequency is None else freq.N_FREQ)
         self.n_basis = n_basis
         self.ctrl_state0 = robot.controller_init(self.ctrl_params)
         self.substeps = robot.controller_substeps
         controller.check_step(self.ctrl_params, robot.control_dt, self.substeps)
+        if frequency is not None:  # RK4 must stay stable up to the highest learnable frequency
+            top = freq.scaled(self.ctrl_params, (frequency.high, frequency.high))
+            controller.check_step(top, robot.control_dt, self.substeps)
         self.max_speed = float(max_speed)
         self.nthread = nthread or os.cpu_count() or 1
         self.segment_steps = max(
@@ -210,6 +230,7 @@ class Engine:
             spine_axis=None if robot.spine_axis is None else np.asarray(robot.spine_axis),
             forward_axis=np.asarray(robot.forward_axis, np.float64),
             max_speed=self.max_speed,
+            frequency=frequency,
         )
         self._cache: dict = {}
         self._new_pool()
@@ -220,10 +241,11 @@ class Engine:
         """Run one episode per row of ``thetas`` (..., P); results of shape (...)."""
         thetas = jnp.asarray(thetas, jnp.float32)
         if thetas.ndim == 0 or thetas.shape[-1] != self.n_params:
+            extra = "" if self.frequency is None else f" + {freq.N_FREQ} frequency coordinates"
             raise ValueError(
                 f"thetas must have shape (..., {self.n_params}) for robot {self.robot.name!r} "
                 f"({len(self.robot.learned_rows)} learned rows x {self.n_basis} basis "
-                f"functions), got {tuple(thetas.shape)}"
+                f"functions{extra}), got {tuple(thetas.shape)}"
             )
         lead = thetas.shape[:-1]
         flat = thetas.reshape(math.prod(lead), self.n_params)  # P may be 0 (nothing learned)
@@ -296,15 +318,42 @@ class Engine:
 
     def basis_gram(self) -> np.ndarray:
         """(P, P) Gram matrix of the DMP basis activations over this engine's episode, the
-        matrix of eNAC's ``paper`` features (paper Algorithm 2.2.3); computed once."""
-        return self.cached(
-            "basis_gram",
-            lambda: np.asarray(
+        matrix of eNAC's ``paper`` features (paper Algorithm 2.2.3); computed once.
+
+        With learned frequencies the weights' block is the Gram matrix at the gait's
+        frequencies (theta's frequency coordinates 0; at another frequency the episode holds
+        more or fewer cycles and the block scales with their number) and the two frequency
+        coordinates get ``c I``, ``c`` the mean diagonal of the weights' block, no coupling
+        to the weights: the paper's feature ``sigma^2 G eps`` then treats a frequency
+        coordinate like an average basis weight. (With ``c = 1`` the step along the
+        frequency coordinates would be ``c`` times larger than along a weight of the same
+        gradient, c = 8.8 for the gallop's 10 s episode.)"""
+
+        def build():
+            g = np.asarray(
                 controller.basis_gram(
                     self.ctrl_params, self.ctrl_state0, self.robot.control_dt, self.n_steps
                 )
-            ),
-        )
+            )
+            if self.frequency is None:
+                return g
+            c = float(np.mean(np.diag(g))) if g.size else 1.0
+            out = np.zeros((self.n_params, self.n_params), g.dtype)
+            out[: self.n_weights, : self.n_weights] = g
+            out[self.n_weights :, self.n_weights :] = c * np.eye(freq.N_FREQ, dtype=g.dtype)
+            return out
+
+        return self.cached("basis_gram", build)
+
+    def frequencies_hz(self, thetas) -> np.ndarray:
+        """(..., 2) CPG frequencies (omega1 ascending, omega2 descending; Hz) of thetas
+        (..., P): the learned, clipped ones, or the gait's when frequencies are not learned."""
+        thetas = np.asarray(thetas, np.float64)
+        if self.frequency is None:
+            u = np.zeros(thetas.shape[:-1] + (freq.N_FREQ,))
+        else:
+            u = freq.split(thetas, self.n_weights)[1]
+        return freq.frequencies_hz(self.ctrl_params, u, self.frequency)
 
     def cached(self, key, build: Callable[[], object]):
         """``build()``, memoised under ``key`` in this engine's cache (for helpers built on
@@ -336,7 +385,8 @@ class Engine:
         )
 
     def affine_controls(self) -> native.AffineControls:
-        """The controller's targets as an affine function of theta (built once)."""
+        """The controller's targets as an affine function of theta (built once); refused
+        when the frequencies are learned (the targets are then not affine in theta)."""
         return self.cached(
             "affine", lambda: native.AffineControls.build(self.spec, self.controls_fn(self.n_steps))
         )
@@ -397,7 +447,9 @@ class Engine:
         return self.cached("state0", lambda: native.initial_state(self.model, self.initial_data()))
 
     def _rollout_native(self, thetas, record):
-        if record:
+        # Learned frequencies make the controls non-affine in theta: the vmapped scan computes
+        # them (docs/design.md §7); otherwise the affine map is exact and much cheaper.
+        if record or self.frequency is not None:
             segments = native.scan_segments(self.spec, self.controls_fn, thetas, self.segment_steps)
         else:
             affine = self.affine_controls()

@@ -26,6 +26,12 @@ Two entry points:
   (:class:`cpgjax.physics.native.AffineControls`), so the controls of a whole batch can be
   computed first and a scan step can hold physics only.
 
+Learned frequencies (``spec.frequency``, :mod:`cpgjax.control.frequency`): theta ends with two
+frequency coordinates, and :func:`controller_of` turns one theta into its controller (the CPG
+frequencies set from theta, paper 2.1.1's omega1, omega2) and its DMP weights. Every function
+here takes the frequencies from theta that way: inside the fused MJX scan, and in the batched
+controller, whose CPG is then per rollout.
+
 Divergence (the same rule on both backends; :mod:`cpgjax.physics.engine`): a non-finite or
 huge (``|ctrl| > MAX_CTRL``) control is replaced by the keyframe ctrl before it reaches the
 physics and flags the rollout; so do a non-finite state, a speed above ``max_speed`` on any
@@ -43,6 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpgjax.control import controller
+from cpgjax.control import frequency as freq
 from cpgjax.physics import rewards
 from cpgjax.physics.geometry import forward_distance, spine_angle, xp
 
@@ -74,6 +81,8 @@ class EpisodeSpec(NamedTuple):
     spine_axis: np.ndarray | None  # (3,) torso-local spine axis, or None (angle 0)
     forward_axis: np.ndarray  # (3,) unit forward direction of the distance D
     max_speed: float  # divergence threshold on any |qvel|
+    # Learned CPG frequencies: theta = [weights, u1, u2] (None = the gait's fixed ones).
+    frequency: freq.FrequencyLearning | None = None
 
 
 class RawEpisode(NamedTuple):
@@ -151,14 +160,34 @@ def finish(raw: RawEpisode, reward: rewards.Reward, n_steps: int) -> RolloutResu
 # --- the controller, batched ---------------------------------------------------------------
 
 
+def n_weights(spec: EpisodeSpec) -> int:
+    """DMP weights in theta: learned rows x basis functions (theta's other coordinates, if
+    any, are the learned frequencies)."""
+    return controller.n_params(spec.ctrl_params)
+
+
+def controller_of(spec: EpisodeSpec, theta) -> tuple[controller.ControllerParams, Array]:
+    """``(params, weights (L, N))`` of one theta (P,): the spec's controller with, when
+    frequencies are learned, the CPG frequencies taken from theta's last two coordinates
+    (:func:`cpgjax.control.frequency.apply`). Traceable."""
+    if spec.frequency is None:
+        return spec.ctrl_params, theta.reshape(-1, spec.n_basis)
+    w, u = freq.split(theta, n_weights(spec))
+    return freq.apply(spec.ctrl_params, u, spec.frequency), w.reshape(-1, spec.n_basis)
+
+
 def batch_state0(spec: EpisodeSpec, batch: int) -> controller.ControllerState:
     """Start state of ``batch`` rollouts: the DMP part per rollout; the CPG part once,
-    unbatched, since the CPG does not depend on theta (see :func:`batch_controls`)."""
+    unbatched, since the CPG does not depend on theta (see :func:`batch_controls`), unless
+    the frequencies are learned: then the CPG is per rollout too."""
+
+    def per_rollout(tree):
+        return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), tree)
+
+    cpg_state = spec.ctrl_state0.cpg
     return controller.ControllerState(
-        cpg=spec.ctrl_state0.cpg,
-        dmp=jax.tree_util.tree_map(
-            lambda x: jnp.broadcast_to(x, (batch,) + x.shape), spec.ctrl_state0.dmp
-        ),
+        cpg=cpg_state if spec.frequency is None else per_rollout(cpg_state),
+        dmp=per_rollout(spec.ctrl_state0.dmp),
     )
 
 
@@ -167,16 +196,17 @@ def batch_controls(spec: EpisodeSpec, state, thetas, n_steps: int):
     previous call), ``thetas`` (B, P) -> ``(state, ControllerOutput)`` with outputs
     (B, n_steps, ...).
 
-    The CPG (and so the DMP basis activations, its costliest part) does not depend on theta:
-    its state stays unbatched, computed once per step for the whole batch instead of once per
-    rollout (5-10x faster on CPU); only the DMPs are per rollout. Same values up to float
-    rounding."""
+    With the gait's fixed frequencies the CPG (and so the DMP basis activations, its costliest
+    part) does not depend on theta: its state stays unbatched, computed once per step for the
+    whole batch instead of once per rollout (5-10x faster on CPU); only the DMPs are per
+    rollout. Same values up to float rounding. With learned frequencies
+    (``spec.frequency``) each rollout has its own CPG, so both are per rollout."""
 
     def one(state, theta):
-        weights = theta.reshape(-1, spec.n_basis)
-        return controller.rollout(spec.ctrl_params, state, weights, spec.dt, n_steps, spec.substeps)
+        params, weights = controller_of(spec, theta)
+        return controller.rollout(params, state, weights, spec.dt, n_steps, spec.substeps)
 
-    axes = controller.ControllerState(cpg=None, dmp=0)
+    axes = controller.ControllerState(cpg=None if spec.frequency is None else 0, dmp=0)
     return jax.vmap(one, in_axes=(axes, 0), out_axes=(axes, 0))(state, thetas)
 
 
@@ -223,13 +253,15 @@ def mjx_episode(spec: EpisodeSpec, mjx_model, data0, theta, record: bool = False
     """One episode of the controller with parameters ``theta`` (P,) in MJX from ``data0``
     (``mjx.Data`` at the keyframe). Pure; ``vmap`` it over a batch of thetas. With
     ``record``, ``traj`` holds the controller's ``y``, ``y_dot``, ``targets`` and the torso
-    ``qpos`` at the end of each control step, (T, ...)."""
-    weights = theta.reshape(-1, spec.n_basis)
+    ``qpos`` at the end of each control step, (T, ...). With learned frequencies
+    (``spec.frequency``) the scan's controller runs at the frequencies of theta's last two
+    coordinates (:func:`controller_of`)."""
+    params, weights = controller_of(spec, theta)
     ctrl0 = jnp.asarray(spec.ctrl0, data0.ctrl.dtype)
 
     def body(carry, _):
         cstate, d, angle_sum, diverged = carry
-        cstate, out = controller.step(spec.ctrl_params, cstate, weights, spec.dt, spec.substeps)
+        cstate, out = controller.step(params, cstate, weights, spec.dt, spec.substeps)
         ctrl = ctrl_from_targets(ctrl0, spec.ctrl_index, out.targets.astype(ctrl0.dtype))
         d, angle, div = mjx_control_step(spec, mjx_model, d, ctrl)
         rec = (out.y, out.y_dot, out.targets, d.qpos) if record else None

@@ -2,11 +2,11 @@
 
 The paper's controller has **no sensory feedback** (section 2): the joint targets are a
 function of time and theta alone. So the control sequence is computed first, in JAX or, for
-a batch without recorded trajectories, as an exact affine function of theta
-(:class:`AffineControls`), and C MuJoCo steps the physics through ``mujoco.rollout``
-(:class:`NativePool`); the same reductions as the MJX episode (:mod:`cpgjax.physics.episode`)
-are computed from the returned states. The episode runs in time segments so memory stays flat
-as episodes grow (:func:`native_rollout`).
+a batch without recorded trajectories and with the gait's fixed frequencies, as an exact
+affine function of theta (:class:`AffineControls`), and C MuJoCo steps the physics through
+``mujoco.rollout`` (:class:`NativePool`); the same reductions as the MJX episode
+(:mod:`cpgjax.physics.episode`) are computed from the returned states. The episode runs in
+time segments so memory stays flat as episodes grow (:func:`native_rollout`).
 
 On a bad state MuJoCo warns and ``mujoco.rollout`` stops integrating, so the returned
 simulation time stops advancing; that is detected step by step and flags the rollout.
@@ -117,6 +117,11 @@ class AffineControls(NamedTuple):
     Agrees with the scan to float32 rounding (tests/test_engine.py). :meth:`row_weights` and
     :meth:`targets` take NumPy or JAX arrays (then they trace, e.g. inside an on-device loop
     that feeds :func:`cpgjax.physics.episode.mjx_episode_from_controls`).
+
+    Only for the gait's fixed frequencies: learned frequencies (``spec.frequency``,
+    :mod:`cpgjax.control.frequency`) change the CPG's clock, and so every target, non-linearly
+    in theta; :meth:`build` refuses such a spec and the engine computes those controls by the
+    batched controller scan (:func:`scan_segments`).
     """
 
     f0: np.ndarray  # (T, K) targets at theta = 0
@@ -129,6 +134,11 @@ class AffineControls(NamedTuple):
     def build(cls, spec: EpisodeSpec, controls: Callable) -> AffineControls:
         """From ``controls(state, thetas) -> (state, ControllerOutput)``, the batched
         controller over ``spec.n_steps`` (:func:`cpgjax.physics.episode.batch_controls`)."""
+        if spec.frequency is not None:
+            raise ValueError(
+                "the controls are not affine in theta when the CPG frequencies are learned; "
+                "compute them by the controller scan (scan_segments)"
+            )
         n_basis = spec.n_basis
         n_rows = controller.n_learned_rows(spec.ctrl_params)
         probes = np.zeros((n_basis + 1, n_rows, n_basis), np.float32)
@@ -173,8 +183,10 @@ def affine_segments(spec: EpisodeSpec, affine: AffineControls, thetas, segment_s
 
 def scan_segments(spec: EpisodeSpec, controls: Callable[[int], Callable], thetas, segment_steps):
     """Full ctrl (B, seg, nu) per time segment from the controller scan, with its records
-    (``y``, ``y_dot``, ``targets``). ``controls(n)`` is the (compiled) batched controller of
-    ``n`` steps, a function ``(state, thetas) -> (state, ControllerOutput)``."""
+    (``y``, ``y_dot``, ``targets``); the path for recorded episodes and for learned
+    frequencies, where the controls are not affine in theta. ``controls(n)`` is the
+    (compiled) batched controller of ``n`` steps, a function
+    ``(state, thetas) -> (state, ControllerOutput)``."""
     spans = list(_spans(spec.n_steps, segment_steps))
     state = batch_state0(spec, thetas.shape[0])
     pending = controls(spans[0][1] - spans[0][0])(state, thetas)
