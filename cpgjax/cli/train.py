@@ -40,6 +40,9 @@ def _summary_table(results: dict) -> None:
         t.add_column(col, justify="right")
     if any(a is not None for a in results["spine_angle_after"]):
         t.add_column("spine angle (rad)", justify="right")
+    freq = results.get("frequency") or {}
+    if freq.get("learned"):
+        t.add_column("omega1 / omega2 (Hz)", justify="right")
     for i, s in enumerate(results["seeds"]):
         row = [
             str(s),
@@ -53,6 +56,8 @@ def _summary_table(results: dict) -> None:
             row.append(
                 f"{results['spine_angle_before'][i]:.3f} -> {results['spine_angle_after'][i]:.3f}"
             )
+        if freq.get("learned"):
+            row.append(f"{freq['ascending_hz'][i]:.3f} / {freq['descending_hz'][i]:.3f}")
         t.add_row(*row)
     c = Console(stderr=False)
     c.print(t)
@@ -99,6 +104,23 @@ def train(
     transform: str = typer.Option(None, help="PoWER return weights: shift (default) or clip"),
     amp_mode: str = typer.Option(None, help="DMP amp: unit (default) or paper (27)"),
     target_spine_angle: float = typer.Option(None, help="crawl posture target x0 (rad)"),
+    learn_frequency: bool = typer.Option(
+        False,
+        "--learn-frequency",
+        help="also learn the CPG's ascending and descending frequencies (omega1, omega2) as "
+        "two more parameters, in log space (docs/design.md §7)",
+    ),
+    frequency_sigma: float = typer.Option(
+        None,
+        help="with --learn-frequency: exploration std of log(omega) (0.05, about 5 % of the "
+        "frequency per rollout)",
+    ),
+    frequency_min: float = typer.Option(
+        None, help="with --learn-frequency: lowest frequency, x the gait's (0.5)"
+    ),
+    frequency_max: float = typer.Option(
+        None, help="with --learn-frequency: highest frequency, x the gait's (2)"
+    ),
     checkpoint_every: int = typer.Option(None, help="checkpoint every K trials"),
     video: bool = typer.Option(True, help="render video.mp4"),
     figures: bool = typer.Option(True, help="write the figures (returns, limit cycles, ...)"),
@@ -126,6 +148,10 @@ def train(
         transform=transform,
         amp_mode=amp_mode,
         target_spine_angle=target_spine_angle,
+        learn_frequency=learn_frequency or None,
+        frequency_sigma=frequency_sigma,
+        frequency_min=frequency_min,
+        frequency_max=frequency_max,
         checkpoint_every=checkpoint_every,
     )
     out = out or Path("runs") / f"{Path(task).stem}-{cfg.learner}"

@@ -312,6 +312,9 @@ def write_run_html(out: Path, results: dict) -> Path:
     header = ["seed", "accepted updates", "trials", "return before", "return after"]
     header += ["distance before (m)", "distance after (m)"]
     header += ["spine angle before (rad)", "spine angle after (rad)"] if has_spine else []
+    freq = results.get("frequency") or {}
+    learned_freq = bool(freq.get("learned"))
+    header += ["omega1 learned (Hz)", "omega2 learned (Hz)"] if learned_freq else []
     rows = []
     for i, seed in enumerate(results["seeds"]):
         row = [
@@ -326,6 +329,8 @@ def write_run_html(out: Path, results: dict) -> Path:
         if has_spine:
             sb, sa = results["spine_angle_before"][i], results["spine_angle_after"][i]
             row += [_fmt([sb], "{:.3f}"), _fmt([sa], "{:.3f}")]
+        if learned_freq:
+            row += [f"{freq['ascending_hz'][i]:.3f}", f"{freq['descending_hz'][i]:.3f}"]
         rows.append(row)
     learner = {"enac": "eNAC", "power": "PoWER"}.get(results["learner"], results["learner"])
     title = f"{results['robot']}: {learner} under Cacla"
@@ -347,6 +352,18 @@ def write_run_html(out: Path, results: dict) -> Path:
         "each seed's learned parameters, likewise. Distances are the torso's forward "
         "displacement over one episode.</p>",
     ]
+    if learned_freq:
+        gait = freq["gait_hz"]
+        body.append(
+            "<p>"
+            + html.escape(
+                f"CPG frequencies learned with the weights: omega1 (ascending) and omega2 "
+                f"(descending) started at the gait's {gait[0]:g} / {gait[1]:g} Hz and were "
+                f"bounded to {freq['range_hz'][0][0]:g}-{freq['range_hz'][0][1]:g} / "
+                f"{freq['range_hz'][1][0]:g}-{freq['range_hz'][1][1]:g} Hz."
+            )
+            + "</p>"
+        )
     for key in ("returns", "progress", "limit_cycles", "snapshots"):
         if key in figs and (out / figs[key]).is_file():
             body.append(_figure(figs[key], _CAPTIONS[key]))

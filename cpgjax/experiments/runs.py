@@ -4,7 +4,8 @@ An output directory holds, for one batch of seeds of one task and learner:
 
 =================  ==========================================================================
 results.json       task, learner, backend, seeds, per-seed trial-by-trial mean ``returns``,
-                   ``accepted_updates``, distances and spine angles before/after, timing
+                   ``accepted_updates``, distances and spine angles before/after, the CPG
+                   ``frequency`` of each seed (learned with ``--learn-frequency``), timing
 returns.png        mean and spread over seeds of the trial returns (paper Figs. 6/12)
 progress.png       forward torso position against time, before vs after learning
 limit_cycles.png   y against dy/dt of each learned joint, before vs after (Figs. 7/8/11)
@@ -202,6 +203,7 @@ def write_results(
         "spine_angle_before": [float(before.spine_angle[0]) if has_spine else None] * len(seeds),
         "spine_angle_after": [float(a) if has_spine else None for a in after.spine_angle],
         "diverged_after": [bool(d) for d in after.diverged],
+        "frequency": frequency_report(engine, result.thetas),
         "wall_s": float(result.wall_s),
         "physics_steps": int(result.physics_steps),
         "steps_per_s": float(result.physics_steps / max(result.wall_s, 1e-9)),
@@ -221,6 +223,29 @@ def write_results(
     atomic_write_text(out / RESULTS, dumps_json(results))
     _write_html(out, results)
     return results
+
+
+def frequency_report(engine: Engine, thetas) -> dict:
+    """The CPG frequencies of each seed's thetas (R, P), for results.json: ``learned``
+    (whether theta holds them, ``--learn-frequency``), ``ascending_hz`` / ``descending_hz``
+    (omega1 / omega2 per seed, Hz; the learned, clipped ones, else the gait's), the gait's
+    ``gait_hz`` [omega1, omega2] where learning started, the bounds ``range_hz``
+    [[omega1 low, high], [omega2 low, high]] (None when not learned). The exploration
+    settings are in the config (``frequency_sigma``, ``frequency_min``, ``frequency_max``)."""
+    from cpgjax.control import frequency as F
+
+    hz = np.asarray(engine.frequencies_hz(np.asarray(thetas, np.float64)), float).reshape(-1, 2)
+    gait = np.asarray(F.gait_frequencies(engine.ctrl_params), float)
+    spec = engine.frequency
+    return {
+        "learned": spec is not None,
+        "ascending_hz": [float(v) for v in hz[:, 0]],
+        "descending_hz": [float(v) for v in hz[:, 1]],
+        "gait_hz": [float(g) for g in gait],
+        "range_hz": None
+        if spec is None
+        else [[float(g * spec.low), float(g * spec.high)] for g in gait],
+    }
 
 
 def _write_html(out: Path, results: dict) -> None:
@@ -380,6 +405,7 @@ def eval_run(out: str | Path, *, video: bool = False, backend: str | None = None
         spine_angle_after=[
             float(a) if engine.robot.spine_axis is not None else None for a in after.spine_angle
         ],
+        frequency=frequency_report(engine, thetas),
     )
     results["figures"] = write_figures(engine, results, before, after, out, video=video)
     atomic_write_text(out / RESULTS, dumps_json(results))

@@ -21,6 +21,12 @@ n_rollouts     all (H; the ES population size is H)
 beta, stop_window, stop_tol   the Cacla gate around every learner (critic rate, stop rule)
 =============  ========================================================================
 
+Frequency learning (``learn_frequency``, :mod:`cpgjax.control.frequency`, docs/design.md §7)
+appends the CPG's ascending and descending frequencies to theta for every learner:
+``frequency_sigma`` (0.05) is their exploration std in log-frequency, ``frequency_min`` and
+``frequency_max`` (0.5, 2) their bounds as multiples of the gait's frequencies. These three are
+refused without ``learn_frequency``, like a learner setting given to a learner without it.
+
 A setting given (not ``None``) to a learner that does not have it is refused, never dropped:
 ``TrainConfig(learner="power", lr=0.3).validate()`` raises. :meth:`TrainConfig.resolved`
 fills the ``None`` settings the learner has with its defaults, so run.json and results.json
@@ -154,6 +160,10 @@ class TrainConfig:
     target_spine_angle: float | None = None  # crawl x0 override
     ascending_freq: float | None = None
     descending_freq: float | None = None
+    learn_frequency: bool = False  # learn omega1, omega2 with the weights (docs/design.md §7)
+    frequency_sigma: float | None = None  # their exploration std in log-frequency (0.05)
+    frequency_min: float | None = None  # lowest learned frequency, x the gait's (0.5)
+    frequency_max: float | None = None  # highest learned frequency, x the gait's (2)
     checkpoint_every: int = 10
 
     def to_dict(self) -> dict:
@@ -180,6 +190,10 @@ class TrainConfig:
             for k in config_keys(self.learner)
             if k in LEARNER_FIELDS and getattr(self, k) is None and k in defaults
         }
+        if self.learn_frequency:
+            for k, v in frequency_defaults().items():
+                if getattr(self, k) is None:
+                    fill[k] = v
         return self.replace(n_rollouts=int(self.n_rollouts), **fill)
 
     def validate(self) -> None:
@@ -214,6 +228,7 @@ class TrainConfig:
             if v is not None and not (math.isfinite(v) and v > 0):
                 unit = "s" if name == "seconds" else "Hz"
                 raise _err("{0} must be a finite number > 0 ({u}), got {v!r}", name, u=unit, v=v)
+        check_frequency(self)
         has = config_keys(self.learner)
         foreign = [f for f in LEARNER_FIELDS if getattr(self, f) is not None and f not in has]
         if foreign:
@@ -225,6 +240,68 @@ class TrainConfig:
             raise
         except (ValueError, TypeError) as exc:
             raise _named(str(exc)) from None
+
+
+def frequency_defaults() -> dict:
+    """The frequency settings and their defaults (used only with ``learn_frequency``)."""
+    from cpgjax.control import frequency as F
+
+    return {
+        "frequency_sigma": F.DEFAULT_SIGMA,
+        "frequency_min": F.DEFAULT_MIN,
+        "frequency_max": F.DEFAULT_MAX,
+    }
+
+
+def check_frequency(config: TrainConfig) -> None:
+    """Refuse bad frequency-learning settings: one without ``learn_frequency``, a
+    non-positive ``frequency_sigma``, bounds that are not positive, an empty range
+    (``frequency_min >= frequency_max``) or one without the gait's own frequency (1)."""
+    defaults = frequency_defaults()
+    lf = config.learn_frequency
+    if not isinstance(lf, bool | np.bool_):
+        raise _err("{0} must be true or false, got {v!r}", "learn_frequency", v=lf)
+    if not lf:
+        given = [k for k in defaults if getattr(config, k) is not None]
+        if given:
+            raise _err("{0} applies only with {1}", given[0], "learn_frequency")
+        return
+    values = {k: getattr(config, k) for k in defaults}
+    values = {k: defaults[k] if v is None else v for k, v in values.items()}
+    for name, v in values.items():
+        number = not isinstance(v, bool) and isinstance(v, int | float)
+        if not (number and math.isfinite(v) and v > 0):
+            what = "in log-frequency" if name == "frequency_sigma" else "x the gait's frequency"
+            raise _err("{0} must be a finite number > 0 ({w}), got {v!r}", name, w=what, v=v)
+    lo, hi = values["frequency_min"], values["frequency_max"]
+    if not lo < hi:
+        raise _err(
+            "the frequency range {0} {lo:g} .. {1} {hi:g} is empty; {0} must be below {1}",
+            "frequency_min",
+            "frequency_max",
+            lo=lo,
+            hi=hi,
+        )
+    if not lo <= 1.0 <= hi:
+        raise _err(
+            "the frequency range {0} {lo:g} .. {1} {hi:g} must contain 1, the gait's own "
+            "frequency, where learning starts",
+            "frequency_min",
+            "frequency_max",
+            lo=lo,
+            hi=hi,
+        )
+
+
+def frequency_learning(config: TrainConfig):
+    """The :class:`cpgjax.control.frequency.FrequencyLearning` of a config (None without
+    ``learn_frequency``): scale ``frequency_sigma / sigma`` with the run's (resolved) sigma."""
+    if not config.learn_frequency:
+        return None
+    from cpgjax.control import frequency as F
+
+    cfg = config.resolved()
+    return F.make(cfg.frequency_sigma, cfg.sigma, cfg.frequency_min, cfg.frequency_max)
 
 
 def foreign_key_error(learner: str, field: str, name=None) -> ConfigError:

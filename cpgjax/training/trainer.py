@@ -38,6 +38,7 @@ from cpgjax.training.config import (  # TrainConfig re-exported: it lived here
     ConfigError,
     TrainConfig,
     check_rollouts,
+    frequency_learning,
     learner_kwargs,
     traced_keys,
 )
@@ -53,7 +54,9 @@ def robot_for_task(task: str):
 
 def make_engine(config: TrainConfig, robot=None, batch_hint: int | None = None) -> Engine:
     """The engine of a config; ``batch_hint`` (rollouts per trial over all runs) lets
-    ``backend="auto"`` pick the backend measured faster for that batch."""
+    ``backend="auto"`` pick the backend measured faster for that batch. With
+    ``learn_frequency`` the engine's theta ends with the two frequency coordinates
+    (:func:`cpgjax.training.config.frequency_learning`)."""
     from cpgjax.physics import rewards
 
     robot = robot if robot is not None else robot_for_task(config.task)
@@ -75,7 +78,20 @@ def make_engine(config: TrainConfig, robot=None, batch_hint: int | None = None) 
         n_basis=config.n_basis,
         ascending_freq=config.ascending_freq,
         descending_freq=config.descending_freq,
+        frequency=frequency_learning(config),
     )
+
+
+def check_engine(config: TrainConfig, engine: Engine) -> None:
+    """Refuse an engine whose theta does not match the config's frequency learning (an
+    engine built without ``frequency=`` for a ``learn_frequency`` run, or the reverse)."""
+    want = frequency_learning(config)
+    have = getattr(engine, "frequency", None)
+    if want != have:
+        raise ValueError(
+            f"the engine's frequency learning ({have}) does not match the config's ({want}); "
+            "build the engine with make_engine(config)"
+        )
 
 
 def make_learner(config: TrainConfig, engine: Engine | None = None) -> L.Learner:
@@ -212,6 +228,7 @@ class Trainer:
         config = config.resolved()  # validates; records the learner defaults actually used
         self.config = config
         self.engine = engine if engine is not None else make_engine(config)
+        check_engine(config, self.engine)
         self.learner = make_learner(config, self.engine)
         self.n_params = self.engine.n_params
         self._ask = jax.jit(jax.vmap(self.learner.ask))
