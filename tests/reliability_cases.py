@@ -289,6 +289,41 @@ CLI_CASES: list[CliCase] = [
         in_tests=False,
     ),
     CliCase(
+        "train: --frequency-sigma = 0",
+        ["train", "gallop", *CHEAP, "--learn-frequency", "--frequency-sigma", "0", "--out", "out"],
+        ["--frequency-sigma must be a finite number > 0", "log-frequency"],
+        out="out",
+    ),
+    CliCase(
+        "train: --frequency-sigma < 0",
+        ["train", "gallop", *CHEAP, "--learn-frequency", "--frequency-sigma", "-0.05"]
+        + ["--out", "out"],
+        ["--frequency-sigma must be a finite number > 0"],
+        out="out",
+        in_tests=False,
+    ),
+    CliCase(
+        "train: empty frequency range",
+        ["train", "gallop", *CHEAP, "--learn-frequency", "--frequency-min", "2"]
+        + ["--frequency-max", "0.5", "--out", "out"],
+        ["frequency range", "is empty", "--frequency-min must be below --frequency-max"],
+        out="out",
+    ),
+    CliCase(
+        "train: frequency range without the gait's frequency",
+        ["train", "gallop", *CHEAP, "--learn-frequency", "--frequency-min", "1.2", "--out", "out"],
+        ["frequency range", "must contain 1"],
+        out="out",
+        in_tests=False,
+    ),
+    CliCase(
+        "train: a frequency setting without --learn-frequency",
+        ["train", "gallop", *CHEAP, "--frequency-sigma", "0.05", "--out", "out"],
+        ["--frequency-sigma applies only with --learn-frequency"],
+        out="out",
+        in_tests=False,
+    ),
+    CliCase(
         "train: --resume with other settings",
         [*BASE_TRAIN, "--sigma", "0.2", "--resume", "--out", "run"],
         ["belong to another run", "--sigma: 0.1 there vs 0.2 now"],
@@ -645,6 +680,20 @@ LIB_CASES: list[LibCase] = [
         lambda t: _config(n_rollouts=1),
         ValueError,
         r"n_rollouts \(H\) must be an integer >= 2, got 1",
+    ),
+    LibCase(
+        "empty learned-frequency range",
+        "frequency.make(frequency_sigma=0.05, sigma=0.1, low=2.0, high=0.5)",
+        lambda t: _lib("cpgjax.control.frequency").make(0.05, 0.1, low=2.0, high=0.5),
+        ValueError,
+        r"the frequency range \[2, 0\.5\] x the gait's is empty",
+    ),
+    LibCase(
+        "frequency_sigma = 0 (training config)",
+        "TrainConfig(learn_frequency=True, frequency_sigma=0).validate()",
+        lambda t: _config(learn_frequency=True, frequency_sigma=0.0),
+        ValueError,
+        r"frequency_sigma must be a finite number > 0 \(in log-frequency\), got 0\.0",
     ),
     LibCase(
         "inconsistent gait coupling",
