@@ -307,3 +307,21 @@ def test_cli_refuses_bad_frequency_settings_in_one_line(tmp_path, args, needle):
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error:") and needle in lines[0], lines
     assert not out.exists()
+
+
+def test_a_checkpoint_older_than_the_frequency_settings_still_resumes(tmp_path):
+    """run.json written before the frequency fields existed: they read as their defaults (what
+    that run used), so the resume is accepted; asking for frequency learning is refused."""
+    from cpgjax.training.checkpoint import RunCheckpointer
+
+    runs = [{"seed": 0, "sigma": 0.1, "beta": 0.5}]
+    cfg = TrainConfig(learner="power", n_trials=6)
+    RunCheckpointer(tmp_path, cfg, runs).close()
+    meta = json.loads((tmp_path / "run.json").read_text())
+    for k in ("learn_frequency", "frequency_sigma", "frequency_min", "frequency_max"):
+        del meta["config"][k]
+    (tmp_path / "run.json").write_text(json.dumps(meta))
+    RunCheckpointer(tmp_path, cfg, runs).close()
+    with pytest.raises(ConfigError) as info:
+        RunCheckpointer(tmp_path, cfg.replace(learn_frequency=True), runs)
+    assert "--learn-frequency: False there vs True now" in info.value.cli_message()

@@ -82,6 +82,7 @@ class RunCheckpointer:
                     f"checkpoint metadata {meta_path} is unreadable ({exc}); remove the "
                     "directory or choose another --out"
                 ) from None
+            old = _with_new_defaults(old)
             if old != json.loads(json.dumps(self.meta)):
                 raise _another_run(self.dir, old, json.loads(json.dumps(self.meta)))
         else:
@@ -174,6 +175,25 @@ class RunCheckpointer:
 
     def close(self) -> None:
         self.manager.close()
+
+
+def _with_new_defaults(meta: dict) -> dict:
+    """Stored metadata with the config fields it predates (added to :class:`TrainConfig`
+    after it was written, e.g. ``learn_frequency``) set to their defaults, which is what such
+    a run used; so a run checkpointed by an older version still resumes."""
+    import dataclasses
+
+    from cpgjax.training.config import TrainConfig
+
+    cfg = meta.get("config") if isinstance(meta, dict) else None
+    if not isinstance(cfg, dict):
+        return meta
+    defaults = {
+        f.name: f.default
+        for f in dataclasses.fields(TrainConfig)
+        if f.default is not dataclasses.MISSING and f.name not in cfg
+    }
+    return {**meta, "config": {**cfg, **defaults}}
 
 
 def _another_run(directory: Path, old: dict, new: dict) -> ValueError:
