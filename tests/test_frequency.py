@@ -193,15 +193,15 @@ def _steady_phases(robot, gait_name, ratio, seconds=20.0, dt=0.0025):
     return np.asarray(traj.phase, np.float64), dt, g.target_phases()
 
 
-@pytest.mark.parametrize("gait_name", ["gallop", "crawl"])
-def test_gait_locking_survives_learned_frequencies(robot, gait_name):
+@pytest.mark.parametrize(("gait_name", "tol"), [("gallop", 0.1), ("crawl", 5e-3)])
+def test_gait_locking_survives_learned_frequencies(robot, gait_name, tol):
     """Every cell is scaled alike, so the coupling keeps the legs' phase relations.
 
     omega1 = omega2 (at either bound): the locked phases equal the gait's to 1e-3 rad. omega1
     != omega2: each cell's speed depends on its own half-cycle, so instantaneous phase
     differences swing within a cycle; the relation read off event timing is still locked
-    (the same in consecutive cycles to 2e-3 rad) and stays within 0.1 rad of the gait's at
-    omega1 / omega2 = 1.5 (measured 0.08 gallop, 0.001 crawl; docs/design.md §7).
+    (the same in consecutive cycles to 2e-3 rad) and stays within ``tol`` of the gait's at
+    omega1 / omega2 = 1.5 (measured 0.08 rad gallop, 0.001 rad crawl; docs/design.md §7).
     """
     for r in (0.5, 2.0):
         phase, dt, target = _steady_phases(robot, gait_name, [r, r])
@@ -212,7 +212,7 @@ def test_gait_locking_survives_learned_frequencies(robot, gait_name):
         now = _event_phases(phase, dt, event)
         before = _event_phases(phase, dt, event, cycle=-3)
         assert np.abs(np.asarray(cpg.wrap(now - before))).max() < 2e-3
-        assert np.abs(np.asarray(cpg.wrap(now - target))).max() < 0.1
+        assert np.abs(np.asarray(cpg.wrap(now - target))).max() < tol
 
 
 def test_a_return_that_rewards_frequency_raises_omega(learned):
