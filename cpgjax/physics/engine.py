@@ -237,8 +237,13 @@ class Engine:
 
     # -- public API --------------------------------------------------------------------
 
-    def rollout(self, thetas, *, record: bool = False) -> RolloutResult:
-        """Run one episode per row of ``thetas`` (..., P); results of shape (...)."""
+    def rollout(self, thetas, *, record: bool = False, physics=None) -> RolloutResult:
+        """Run one episode per row of ``thetas`` (..., P); results of shape (...).
+
+        ``physics``: optional :class:`cpgjax.physics.randomize.Factors` with the same leading
+        shape (``mass`` (..., nbody), the others (...)): each rollout then runs on this
+        engine's model randomised by its factors (docs/design.md §7), on either backend.
+        Without it the nominal model's fast path runs unchanged."""
         thetas = jnp.asarray(thetas, jnp.float32)
         if thetas.ndim == 0 or thetas.shape[-1] != self.n_params:
             extra = "" if self.frequency is None else f" + {freq.N_FREQ} frequency coordinates"
@@ -249,10 +254,14 @@ class Engine:
             )
         lead = thetas.shape[:-1]
         flat = thetas.reshape(math.prod(lead), self.n_params)  # P may be 0 (nothing learned)
+        if physics is not None:
+            from cpgjax.physics import randomize
+
+            physics = randomize.flatten(physics, lead, self.model.nbody)
         if self.backend == "mjx":
-            res = self._rollout_mjx(flat, record)
+            res = self._rollout_mjx(flat, record, physics)
         else:
-            res = self._rollout_native(flat, record)
+            res = self._rollout_native(flat, record, physics)
         return _reshape(res, lead)
 
     def rollout_controls(self, ctrl, *, record: bool = False) -> RolloutResult:
@@ -362,10 +371,35 @@ class Engine:
             self._cache[key] = build()
         return self._cache[key]
 
-    def mjx_fn(self, record: bool = False, *, from_controls: bool = False):
+    def mjx_fn(
+        self,
+        record: bool = False,
+        *,
+        from_controls: bool = False,
+        randomized: bool = False,
+        max_delay: int = 0,
+    ):
         """The compiled ``jit(vmap(mjx_episode))`` over a (B, P) batch of thetas (or, with
         ``from_controls``, of :func:`~cpgjax.physics.episode.mjx_episode_from_controls` over
-        (B, T, nu) ctrl), returning :class:`RawEpisode` without the final data (cached)."""
+        (B, T, nu) ctrl), returning :class:`RawEpisode` without the final data (cached).
+        ``randomized``: a function ``(thetas, factors)`` of randomised physics
+        (:func:`~cpgjax.physics.episode.mjx_episodes`; delays up to ``max_delay`` steps)."""
+        if randomized:
+
+            def build_randomized():
+                spec, mjx_model, data0 = self.episode_parts()
+                return jax.jit(
+                    partial(
+                        ep.mjx_episodes,
+                        spec,
+                        mjx_model,
+                        data0,
+                        record=record,
+                        max_delay=int(max_delay),
+                    )
+                )
+
+            return self.cached(("mjx-randomized", record, int(max_delay)), build_randomized)
 
         def build():
             spec, mjx_model, data0 = self.episode_parts()
@@ -420,7 +454,21 @@ class Engine:
 
     # -- MJX backend ------------------------------------------------------------------------
 
-    def _rollout_mjx(self, thetas, record):
+    def _rollout_mjx(self, thetas, record, physics=None):
+        if physics is not None:
+            from cpgjax.physics import randomize
+
+            if self.shard:
+                raise ValueError(
+                    "randomised physics is not sharded over devices; use shard=False (one "
+                    "device) or no physics factors"
+                )
+            # The ring of the delay line is as long as this batch's largest delay; one
+            # compilation per distinct length (at most the spec's largest delay + 1).
+            k_max = int(randomize.delay_steps(physics.delay, self.spec.dt).max(initial=0))
+            fn = self.mjx_fn(record, randomized=True, max_delay=k_max)
+            factors = randomize.Factors(*map(jnp.asarray, physics))
+            return self.finish(fn(thetas, factors))
         if self.shard:
             from cpgjax.physics.sharding import sharded_rollout
 
@@ -446,7 +494,7 @@ class Engine:
     def _state0(self) -> np.ndarray:
         return self.cached("state0", lambda: native.initial_state(self.model, self.initial_data()))
 
-    def _rollout_native(self, thetas, record):
+    def _rollout_native(self, thetas, record, physics=None):
         # Learned frequencies make the controls non-affine in theta: the vmapped scan computes
         # them (docs/design.md §7); otherwise the affine map is exact and much cheaper.
         if record or self.frequency is not None:
@@ -454,10 +502,34 @@ class Engine:
         else:
             affine = self.affine_controls()
             segments = native.affine_segments(self.spec, affine, thetas, self.segment_steps)
+        models = None
+        if physics is not None:
+            models = self._randomized_models(physics)
+            segments = randomize_delayed(segments, physics, self.spec.dt)
         raw = native.native_rollout(
-            self._pool_obj(), self.spec, self._state0(), thetas.shape[0], segments, record
+            self._pool_obj(),
+            self.spec,
+            self._state0(),
+            thetas.shape[0],
+            segments,
+            record,
+            models=models,
         )
         return self.finish(raw)
+
+    def _randomized_models(self, physics) -> list:
+        """One MjModel per rollout, this engine's model with its factors applied
+        (:func:`cpgjax.physics.randomize.apply_native`). The copies are made once per batch
+        size and rewritten on every call (a copy costs about 1 ms)."""
+        from cpgjax.physics import randomize
+
+        n = int(physics.friction.shape[0])
+        info = self.cached("model_info", lambda: randomize.model_info(self.model))
+        copies = self.cached(("model_copies", n), lambda: [copy.copy(self.model) for _ in range(n)])
+        return [
+            randomize.apply_native(self.model, randomize.take(physics, i), copies[i], info)
+            for i in range(n)
+        ]
 
 
 def _reshape(res: RolloutResult, lead: tuple) -> RolloutResult:
@@ -469,3 +541,11 @@ def default_reward(robot) -> rewards.Reward:
     if robot.reward_kind == "crawl":
         return rewards.crawl(robot.target_spine_angle)
     return rewards.make_reward(robot.reward_kind)
+
+
+def randomize_delayed(segments, physics, control_dt: float):
+    """Native control segments with each rollout's servo delay of ``physics`` applied
+    (:func:`cpgjax.physics.randomize.delayed_segments`)."""
+    from cpgjax.physics import randomize
+
+    return randomize.delayed_segments(segments, randomize.delay_steps(physics.delay, control_dt))

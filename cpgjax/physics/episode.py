@@ -249,26 +249,50 @@ def _raw(spec, data0, final, angle_sum, diverged, traj):
     return RawEpisode(distance, angle_sum, diverged, traj, final)
 
 
-def mjx_episode(spec: EpisodeSpec, mjx_model, data0, theta, record: bool = False) -> RawEpisode:
+def mjx_episode(
+    spec: EpisodeSpec,
+    mjx_model,
+    data0,
+    theta,
+    record: bool = False,
+    *,
+    delay=None,
+    max_delay: int = 0,
+) -> RawEpisode:
     """One episode of the controller with parameters ``theta`` (P,) in MJX from ``data0``
     (``mjx.Data`` at the keyframe). Pure; ``vmap`` it over a batch of thetas. With
     ``record``, ``traj`` holds the controller's ``y``, ``y_dot``, ``targets`` and the torso
     ``qpos`` at the end of each control step, (T, ...). With learned frequencies
     (``spec.frequency``) the scan's controller runs at the frequencies of theta's last two
-    coordinates (:func:`controller_of`)."""
+    coordinates (:func:`controller_of`).
+
+    ``delay`` (an int, traced or not, at most the static ``max_delay``) delays the controls
+    by that many control steps, the first row held meanwhile (a servo delay,
+    :func:`cpgjax.physics.randomize.delay_line`); ``max_delay = 0`` is the plain episode."""
     params, weights = controller_of(spec, theta)
     ctrl0 = jnp.asarray(spec.ctrl0, data0.ctrl.dtype)
+    if max_delay > 0:
+        from cpgjax.physics.randomize import delay_line
+
+        delay = jnp.asarray(0 if delay is None else delay, jnp.int32)
 
     def body(carry, _):
-        cstate, d, angle_sum, diverged = carry
+        cstate, d, angle_sum, diverged, line = carry
         cstate, out = controller.step(params, cstate, weights, spec.dt, spec.substeps)
         ctrl = ctrl_from_targets(ctrl0, spec.ctrl_index, out.targets.astype(ctrl0.dtype))
+        if max_delay > 0:
+            buf, t = line
+            buf, ctrl = delay_line(buf, t, ctrl, delay)
+            line = (buf, t + 1)
         d, angle, div = mjx_control_step(spec, mjx_model, d, ctrl)
         rec = (out.y, out.y_dot, out.targets, d.qpos) if record else None
-        return (cstate, d, angle_sum + angle, diverged | div), rec
+        return (cstate, d, angle_sum + angle, diverged | div, line), rec
 
-    init = (spec.ctrl_state0, data0, jnp.zeros(()), jnp.zeros((), bool))
-    (_, d, angle_sum, diverged), rec = jax.lax.scan(body, init, None, length=spec.n_steps)
+    line = None
+    if max_delay > 0:
+        line = (jnp.zeros((int(max_delay) + 1, ctrl0.shape[0]), ctrl0.dtype), jnp.int32(0))
+    init = (spec.ctrl_state0, data0, jnp.zeros(()), jnp.zeros((), bool), line)
+    (_, d, angle_sum, diverged, _), rec = jax.lax.scan(body, init, None, length=spec.n_steps)
     traj = None
     if record:
         traj = {"y": rec[0], "y_dot": rec[1], "targets": rec[2], "qpos": rec[3]}
@@ -293,3 +317,34 @@ def mjx_episode_from_controls(
     init = (data0, jnp.zeros(()), jnp.zeros((), bool))
     (d, angle_sum, diverged), traj = jax.lax.scan(body, init, ctrl)
     return _raw(spec, data0, d, angle_sum, diverged, traj)
+
+
+def mjx_episodes(
+    spec: EpisodeSpec,
+    mjx_model,
+    data0,
+    thetas,
+    factors=None,
+    *,
+    record: bool = False,
+    max_delay: int = 0,
+) -> RawEpisode:
+    """:func:`mjx_episode` vmapped over a batch of thetas (B, P); with ``factors``
+    (:class:`cpgjax.physics.randomize.Factors`, leading axis B), rollout b runs on
+    ``mjx_model`` randomised by factors b (a batched model, :func:`~cpgjax.physics.randomize.
+    apply_mjx`) with its servo delay (``max_delay``: static, at least every rollout's delay in
+    control steps). Pure; ``final`` is dropped."""
+
+    def one(model, theta, delay):
+        raw = mjx_episode(
+            spec, model, data0, theta, record=record, delay=delay, max_delay=max_delay
+        )
+        return raw._replace(final=None)
+
+    if factors is None:
+        return jax.vmap(lambda th: one(mjx_model, th, None))(thetas)
+    from cpgjax.physics import randomize
+
+    models, axes = randomize.apply_mjx(mjx_model, factors)
+    delay = randomize.delay_steps(jnp.asarray(factors.delay), spec.dt)
+    return jax.vmap(one, in_axes=(axes, 0, 0))(models, thetas, delay)

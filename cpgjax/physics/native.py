@@ -52,10 +52,11 @@ class NativePool:
         self.runner = rollout.Rollout(nthread=self.nthread if self.nthread > 1 else 0)
         atexit.register(self.close)
 
-    def rollout(self, initial_state, control):
-        state, _ = self.runner.rollout(
-            self.model, self.datas, initial_state, control, skip_checks=False
-        )
+    def rollout(self, initial_state, control, models=None):
+        """States (B, nstep, nstate); ``models``: one MjModel per rollout (randomised physics,
+        :mod:`cpgjax.physics.randomize`; same sizes as this pool's model) instead of it."""
+        model = self.model if models is None else models
+        state, _ = self.runner.rollout(model, self.datas, initial_state, control, skip_checks=False)
         return state
 
     def close(self):
@@ -220,13 +221,16 @@ def native_rollout(
     segments: Iterable,
     record: bool = False,
     fields: tuple[str, ...] = ("qpos",),
+    models=None,
 ) -> RawEpisode:
     """Step ``batch`` rollouts from ``state0`` (a ``mjSTATE_FULLPHYSICS`` vector) through the
     control ``segments`` (``(ctrl (B, seg, nu), records or None)``, see :func:`affine_segments`,
     :func:`scan_segments`, :func:`ctrl_segments`), each ctrl row held for ``n_substeps``
     physics steps. Returns the raw outcome (NumPy arrays); with ``record``, ``traj`` holds the
     segments' records and the state ``fields`` (of ``qpos``, ``qvel``, ``act``) at the end of
-    each control step, (B, T, ...)."""
+    each control step, (B, T, ...). ``models``: one MjModel per rollout (randomised physics)
+    instead of the pool's; the pool's sets the sizes and the timestep, which randomisation
+    never changes."""
     model = pool.model
     n_sub = spec.n_substeps
     nq, nv = model.nq, model.nv
@@ -241,7 +245,7 @@ def native_rollout(
         ctrl, bad = safe_ctrl(ctrl, spec.ctrl0)  # never hand MuJoCo a NaN/huge ctrl
         diverged |= bad.any(axis=(1, 2))
         ctrl = np.repeat(ctrl, n_sub, axis=1)  # hold each row over the substeps
-        states = pool.rollout(state, ctrl)  # (B, seg * n_sub, nstate)
+        states = pool.rollout(state, ctrl, models)  # (B, seg * n_sub, nstate)
         # MuJoCo stops integrating a rollout it finds unstable (warning, then the last
         # state repeated): its time no longer advances by one timestep per step.
         steps = np.arange(1, seg * n_sub + 1) * dt

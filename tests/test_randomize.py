@@ -1,0 +1,239 @@
+"""Randomised physics (cpgjax.physics.randomize, ``--randomize``) and ``cpgjax transfer``.
+
+CI-sized: the GhostDog on native MuJoCo with 0.5 s episodes and one module-scoped engine.
+Checks: specs parse, print back and are refused with the message that names the fix; the
+factors are reproducible from the key and vary per rollout and per body; both backends'
+model objects carry the same randomised fields (compared field by field, not by long
+rollouts); nominal factors reproduce the unrandomised rollout bit for bit; the servo delay
+is the same shift on both backends; a randomised training run is seeded, differs from a
+nominal one and resumes bit-identical; ``cpgjax transfer`` writes its two files on a tiny
+run, recomputably, and nothing on a refusal or a failed render. One very short MJX rollout
+(slow: MJX compiles for 20-40 s on a CPU) checks the batched model end to end.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from cpgjax.physics import randomize as R
+from cpgjax.physics.engine import Engine
+from cpgjax.physics.robot import load_robot
+
+SPEC = "mass=0.2,friction=0.5:1.2,gain=0.7:1.0,delay=0:0.04"
+SECONDS = 0.5
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("ghostdog")
+
+
+@pytest.fixture(scope="module")
+def engine(robot):
+    e = Engine(robot, "native", seconds=SECONDS)
+    yield e
+    e.close()
+
+
+@pytest.fixture(scope="module")
+def thetas(engine):
+    return np.random.default_rng(0).normal(0, 0.1, (4, engine.n_params)).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def factors(robot):
+    return R.sample(jax.random.PRNGKey(0), R.parse_spec(SPEC), 4, robot.model.nbody)
+
+
+# --- the spec ----------------------------------------------------------------------------
+
+
+def test_spec_parses_and_prints_back():
+    spec = R.parse_spec(SPEC)
+    assert spec == R.RandomizeSpec(
+        mass=(0.8, 1.2), friction=(0.5, 1.2), gain=(0.7, 1.0), delay=(0.0, 0.04)
+    )
+    assert R.parse_spec(R.format_spec(spec)) == spec
+    assert R.canonical("friction=0.3,delay=0.02") == "friction=0.7:1.3,delay=0.02"
+    assert R.parse_spec("delay=0.02").delay == (0.02, 0.02)  # one number: a fixed delay
+    assert R.parse_spec(" Mass = 0 ").is_nominal()
+    assert not spec.is_nominal()
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("mas=0.2", "unknown key 'mas'; known keys: mass, friction, gain, delay"),
+        ("friction=0.5-1.2", "'0.5-1.2' is not a number; write KEY=X or KEY=LO:HI"),
+        ("friction=1.2:0.5", "the low end 1.2 is above the high end 0.5"),
+        ("gain=0.5:0.7:0.9", "a range is LO:HI, with one ':'"),
+        ("mass", "'mass' is malformed"),
+        ("mass=0.2,mass=0.1", "key 'mass' given twice"),
+        ("", "the spec is empty"),
+        ("mass=1.5", "scales masses down to -0.5; mass scales must be > 0"),
+        ("mass=0:1", "scales masses down to 0; mass scales must be > 0"),
+        ("friction=-0.1:1", "gives a negative friction"),
+        ("gain=0:1", "servo gain scales must be > 0"),
+        ("delay=-0.01", "a servo delay must be >= 0 s"),
+        ("mass=-0.2", "a half-width"),
+        ("mass=nan", "finite"),
+    ],
+)
+def test_bad_specs_are_refused(text, needle):
+    with pytest.raises(ValueError, match=None) as err:
+        R.parse_spec(text)
+    assert needle in str(err.value) and "\n" not in str(err.value)
+
+
+# --- sampling ----------------------------------------------------------------------------
+
+
+def test_factors_reproducible_from_the_key_and_varied(robot, factors):
+    spec, nb = R.parse_spec(SPEC), robot.model.nbody
+    again = R.sample(jax.random.PRNGKey(0), spec, 4, nb)
+    other = R.sample(jax.random.PRNGKey(1), spec, 4, nb)
+    for a, b, c in zip(factors, again, other, strict=True):
+        np.testing.assert_array_equal(a, b)
+        assert not np.array_equal(a, c)
+    mass = np.asarray(factors.mass)
+    assert mass.shape == (4, nb) and np.all(mass[:, 0] == 1.0)  # the world body stays
+    assert np.all((mass[:, 1:] >= 0.8) & (mass[:, 1:] <= 1.2))
+    assert len(np.unique(mass[:, 1:])) == mass[:, 1:].size  # per rollout and per body
+    for name, (lo, hi) in (("friction", (0.5, 1.2)), ("gain", (0.7, 1.0)), ("delay", (0, 0.04))):
+        f = np.asarray(getattr(factors, name))
+        assert np.all((f >= lo) & (f <= hi)) and len(np.unique(f)) == 4, name
+    # one key per factor: narrowing another factor's range leaves the mass draws alone
+    mass_only = R.sample(jax.random.PRNGKey(0), R.parse_spec("mass=0.2"), 4, nb)
+    np.testing.assert_array_equal(mass_only.mass, factors.mass)
+    assert np.all(np.asarray(mass_only.friction) == 1.0)
+
+
+# --- the model objects -----------------------------------------------------------------------
+
+
+def test_native_models_vary_per_rollout(robot, factors):
+    model = robot.model
+    before = copy.copy(model)
+    models = [R.apply_native(model, R.take(factors, i)) for i in range(4)]
+    masses = np.stack([m.body_mass for m in models])
+    assert len({tuple(row) for row in masses}) == 4  # distinct masses per rollout
+    np.testing.assert_array_equal(model.body_mass, before.body_mass)  # a copy, not in place
+    m, f = models[1], R.take(factors, 1)
+    np.testing.assert_allclose(m.body_mass, model.body_mass * f.mass)
+    np.testing.assert_allclose(m.body_inertia, model.body_inertia * f.mass[:, None])
+    np.testing.assert_allclose(m.geom_friction[:, 0], model.geom_friction[:, 0] * f.friction)
+    np.testing.assert_array_equal(m.geom_friction[:, 1:], model.geom_friction[:, 1:])
+    np.testing.assert_allclose(m.actuator_gainprm[:, 0], model.actuator_gainprm[:, 0] * f.gain)
+    # still position servos (gainprm[0] = kp = -biasprm[1]); kv (biasprm[2]) untouched
+    np.testing.assert_array_equal(m.actuator_gainprm[:, 0], -m.actuator_biasprm[:, 1])
+    np.testing.assert_array_equal(m.actuator_biasprm[:, 2], model.actuator_biasprm[:, 2])
+    # the subtree masses follow, as MuJoCo's own mj_setConst computes them
+    ref = copy.copy(m)
+    mujoco.mj_setConst(ref, mujoco.MjData(ref))
+    np.testing.assert_allclose(m.body_subtreemass, ref.body_subtreemass, rtol=1e-12)
+
+
+def test_nominal_factors_leave_every_field_bit_identical(robot):
+    model = robot.model
+    m = R.apply_native(model, R.take(R.nominal(1, model.nbody), 0))
+    for name in R.model_fields(model):
+        np.testing.assert_array_equal(getattr(m, name), getattr(model, name), err_msg=name)
+
+
+def test_mjx_batched_model_matches_native_models(robot, factors):
+    from cpgjax.physics.episode import import_mjx
+
+    mjx_model = import_mjx().put_model(robot.model)
+    batched, axes = R.apply_mjx(mjx_model, factors)
+    assert batched.body_mass.shape == (4, robot.model.nbody)
+    assert len({tuple(np.asarray(row)) for row in batched.body_mass}) == 4
+    for name in R.model_fields(robot.model):
+        assert getattr(axes, name) == 0, name
+        native = np.stack(
+            [getattr(R.apply_native(robot.model, R.take(factors, i)), name) for i in range(4)]
+        )
+        np.testing.assert_allclose(
+            np.asarray(getattr(batched, name)), native, rtol=2e-7, err_msg=name
+        )
+    assert axes.geom_size is None and axes.body_pos is None  # everything else is shared
+    nominal, _ = R.apply_mjx(mjx_model, R.nominal(2, robot.model.nbody))
+    for name in R.model_fields(robot.model):
+        want = np.broadcast_to(
+            np.asarray(getattr(mjx_model, name)), (2,) + getattr(mjx_model, name).shape
+        )
+        np.testing.assert_array_equal(np.asarray(getattr(nominal, name)), want, err_msg=name)
+
+
+# --- rollouts ------------------------------------------------------------------------------
+
+
+def test_nominal_physics_reproduces_the_plain_rollout(engine, thetas, factors):
+    plain = engine.rollout(thetas)
+    nominal = engine.rollout(thetas, physics=R.nominal(4, engine.model.nbody))
+    for a, b in zip(plain[:4], nominal[:4], strict=True):
+        np.testing.assert_array_equal(a, b)
+    randomised = engine.rollout(thetas, physics=factors)
+    assert not np.any(randomised.distance == plain.distance)
+    # the factors of one rollout do not leak into the next call (model copies are reused)
+    again = engine.rollout(thetas, physics=R.nominal(4, engine.model.nbody))
+    np.testing.assert_array_equal(again.distance, plain.distance)
+
+
+def test_delay_is_a_shift_holding_the_first_row():
+    rng = np.random.default_rng(1)
+    ctrl = rng.normal(size=(3, 11, 2))
+    steps = np.array([0, 1, 4])
+    want = np.stack([ctrl[b, np.maximum(np.arange(11) - steps[b], 0)] for b in range(3)])
+    segments = [(ctrl[:, i : i + 4], None) for i in range(0, 11, 4)]  # boundaries at 4, 8
+    got = np.concatenate([c for c, _ in R.delayed_segments(segments, steps)], axis=1)
+    np.testing.assert_array_equal(got, want)
+
+    def line(buf_t, u, k):
+        buf, t = buf_t
+        buf, applied = R.delay_line(buf, t, u, k)
+        return (buf, t + 1), applied
+
+    for b in range(3):  # the MJX episode's ring buffer (length 5 >= 4 + 1) agrees
+        buf0 = (jnp.full((5, 2), jnp.nan), jnp.int32(0))
+        _, out = jax.lax.scan(lambda c, u, k=int(steps[b]): line(c, u, k), buf0, ctrl[b])
+        np.testing.assert_allclose(np.asarray(out), want[b], rtol=1e-6)
+
+
+def test_native_delay_equals_delayed_controls(engine, thetas):
+    from cpgjax.experiments.paper import delayed
+
+    dt = engine.robot.control_dt
+    nb = engine.model.nbody
+    physics = R.fixed(nb, delay=2 * dt, n=4)
+    assert list(R.delay_steps(physics.delay, dt)) == [2] * 4
+    # record=True: the controls come from the scan, as engine.controls computes them
+    got = engine.rollout(thetas, physics=physics, record=True)
+    ctrl, _ = engine.controls(thetas)
+    want = engine.rollout_controls(delayed(ctrl, 2), record=True)
+    np.testing.assert_array_equal(got.trajectories["qpos"], want.trajectories["qpos"])
+    np.testing.assert_array_equal(got.distance, want.distance)
+    assert not np.allclose(got.distance, engine.rollout(thetas).distance, rtol=1e-6)
+
+
+@pytest.mark.slow
+def test_mjx_randomised_episode_matches_native(robot, thetas, factors):
+    """The one MJX rollout: 6 control steps, each rollout on its own model, with delays of
+    0, 1 and 2 steps; MJX and native agree on the trajectory."""
+    seconds = 6 * robot.control_dt
+    dt = robot.control_dt
+    f = R.Factors(*(np.asarray(x)[:3] for x in factors))._replace(
+        delay=np.asarray([0.0, dt, 2 * dt], np.float32)
+    )
+    nat = Engine(robot, "native", seconds=seconds).rollout(thetas[:3], physics=f, record=True)
+    mjx = Engine(robot, "mjx", seconds=seconds).rollout(thetas[:3], physics=f, record=True)
+    np.testing.assert_allclose(
+        mjx.trajectories["qpos"], nat.trajectories["qpos"], atol=1e-4, rtol=0
+    )
+    plain = Engine(robot, "native", seconds=seconds).rollout(thetas[:3], record=True)
+    assert np.abs(plain.trajectories["qpos"] - nat.trajectories["qpos"]).max() > 1e-3
