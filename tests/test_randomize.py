@@ -14,12 +14,14 @@ run, recomputably, and nothing on a refusal or a failed render. One very short M
 from __future__ import annotations
 
 import copy
+import json
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
 from cpgjax.physics import randomize as R
 from cpgjax.physics.engine import Engine
@@ -91,6 +93,27 @@ def test_bad_specs_are_refused(text, needle):
     assert needle in str(err.value) and "\n" not in str(err.value)
 
 
+def test_config_names_the_flag_and_cli_exits_2(tmp_path):
+    from cpgjax.cli import app
+    from cpgjax.training.config import ConfigError, TrainConfig
+
+    with pytest.raises(ConfigError) as err:
+        TrainConfig(randomize="friction=-1:1").validate()
+    assert err.value.cli_message().startswith("--randomize: 'friction=-1:1' gives a negative")
+    assert TrainConfig(randomize="mass=0.2").resolved().randomize == "mass=0.8:1.2"
+    out = tmp_path / "out"
+    res = CliRunner().invoke(
+        app, ["train", "gallop", "--randomize", "speed=2", "--trials", "1", "--out", str(out)]
+    )
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert lines == [
+        "error: --randomize: unknown key 'speed'; known keys: mass, friction, gain, delay "
+        f"(e.g. {R.EXAMPLE})"
+    ]
+    assert not out.exists()
+
+
 # --- sampling ----------------------------------------------------------------------------
 
 
@@ -112,6 +135,19 @@ def test_factors_reproducible_from_the_key_and_varied(robot, factors):
     mass_only = R.sample(jax.random.PRNGKey(0), R.parse_spec("mass=0.2"), 4, nb)
     np.testing.assert_array_equal(mass_only.mass, factors.mass)
     assert np.all(np.asarray(mass_only.friction) == 1.0)
+
+
+def test_trial_physics_depends_on_the_run_key_only(robot):
+    from cpgjax.training.on_device import trial_physics_jit as fn
+
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(3, dtype=jnp.uint32))
+    spec = R.parse_spec(SPEC)
+    batch = fn(keys, spec, 5, robot.model.nbody)
+    alone = fn(keys[2:], spec, 5, robot.model.nbody)
+    assert batch.mass.shape == (3, 5, robot.model.nbody)
+    for a, b in zip(batch, alone, strict=True):
+        np.testing.assert_array_equal(np.asarray(a)[2], np.asarray(b)[0])
+        assert not np.array_equal(np.asarray(a)[0], np.asarray(a)[1])
 
 
 # --- the model objects -----------------------------------------------------------------------
@@ -237,3 +273,56 @@ def test_mjx_randomised_episode_matches_native(robot, thetas, factors):
     )
     plain = Engine(robot, "native", seconds=seconds).rollout(thetas[:3], record=True)
     assert np.abs(plain.trajectories["qpos"] - nat.trajectories["qpos"]).max() > 1e-3
+
+
+# --- training ------------------------------------------------------------------------------
+
+
+def test_randomised_training_is_seeded_and_resumes_bit_identical(engine, tmp_path):
+    from cpgjax.training.trainer import TrainConfig, Trainer
+
+    cfg = TrainConfig(
+        task="gallop",
+        learner="power",
+        n_trials=4,
+        seconds=SECONDS,
+        checkpoint_every=2,
+        randomize=SPEC,
+    )
+    trainer = Trainer(cfg, engine)
+    full = trainer.run(seeds=(3,))
+    again = trainer.run(seeds=(3,))
+    np.testing.assert_array_equal(full.history["mean_return"], again.history["mean_return"])
+    nominal = Trainer(cfg.replace(randomize=None), engine).run(seeds=(3,))
+    assert not np.any(full.history["mean_return"] == nominal.history["mean_return"])
+    assert full.initial_return == nominal.initial_return  # the critic starts at nominal theta0
+    stops = iter(range(100))
+    part = trainer.run(
+        seeds=(3,), checkpoint_dir=tmp_path / "ck", should_stop=lambda: next(stops) >= 1
+    )
+    assert part.n_trials_run == 2
+    with pytest.raises(ValueError, match="belong to another run .*randomize"):
+        Trainer(cfg.replace(randomize="mass=0.3"), engine).run(
+            seeds=(3,), checkpoint_dir=tmp_path / "ck", resume=True
+        )
+    # the same ranges written otherwise are the same settings, so they resume too
+    same = "delay=0:0.04,gain=0.7:1,friction=0.5:1.2,mass=0.8:1.2"
+    assert Trainer(cfg.replace(randomize=same), engine).config == trainer.config
+    resumed = trainer.run(seeds=(3,), checkpoint_dir=tmp_path / "ck", resume=True)
+    np.testing.assert_array_equal(resumed.thetas, full.thetas)
+    np.testing.assert_array_equal(resumed.history["mean_return"], full.history["mean_return"])
+
+
+def test_checkpoint_from_before_the_setting_still_resumes(tmp_path):
+    from cpgjax.training.checkpoint import RunCheckpointer
+    from cpgjax.training.trainer import TrainConfig
+
+    runs = [{"seed": 0, "sigma": 0.1, "beta": 0.5}]
+    cfg = TrainConfig(learner="power", n_trials=6)
+    RunCheckpointer(tmp_path, cfg, runs).close()
+    meta = json.loads((tmp_path / "run.json").read_text())
+    del meta["config"]["randomize"]  # as written before randomize existed
+    (tmp_path / "run.json").write_text(json.dumps(meta))
+    RunCheckpointer(tmp_path, cfg, runs).close()
+    with pytest.raises(ValueError, match="randomize: None there vs 'mass=0.2' now"):
+        RunCheckpointer(tmp_path, cfg.replace(randomize="mass=0.2"), runs)

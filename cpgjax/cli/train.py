@@ -122,6 +122,13 @@ def train(
         None, help="with --learn-frequency: highest frequency, x the gait's (2)"
     ),
     checkpoint_every: int = typer.Option(None, help="checkpoint every K trials"),
+    randomize: str = typer.Option(
+        None,
+        metavar="SPEC",
+        help="randomise every rollout's physics, e.g. "
+        "'mass=0.2,friction=0.5:1.2,gain=0.7:1.0,delay=0:0.04': mass +-20 % per body, "
+        "friction and servo-kp scale ranges LO:HI, servo delay in s (docs/design.md §7)",
+    ),
     video: bool = typer.Option(True, help="render video.mp4"),
     figures: bool = typer.Option(True, help="write the figures (returns, limit cycles, ...)"),
     as_json: bool = typer.Option(False, "--json", help="print results.json to stdout"),
@@ -153,6 +160,7 @@ def train(
         frequency_min=frequency_min,
         frequency_max=frequency_max,
         checkpoint_every=checkpoint_every,
+        randomize=randomize,
     )
     out = out or Path("runs") / f"{Path(task).stem}-{cfg.learner}"
     try:

@@ -4,8 +4,9 @@ An output directory holds, for one batch of seeds of one task and learner:
 
 =================  ==========================================================================
 results.json       task, learner, backend, seeds, per-seed trial-by-trial mean ``returns``,
-                   ``accepted_updates``, distances and spine angles before/after, the CPG
-                   ``frequency`` of each seed (learned with ``--learn-frequency``), timing
+                   ``accepted_updates``, distances and spine angles before/after (on the
+                   nominal model), the CPG ``frequency`` of each seed (learned with
+                   ``--learn-frequency``), ``randomize`` (the training physics' ranges), timing
 returns.png        mean and spread over seeds of the trial returns (paper Figs. 6/12)
 progress.png       forward torso position against time, before vs after learning
 limit_cycles.png   y against dy/dt of each learned joint, before vs after (Figs. 7/8/11)
@@ -204,6 +205,7 @@ def write_results(
         "spine_angle_after": [float(a) if has_spine else None for a in after.spine_angle],
         "diverged_after": [bool(d) for d in after.diverged],
         "frequency": frequency_report(engine, result.thetas),
+        "randomize": randomize_record(cfg.randomize),
         "wall_s": float(result.wall_s),
         "physics_steps": int(result.physics_steps),
         "steps_per_s": float(result.physics_steps / max(result.wall_s, 1e-9)),
@@ -245,6 +247,25 @@ def frequency_report(engine: Engine, thetas) -> dict:
         "range_hz": None
         if spec is None
         else [[float(g * spec.low), float(g * spec.high)] for g in gait],
+    }
+
+
+def randomize_record(spec: str | None) -> dict | None:
+    """What results.json says of a run's randomised physics (None: the nominal model)."""
+    if spec is None:
+        return None
+    from cpgjax.physics.randomize import parse_spec
+
+    return {
+        "spec": spec,
+        "ranges": parse_spec(spec).to_dict(),
+        "distribution": (
+            "per rollout, each factor uniform in its range and independent: mass (a scale of "
+            "each body's mass and inertia, per body), friction (a scale of the sliding "
+            "friction), gain (a scale of the position servos' kp), delay (s, rounded to whole "
+            "control steps)"
+        ),
+        "evaluation": "distance_before/after and return_before/after are on the nominal model",
     }
 
 

@@ -165,6 +165,9 @@ class TrainConfig:
     frequency_min: float | None = None  # lowest learned frequency, x the gait's (0.5)
     frequency_max: float | None = None  # highest learned frequency, x the gait's (2)
     checkpoint_every: int = 10
+    # Randomised physics of every rollout (cpgjax.physics.randomize), e.g.
+    # "mass=0.2,friction=0.5:1.2,gain=0.7:1.0,delay=0:0.04"; None = the nominal model.
+    randomize: str | None = None
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -194,6 +197,10 @@ class TrainConfig:
             for k, v in frequency_defaults().items():
                 if getattr(self, k) is None:
                     fill[k] = v
+        if self.randomize is not None:  # equal ranges, equal text: resume compares the text
+            from cpgjax.physics.randomize import canonical
+
+            fill["randomize"] = canonical(self.randomize)
         return self.replace(n_rollouts=int(self.n_rollouts), **fill)
 
     def validate(self) -> None:
@@ -229,6 +236,7 @@ class TrainConfig:
                 unit = "s" if name == "seconds" else "Hz"
                 raise _err("{0} must be a finite number > 0 ({u}), got {v!r}", name, u=unit, v=v)
         check_frequency(self)
+        check_randomize(self.randomize)
         has = config_keys(self.learner)
         foreign = [f for f in LEARNER_FIELDS if getattr(self, f) is not None and f not in has]
         if foreign:
@@ -316,6 +324,21 @@ def foreign_key_error(learner: str, field: str, name=None) -> ConfigError:
         )
 
     return ConfigError(render)
+
+
+def check_randomize(spec) -> None:
+    """``randomize`` is None or a spec :func:`cpgjax.physics.randomize.parse_spec` accepts;
+    refused with the parser's one-line reason (unknown key, malformed range, impossible
+    value), naming the setting (``--randomize`` on the command line)."""
+    if spec is None:
+        return
+    from cpgjax.physics.randomize import parse_spec
+
+    try:
+        parse_spec(spec)
+    except ValueError as exc:
+        reason = str(exc)
+        raise ConfigError(lambda name: f"{name('randomize')}: {reason}") from None
 
 
 def check_rollouts(h) -> int:

@@ -9,7 +9,9 @@ of ``checkpoint_every`` trials, so checkpoints and ``--resume`` work as on the n
 
 The keys follow the host loop exactly (per trial, every run's key is split into the next key
 and the trial's ask key), so a chunked run equals a trial-by-trial one up to float rounding
-and a resumed run equals an uninterrupted one.
+and a resumed run equals an uninterrupted one. Under randomised physics each trial's factors
+come from the run's ask key folded with :data:`PHYSICS_TAG` (:func:`trial_physics`), on the
+host and on the device alike.
 
 :func:`make_train` is the purejaxrl-style entry: ``train = make_train(config)`` gives a pure
 ``train(key, hyper) -> (final_state, history)`` of one run, so ``jax.jit(jax.vmap(train))``
@@ -24,10 +26,16 @@ import jax
 import jax.numpy as jnp
 
 from cpgjax.learners.base import Learner
-from cpgjax.physics.episode import mjx_episode
+from cpgjax.physics import randomize
+from cpgjax.physics.episode import mjx_episode, mjx_episodes
 
 #: Per-trial metrics a chunk returns, one (n, runs) array each (``Trainer`` history keys).
 CHUNK_METRICS = ("mean_return", "accepted", "delta", "value", "stopped", "n_accepted")
+
+
+#: Folded into a trial's ask key to make its physics key (randomised physics only), so the
+#: learner's exploration draws are the same with and without randomisation.
+PHYSICS_TAG = 0x9D15
 
 
 def split_keys(keys: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -36,30 +44,61 @@ def split_keys(keys: jax.Array) -> tuple[jax.Array, jax.Array]:
     return both[:, 0], both[:, 1]
 
 
-def batched_returns(engine, population: jax.Array) -> jax.Array:
+def trial_physics(
+    ask_keys: jax.Array, spec: randomize.RandomizeSpec, n_rollouts: int, n_body: int
+) -> randomize.Factors:
+    """This trial's physics factors, (R, H, ...): run r's H rollouts sampled
+    (:func:`cpgjax.physics.randomize.sample`) from its ask key folded with
+    :data:`PHYSICS_TAG`. A function of the run's own key only, so a run's physics does not
+    depend on the batch it runs in, and a resumed run (keys restored) draws the same."""
+    return jax.vmap(
+        lambda k: randomize.sample(jax.random.fold_in(k, PHYSICS_TAG), spec, n_rollouts, n_body)
+    )(ask_keys)
+
+
+#: :func:`trial_physics` compiled (spec, H and the body count static), shared by every
+#: trainer of the process.
+trial_physics_jit = jax.jit(trial_physics, static_argnums=(1, 2, 3))
+
+
+def batched_returns(
+    engine, population: jax.Array, physics: randomize.Factors | None = None, max_delay: int = 0
+) -> jax.Array:
     """Returns (R, H) of a population (R, H, P): the pure MJX episode
     (:func:`cpgjax.physics.episode.mjx_episode`) vmapped over every rollout, then the
-    engine's reward."""
+    engine's reward. ``physics`` (factors (R, H, ...)) randomises each rollout's model
+    (:func:`cpgjax.physics.episode.mjx_episodes`), with delays up to ``max_delay`` steps."""
     spec, mjx_model, data0 = engine.episode_parts()
     runs, h, p = population.shape
-    raw = jax.vmap(lambda theta: mjx_episode(spec, mjx_model, data0, theta))(
-        population.reshape(runs * h, p)
-    )
+    flat = population.reshape(runs * h, p)
+    if physics is None:
+        raw = jax.vmap(lambda theta: mjx_episode(spec, mjx_model, data0, theta))(flat)
+    else:
+        factors = jax.tree.map(lambda x: x.reshape((runs * h,) + x.shape[2:]), physics)
+        raw = mjx_episodes(spec, mjx_model, data0, flat, factors, max_delay=max_delay)
     return engine.finish(raw).ret.reshape(runs, h).astype(jnp.float32)
 
 
-def make_chunk(engine, learner: Learner, n_trials: int):
+def make_chunk(
+    engine, learner: Learner, n_trials: int, physics: randomize.RandomizeSpec | None = None
+):
     """``chunk(states, keys, hypers) -> (states, keys, metrics)``: ``n_trials`` trials of a
     batch of runs (leading axis R of states, keys and hypers) as one jit-compiled scan.
-    ``metrics`` holds :data:`CHUNK_METRICS`, each of shape (n_trials, R)."""
+    ``metrics`` holds :data:`CHUNK_METRICS`, each of shape (n_trials, R). ``physics``: the
+    randomised physics of every rollout (:func:`trial_physics`)."""
     ask = jax.vmap(learner.ask)
     tell = jax.vmap(learner.tell)
+    n_body = engine.model.nbody
+    max_delay = 0 if physics is None else physics.max_delay_steps(engine.spec.dt)
 
     def trial(carry, _):
         states, keys, hypers = carry
         keys, ask_keys = split_keys(keys)
         population, states = ask(ask_keys, states, hypers)
-        returns = batched_returns(engine, population)
+        factors = None
+        if physics is not None:
+            factors = trial_physics(ask_keys, physics, population.shape[1], n_body)
+        returns = batched_returns(engine, population, factors, max_delay)
         states, m = tell(population, returns, states, hypers)
         out = {
             "mean_return": jnp.mean(returns, axis=1),
@@ -97,7 +136,8 @@ def make_train(config, engine=None):
     learner = make_learner(config, engine)
     h = int(config.n_rollouts)
     n_params = engine.n_params
-    body = make_chunk(engine, learner, int(config.n_trials))
+    physics = None if config.randomize is None else randomize.parse_spec(config.randomize)
+    body = make_chunk(engine, learner, int(config.n_trials), physics)
 
     def train(key, hyper=None):
         hyper = learner.default_hyper if hyper is None else hyper

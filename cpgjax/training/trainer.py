@@ -10,7 +10,10 @@ trial budget is spent.
 
 Each trial's randomness comes from the run's key, split once per trial, so a run's results
 depend only on its seed and settings, never on the batch it ran in (up to float32 rounding
-of batched kernels) or on being resumed from a checkpoint.
+of batched kernels) or on being resumed from a checkpoint. That includes randomised physics
+(``config.randomize``, docs/design.md §7): a trial's physics factors are drawn from the
+run's ask key of that trial (:func:`cpgjax.training.on_device.trial_physics`). The Cacla
+critic starts at the return of theta0 on the nominal model in either case.
 
 Progress reaches the caller through ``callback(TrialReport)`` outside the maths.
 Checkpoints (orbax) every ``checkpoint_every`` trials hold the learner states, keys,
@@ -234,6 +237,14 @@ class Trainer:
         self._ask = jax.jit(jax.vmap(self.learner.ask))
         self._tell = jax.jit(jax.vmap(self.learner.tell))
         self._init = jax.jit(jax.vmap(self.learner.init, in_axes=(0, None, 0, None)))
+        self.physics = None
+        if config.randomize is not None:
+            from cpgjax.physics.randomize import parse_spec
+
+            self.physics = parse_spec(config.randomize)
+            from cpgjax.training.on_device import trial_physics_jit  # (`on_device`: an argument)
+
+            self._trial_physics = trial_physics_jit
         # MJX: whole chunks of trials as one compiled program (None = on the MJX backend).
         self.on_device = self.engine.backend == "mjx" if on_device is None else bool(on_device)
         if self.on_device and self.engine.backend != "mjx":
@@ -252,11 +263,15 @@ class Trainer:
         """``n`` trials from ``(states, keys)``: (states, keys, per-trial metrics (n, R))."""
         if self.on_device:
             if n not in self._chunks:
-                self._chunks[n] = on_device.make_chunk(self.engine, self.learner, n)
+                self._chunks[n] = on_device.make_chunk(self.engine, self.learner, n, self.physics)
             return self._chunks[n](states, keys, hypers)
         keys, ask_keys = on_device.split_keys(keys)
         pop, states = self._ask(ask_keys, states, hypers)
-        ret = jnp.asarray(self.engine.rollout(pop).ret, jnp.float32)
+        factors = None
+        if self.physics is not None:
+            h, n_body = int(pop.shape[1]), int(self.engine.model.nbody)
+            factors = self._trial_physics(ask_keys, self.physics, h, n_body)
+        ret = jnp.asarray(self.engine.rollout(pop, physics=factors).ret, jnp.float32)
         states, m = self._tell(pop, ret, states, hypers)
         metrics = {k: m[k] for k in ("accepted", "delta", "value")}
         metrics.update(
