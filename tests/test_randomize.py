@@ -14,6 +14,7 @@ run, recomputably, and nothing on a refusal or a failed render. One very short M
 from __future__ import annotations
 
 import copy
+import inspect
 import json
 
 import jax
@@ -326,3 +327,124 @@ def test_checkpoint_from_before_the_setting_still_resumes(tmp_path):
     RunCheckpointer(tmp_path, cfg, runs).close()
     with pytest.raises(ValueError, match="randomize: None there vs 'mass=0.2' now"):
         RunCheckpointer(tmp_path, cfg.replace(randomize="mass=0.2"), runs)
+
+
+# --- cpgjax transfer -------------------------------------------------------------------------
+
+GRID = "mass=0.8,1;friction=0.6,1"
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """``cpgjax train gallop`` with randomised physics, 2 seeds x 2 trials of 0.5 s, then
+    ``cpgjax transfer`` on a 2 x 2 grid (both in-process)."""
+    from cpgjax.cli import app
+
+    run = tmp_path_factory.mktemp("transfer") / "run"
+    args = ["train", "gallop", "--learner", "power", "--seeds", "2", "--trials", "2"]
+    args += ["--seconds", str(SECONDS), "--backend", "native", "--no-figures", "--json"]
+    res = CliRunner().invoke(app, [*args, "--randomize", SPEC, "--out", str(run)])
+    assert res.exit_code == 0, res.output
+    out = CliRunner().invoke(app, ["transfer", str(run), "--grid", GRID, "--json"])
+    assert out.exit_code == 0, out.output
+    return run, json.loads(out.output)
+
+
+def test_results_record_the_spec(tiny_run):
+    run, _ = tiny_run
+    results = json.loads((run / "results.json").read_text())
+    assert results["config"]["randomize"] == R.canonical(SPEC)
+    assert results["randomize"]["ranges"] == R.parse_spec(SPEC).to_dict()
+
+
+def test_transfer_writes_the_matrix_and_the_heatmap(tiny_run):
+    from cpgjax.experiments.transfer import SUCCESS_FRACTION
+
+    run, doc = tiny_run
+    assert json.loads((run / "transfer.json").read_text()) == doc
+    png = (run / "transfer.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    assert doc["grid"] == GRID and doc["trained_with_randomize"] == R.canonical(SPEC)
+    assert [a["factor"] for a in doc["axes"]] == ["mass", "friction"]
+    dist = np.asarray(doc["distance"])
+    assert dist.shape == (2, 2, 2)  # mass x friction x seeds
+    assert "success = distance >= 0.5 x the same seed's distance" in doc["success_definition"]
+    nominal = np.asarray(doc["nominal"]["distance"])
+    # the cell mass 1, friction 1 is the nominal model: the same rollouts, bit for bit
+    np.testing.assert_array_equal(dist[1, 1], nominal)
+    assert not np.allclose(dist[0, 0], nominal)
+    # the flags follow the stated definition
+    moves = np.asarray(doc["nominal"]["moves_forward"])
+    want = (
+        moves
+        & ~np.asarray(doc["diverged"])
+        & ~np.asarray(doc["fell"])
+        & (dist >= SUCCESS_FRACTION * nominal)
+    )
+    np.testing.assert_array_equal(np.asarray(doc["success"]), want)
+    np.testing.assert_allclose(doc["success_rate"], want.mean(axis=-1))
+
+
+@pytest.mark.parametrize(
+    ("grid", "needle"),
+    [
+        ("mass=0.8,1;friction=0.5;gain=1", "at most two"),
+        ("speed=1,2", "unknown key 'speed'; known keys: mass, friction, gain, delay"),
+        ("mass=0,1", "'mass=0' scales masses down to 0; mass scales must be > 0"),
+        ("delay=-0.02", "a servo delay must be >= 0 s"),
+        ("friction=0.6,x", "'x' is not a number"),
+    ],
+)
+def test_transfer_refusals_exit_2_and_leave_the_files(tiny_run, grid, needle):
+    from cpgjax.cli import app
+
+    run, _ = tiny_run
+    before = {p.name: p.stat().st_mtime_ns for p in run.iterdir()}
+    res = CliRunner().invoke(app, ["transfer", str(run), "--grid", grid])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:") and needle in lines[0], lines
+    assert {p.name: p.stat().st_mtime_ns for p in run.iterdir()} == before
+
+
+def test_transfer_refuses_a_non_run(tmp_path):
+    from cpgjax.cli import app
+
+    res = CliRunner().invoke(app, ["transfer", str(tmp_path)])
+    assert res.exit_code == 2
+    assert "is not a finished cpgjax run: results.json is missing" in res.output
+
+
+def test_success_flags_follow_the_definition():
+    from cpgjax.experiments.transfer import success_flags
+
+    # rows: nominal, then three cells; columns: three seeds (the third does not move nominally)
+    dist = np.array([[1.0, 2.0, -0.1], [0.5, 0.9, 1.0], [0.6, 1.5, 1.0], [0.8, 1.9, 1.0]])
+    diverged = np.zeros_like(dist, bool)
+    fell = np.zeros_like(dist, bool)
+    fell[2, 0], diverged[3, 1] = True, True
+    ok, nominal_ok = success_flags(dist, diverged, fell)
+    np.testing.assert_array_equal(nominal_ok, [True, True, False])
+    want = [[True, False, False], [False, True, False], [True, False, False]]
+    np.testing.assert_array_equal(ok, want)
+
+
+def test_failed_render_writes_nothing(tiny_run, engine, tmp_path, monkeypatch):
+    from cpgjax.experiments import transfer as T
+
+    def boom(_):
+        raise RuntimeError("no figure")
+
+    monkeypatch.setattr(T, "_heatmap", boom)
+    with pytest.raises(RuntimeError, match="no figure"):
+        T.run_transfer(tiny_run[0], "mass=1", out=tmp_path / "out", engine=engine)
+    assert not (tmp_path / "out").exists()
+
+
+def test_default_grid_is_the_documented_one():
+    from cpgjax.cli.transfer import transfer
+    from cpgjax.experiments.transfer import DEFAULT_GRID
+
+    grid_help = inspect.signature(transfer).parameters["grid"].default.help
+    assert DEFAULT_GRID in grid_help
+    assert [k for k, _ in R.parse_grid(DEFAULT_GRID)] == ["mass", "friction"]

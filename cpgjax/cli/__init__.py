@@ -1,4 +1,5 @@
-"""Command-line interface: ``cpgjax gait|robot|train|eval|sweep|paper|bench|demo|arena|width``.
+"""Command-line interface:
+``cpgjax gait|robot|train|eval|transfer|sweep|paper|bench|demo|arena|width``.
 
 User errors (``ValueError``/``TypeError``/``FileNotFoundError`` raised by the library with a
 message that says what is wrong) are printed as one line, ``error: ...``, with exit status 2
@@ -10,7 +11,7 @@ from __future__ import annotations
 
 import typer
 
-from cpgjax.cli import arena, bench, gait, robot, train, width
+from cpgjax.cli import arena, bench, gait, robot, train, transfer, width
 
 app = typer.Typer(
     add_completion=False,
@@ -28,6 +29,7 @@ def _root() -> None:
 gait.register(app)
 app.add_typer(robot.app, name="robot")
 train.register(app)
+transfer.register(app)
 bench.register(app)
 arena.register(app)
 width.register(app)

@@ -103,6 +103,20 @@ def controller_targets(
     return np.asarray(out.targets[0], np.float64)
 
 
+def fallen(robot: Robot, qpos: np.ndarray) -> np.ndarray:
+    """Whether each state trajectory ``qpos`` (..., T, nq) fell: a non-finite state, the torso
+    below :data:`FALL_HEIGHT_FRACTION` of its keyframe height, or its keyframe "up" direction
+    tilted by more than :data:`FALL_TILT_RAD`, at any step. Bool of shape (...)."""
+    qpos = np.asarray(qpos, np.float64)
+    pos, quat = torso_pose(qpos)
+    with np.errstate(invalid="ignore"):
+        tilt = tilt_angle(quat, robot.qpos0[3:7])
+        low = pos[..., 2] < FALL_HEIGHT_FRACTION * float(robot.qpos0[2])
+        tipped = tilt > FALL_TILT_RAD
+    finite = np.isfinite(qpos).all(axis=(-2, -1))
+    return ~finite | low.any(axis=-1) | tipped.any(axis=-1)
+
+
 def summarize(robot: Robot, qpos: np.ndarray, targets: np.ndarray, ctrl: np.ndarray) -> Rollout:
     """Distance, fall and posture figures of a rollout's states."""
     pos, quat = torso_pose(qpos)
@@ -115,12 +129,7 @@ def summarize(robot: Robot, qpos: np.ndarray, targets: np.ndarray, ctrl: np.ndar
     side = delta - distance * fwd
     side[2] = 0.0
     spine = None if robot.spine_axis is None else spine_angle(quat, robot.spine_axis)
-    h0 = float(robot.qpos0[2])
-    fell = (
-        not nan_free
-        or float(np.nanmin(height)) < FALL_HEIGHT_FRACTION * h0
-        or float(np.nanmax(tilt)) > FALL_TILT_RAD
-    )
+    fell = bool(fallen(robot, qpos))
     return Rollout(
         robot=robot.name,
         seconds=float(len(targets) * robot.control_dt),

@@ -1,0 +1,250 @@
+"""``cpgjax transfer``: a learned gait on a grid of held-out physics variants.
+
+The paper moved its learned crawls from Webots to the physical NAO by hand-tuning (CPG
+frequency doubled, pitch amplitudes at 70 %, paper section 3.2). This measures transfer
+instead: each seed's final theta of a ``cpgjax train`` run directory is rolled out on the
+nominal model and on every cell of a grid of model variants (:func:`cpgjax.physics.
+randomize.parse_grid`), one or two factors crossed, on native MuJoCo, for the run's episode
+length. A cell is one deterministic variant: every body's mass times the same ``mass``
+scale, the sliding friction times ``friction``, the position servos' kp times ``gain``, the
+targets ``delay`` seconds late (rounded to control steps). "Held out": the cells are fixed
+variants a training run never samples as such (it draws every body's mass independently),
+and the default grid reaches beyond the usual training ranges.
+
+**Success** of a seed on a cell (docs/design.md §7):
+
+    distance >= SUCCESS_FRACTION (0.5) x the same seed's nominal distance,
+    the nominal distance > 0, and neither rollout diverged nor fell
+
+(fell: torso below half its keyframe height or tilted more than 1 rad from its keyframe
+attitude at any control step, :func:`cpgjax.physics.check.fallen`). Relative to the same
+policy's own nominal distance, so a slow but robust gait and a fast fragile one are judged
+by what each loses, not by their speed; a policy that does not move forward nominally
+succeeds nowhere.
+
+Writes ``transfer.json`` (the matrices per cell and seed, the definitions) and
+``transfer.png`` (heatmaps of the success rate and the mean distance). Both are computed
+before either is written, then written atomically; a bad run directory or grid is refused
+before any simulation.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from cpgjax.io import atomic_path, dumps_json
+from cpgjax.physics import randomize
+
+#: Success threshold: the fraction of the same policy's nominal distance a variant must keep.
+SUCCESS_FRACTION = 0.5
+#: The default held-out grid: whole-robot mass x 0.7-1.3 against friction x 0.4-1.2 (a
+#: typical training spec draws per-body masses within +-20 % and friction x 0.5-1.2).
+DEFAULT_GRID = "mass=0.7,0.85,1.0,1.15,1.3;friction=0.4,0.6,0.8,1.0,1.2"
+TRANSFER_JSON = "transfer.json"
+TRANSFER_PNG = "transfer.png"
+
+
+def success_definition() -> str:
+    from cpgjax.physics.check import FALL_HEIGHT_FRACTION, FALL_TILT_RAD
+
+    return (
+        f"success = distance >= {SUCCESS_FRACTION:g} x the same seed's distance on the nominal "
+        "model, that nominal distance > 0, and neither rollout diverged nor fell (fell: torso "
+        f"below {FALL_HEIGHT_FRACTION:g} x its keyframe height or tilted more than "
+        f"{FALL_TILT_RAD:g} rad from its keyframe attitude at any control step)"
+    )
+
+
+def _variant_factors(axes, n_body: int) -> tuple[list[dict], randomize.Factors]:
+    """The grid's cells (row-major) as dicts and as factors (one per cell)."""
+    keys = [k for k, _ in axes]
+    grids = np.meshgrid(*[np.asarray(v, float) for _, v in axes], indexing="ij")
+    cells = [
+        dict(zip(keys, (float(g.flat[i]) for g in grids), strict=True))
+        for i in range(grids[0].size)
+    ]
+    each = [randomize.fixed(n_body, **c) for c in cells]
+    return cells, randomize.Factors(*(np.concatenate(f) for f in zip(*each, strict=True)))
+
+
+def success_flags(distance, diverged, fell, fraction: float = SUCCESS_FRACTION):
+    """``(success, nominal_ok)`` of rollouts whose first axis is (nominal, cell 1, ...) and
+    second the seeds: success[c, s] = nominal_ok[s] and cell c + 1 neither diverged nor fell
+    and kept ``fraction`` of seed s's nominal distance; nominal_ok[s] = the nominal rollout
+    moved forward (distance > 0) and neither diverged nor fell."""
+    distance = np.asarray(distance, float)
+    bad = np.asarray(diverged, bool) | np.asarray(fell, bool)
+    nominal_ok = (distance[0] > 0) & ~bad[0]
+    success = nominal_ok[None] & ~bad[1:] & (distance[1:] >= fraction * distance[0][None])
+    return success, nominal_ok
+
+
+def run_transfer(run_dir, grid=None, out=None, *, engine=None) -> dict:
+    """Evaluate a finished run's learned thetas on a grid of variants; write
+    ``transfer.json`` and ``transfer.png`` to ``out`` (default: ``run_dir``); return the
+    JSON document. ``engine``: a native engine of the run's robot and episode to reuse
+    (default: built from the run's settings)."""
+    from cpgjax.experiments.runs import load_run
+    from cpgjax.physics.check import fallen
+    from cpgjax.training.trainer import TrainConfig, make_engine
+
+    axes = randomize.parse_grid(grid if grid else DEFAULT_GRID)  # before anything is loaded
+    run_dir = Path(run_dir)
+    out = run_dir if out is None else Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a directory")
+    results, params = load_run(run_dir)
+    try:
+        cfg = TrainConfig.from_dict(json.loads(str(params["config"])))
+    except (KeyError, ValueError, TypeError) as exc:
+        raise ValueError(
+            f"cannot read the run's settings in {run_dir / 'params.npz'}: {exc}"
+        ) from None
+    own = engine is None
+    if own:
+        engine = make_engine(cfg.replace(backend="native"))
+    else:
+        robot = engine.robot
+        seconds = robot.episode_seconds if cfg.seconds is None else cfg.seconds
+        if engine.backend != "native" or robot.name != results.get("robot"):
+            raise ValueError(
+                f"the engine must be a native engine of robot {results.get('robot')!r}"
+            )
+        if engine.seconds != float(seconds):
+            raise ValueError(
+                f"the engine runs {engine.seconds:g} s episodes, the run {seconds:g} s"
+            )
+    thetas = np.asarray(params["thetas"], np.float32)
+    if thetas.ndim != 2 or thetas.shape[-1] != engine.n_params:
+        raise ValueError(
+            f"params.npz holds thetas of shape {thetas.shape} but robot {engine.robot.name!r} "
+            f"needs (seeds, {engine.n_params}); the robot spec changed since training"
+        )
+    seeds = [int(s) for s in np.asarray(params.get("seeds", np.arange(len(thetas))))]
+    n_seeds, n_body = len(thetas), engine.model.nbody
+    cells, factors = _variant_factors(axes, n_body)
+    # One batch: the nominal model, then every cell, each with every seed's theta.
+    nominal = randomize.fixed(n_body, n=1)
+    all_f = randomize.Factors(
+        *(np.concatenate([a, b]) for a, b in zip(nominal, factors, strict=True))
+    )
+    n_var = len(cells) + 1
+    batch_f = randomize.Factors(*(np.repeat(f, n_seeds, axis=0) for f in all_f))
+    batch_f = randomize.Factors(*(f.reshape((n_var, n_seeds) + f.shape[1:]) for f in batch_f))
+    batch_th = np.broadcast_to(thetas, (n_var,) + thetas.shape)
+    try:
+        res = engine.rollout(batch_th, physics=batch_f, record=True)
+    finally:
+        if own:
+            engine.close()
+    fell = fallen(engine.robot, res.trajectories["qpos"])  # (n_var, n_seeds)
+    dist = np.asarray(res.distance, float)
+    diverged = np.asarray(res.diverged, bool)
+    ok, nominal_ok = success_flags(dist, diverged, fell)
+    nominal_d = dist[0]
+    shape = tuple(len(v) for _, v in axes) + (n_seeds,)
+    dt = engine.robot.control_dt
+    doc = {
+        "run": str(run_dir),
+        "robot": engine.robot.name,
+        "task": cfg.task,
+        "learner": cfg.learner,
+        "trained_with_randomize": cfg.randomize,
+        "episode_seconds": engine.seconds,
+        "evaluated_on": "native",
+        "seeds": seeds,
+        "grid": randomize.format_grid(axes),
+        "axes": [{"factor": k, "values": list(v)} for k, v in axes],
+        "variant": (
+            "each cell scales every body's mass (and inertia) by the same mass factor, the "
+            "sliding friction of every geom by friction, the position servos' kp (gainprm[0] "
+            "and -biasprm[1]) by gain, and delays the targets by delay s rounded to whole "
+            f"control steps of {dt:g} s (the first target held); unnamed factors nominal"
+        ),
+        "delay_steps": (
+            None
+            if "delay" not in dict(axes)
+            else [int(randomize.delay_steps(np.float32(v), dt)) for v in dict(axes)["delay"]]
+        ),
+        "success_definition": success_definition(),
+        "success_fraction": SUCCESS_FRACTION,
+        "nominal": {
+            "distance": nominal_d.tolist(),
+            "diverged": diverged[0].tolist(),
+            "fell": fell[0].tolist(),
+            "moves_forward": nominal_ok.tolist(),
+        },
+        "distance": dist[1:].reshape(shape).tolist(),
+        "diverged": diverged[1:].reshape(shape).tolist(),
+        "fell": fell[1:].reshape(shape).tolist(),
+        "success": ok.reshape(shape).tolist(),
+        "success_rate": ok.mean(axis=-1).reshape(shape[:-1]).tolist(),
+        "mean_distance": dist[1:].mean(axis=-1).reshape(shape[:-1]).tolist(),
+        "overall_success_rate": float(ok.mean()),
+        "cells": [
+            {**c, "distance": dist[1 + i].tolist(), "success": ok[i].tolist()}
+            for i, c in enumerate(cells)
+        ],
+    }
+    png = _heatmap(doc)
+    with atomic_path(out / TRANSFER_PNG) as tmp_png, atomic_path(out / TRANSFER_JSON) as tmp_json:
+        tmp_png.write_bytes(png)
+        tmp_json.write_text(dumps_json(doc))
+    return doc
+
+
+def _heatmap(doc: dict) -> bytes:
+    """transfer.png: success rate and mean distance per cell (PNG bytes)."""
+    from cpgjax.experiments.plots import _plt
+
+    plt = _plt()
+    axes = doc["axes"]
+    rate = np.atleast_2d(np.asarray(doc["success_rate"], float))
+    mean_d = np.atleast_2d(np.asarray(doc["mean_distance"], float))
+    if len(axes) == 1:  # one factor: a single column
+        rate, mean_d = rate.T, mean_d.T
+    rows = axes[0]
+    cols = axes[1] if len(axes) > 1 else {"factor": "", "values": [""]}
+    n_seeds = len(doc["seeds"])
+    fig, panels = plt.subplots(
+        1, 2, figsize=(4.2 + 1.1 * rate.shape[1] * 2, 1.6 + 0.55 * rate.shape[0]), dpi=120
+    )
+    nominal = np.asarray(doc["nominal"]["distance"], float)
+    for ax, data, title, cmap, vmin, vmax, fmt in (
+        (panels[0], rate, f"success rate over {n_seeds} seed(s)", "RdYlGn", 0.0, 1.0, "{:.0%}"),
+        (
+            panels[1],
+            mean_d,
+            f"mean distance (m); nominal {np.mean(nominal):.2f} m",
+            "viridis",
+            None,
+            None,
+            "{:.2f}",
+        ),
+    ):
+        im = ax.imshow(data, cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto", origin="lower")
+        for (i, j), v in np.ndenumerate(data):
+            ax.text(j, i, fmt.format(v), ha="center", va="center", fontsize=8, color="black")
+        ax.set_yticks(range(len(rows["values"])), [f"{v:g}" for v in rows["values"]])
+        ax.set_ylabel(rows["factor"])
+        ax.set_xticks(
+            range(len(cols["values"])),
+            [f"{v:g}" if v != "" else "" for v in cols["values"]],
+        )
+        ax.set_xlabel(cols["factor"])
+        ax.set_title(title, fontsize=9)
+        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+    trained = doc["trained_with_randomize"] or "nominal physics"
+    fig.suptitle(
+        f"{doc['robot']}: transfer of {doc['learner']} policies (trained on {trained})",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return buf.getvalue()
