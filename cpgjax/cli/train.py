@@ -127,7 +127,7 @@ def train(
         metavar="SPEC",
         help="randomise every rollout's physics, e.g. "
         "'mass=0.2,friction=0.5:1.2,gain=0.7:1.0,delay=0:0.04': mass +-20 % per body, "
-        "friction and servo-kp scale ranges LO:HI, servo delay in s (docs/design.md §7)",
+        "friction and servo-kp scale ranges LO:HI, servo delay in s (docs/design.md §8)",
     ),
     video: bool = typer.Option(True, help="render video.mp4"),
     figures: bool = typer.Option(True, help="write the figures (returns, limit cycles, ...)"),

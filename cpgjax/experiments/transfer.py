@@ -11,7 +11,7 @@ targets ``delay`` seconds late (rounded to control steps). "Held out": the cells
 variants a training run never samples as such (it draws every body's mass independently),
 and the default grid reaches beyond the usual training ranges.
 
-**Success** of a seed on a cell (docs/design.md §7):
+**Success** of a seed on a cell (docs/design.md §8):
 
     distance >= SUCCESS_FRACTION (0.5) x the same seed's nominal distance,
     the nominal distance > 0, and neither rollout diverged nor fell

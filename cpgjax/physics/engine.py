@@ -40,6 +40,11 @@ The torso body is the free-joint root of the robot, so its pose is ``qpos[0:7]``
 backends. Reductions (spine-angle sum, divergence) are accumulated step by step; whole
 trajectories are stored only with ``record=True``.
 
+Randomised physics (docs/design.md §8): ``rollout(thetas, physics=factors)`` runs each rollout
+on its own variant of the model (:mod:`cpgjax.physics.randomize`): native MuJoCo with one
+``MjModel`` per rollout in ``mujoco.rollout``, MJX with a batched ``mjx.Model``. Without
+``physics`` nothing of that runs.
+
 Divergence: a rollout is flagged ``diverged`` when its state becomes non-finite, its speed
 exceeds ``max_speed`` (m/s or rad/s on any DoF), its torso leaves the box ``|x|,|y| < 1e3``,
 ``z < 1e2``, its controller emits a non-finite or huge (``|target| > MAX_CTRL``, MuJoCo's
@@ -242,7 +247,7 @@ class Engine:
 
         ``physics``: optional :class:`cpgjax.physics.randomize.Factors` with the same leading
         shape (``mass`` (..., nbody), the others (...)): each rollout then runs on this
-        engine's model randomised by its factors (docs/design.md §7), on either backend.
+        engine's model randomised by its factors (docs/design.md §8), on either backend.
         Without it the nominal model's fast path runs unchanged."""
         thetas = jnp.asarray(thetas, jnp.float32)
         if thetas.ndim == 0 or thetas.shape[-1] != self.n_params:

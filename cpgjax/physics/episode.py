@@ -32,6 +32,11 @@ frequencies set from theta, paper 2.1.1's omega1, omega2) and its DMP weights. E
 here takes the frequencies from theta that way: inside the fused MJX scan, and in the batched
 controller, whose CPG is then per rollout.
 
+:func:`mjx_episodes` is :func:`mjx_episode` over a batch, optionally with randomised physics:
+each rollout on its own variant of the model (a batched ``mjx.Model`` vmapped with an
+``in_axes`` tree) and its own servo delay (:mod:`cpgjax.physics.randomize`, docs/design.md
+§8).
+
 Divergence (the same rule on both backends; :mod:`cpgjax.physics.engine`): a non-finite or
 huge (``|ctrl| > MAX_CTRL``) control is replaced by the keyframe ctrl before it reaches the
 physics and flags the rollout; so do a non-finite state, a speed above ``max_speed`` on any

@@ -5,7 +5,7 @@ which needed manual changes: the CPG frequency doubled and the pitch amplitudes 
 (paper section 3.2); section 4.2 adds that learning is too slow to run on the robot itself.
 Training under randomised physics (domain randomisation) asks the learner for a gait that
 works across a family of simulators instead of in one; ``cpgjax transfer`` then measures it
-on held-out variants (:mod:`cpgjax.experiments.transfer`). docs/design.md §7.
+on held-out variants (:mod:`cpgjax.experiments.transfer`). docs/design.md §8.
 
 What is randomised, per rollout (each a multiplicative scale of the nominal model, except the
 delay):
@@ -260,7 +260,8 @@ def fixed(
 
 def delay_steps(delay, control_dt: float):
     """Delays (s) as whole control steps, ``floor(delay / control_dt + 1/2)`` (int32; NumPy or
-    JAX like ``delay``, in its float dtype so that both backends round alike)."""
+    JAX like ``delay``, in its float dtype so that both backends round alike; a delay within
+    float rounding of a half step may go either way, the same way on both)."""
     np_ = xp(delay)
     d = np_.asarray(delay)
     if not np_.issubdtype(d.dtype, np_.floating):

@@ -27,6 +27,10 @@ appends the CPG's ascending and descending frequencies to theta for every learne
 ``frequency_max`` (0.5, 2) their bounds as multiples of the gait's frequencies. These three are
 refused without ``learn_frequency``, like a learner setting given to a learner without it.
 
+``randomize`` (``--randomize SPEC``) randomises every rollout's physics for any learner
+(:mod:`cpgjax.physics.randomize`); it is validated here with the rest and stored in canonical
+form by :meth:`TrainConfig.resolved`, so a resume compares ranges, not spellings.
+
 A setting given (not ``None``) to a learner that does not have it is refused, never dropped:
 ``TrainConfig(learner="power", lr=0.3).validate()`` raises. :meth:`TrainConfig.resolved`
 fills the ``None`` settings the learner has with its defaults, so run.json and results.json

@@ -11,7 +11,7 @@ trial budget is spent.
 Each trial's randomness comes from the run's key, split once per trial, so a run's results
 depend only on its seed and settings, never on the batch it ran in (up to float32 rounding
 of batched kernels) or on being resumed from a checkpoint. That includes randomised physics
-(``config.randomize``, docs/design.md §7): a trial's physics factors are drawn from the
+(``config.randomize``, docs/design.md §8): a trial's physics factors are drawn from the
 run's ask key of that trial (:func:`cpgjax.training.on_device.trial_physics`). The Cacla
 critic starts at the return of theta0 on the nominal model in either case.
 
