@@ -64,11 +64,17 @@ _TOP_KEYS = {
     "reward",
     "joints",
     "followers",
+    "feet",
+    "touchdown_min_air",
 }
 _GAIT_KEYS = {"name", "ascending_freq", "descending_freq"}
 _REWARD_KEYS = {"kind", "target_spine_angle"}
 _JOINT_KEYS = {"joint", "actuator", "cell", "weights", "offset", "scale"}
 _FOLLOWER_KEYS = {"actuator", "leader", "gain", "offset"}
+_FOOT_KEYS = {"geom", "body", "cells", "phase_reset"}
+#: Default of ``touchdown_min_air`` (s): a foot must have been off the ground this long for its
+#: next contact to count as a touchdown (shorter gaps are bounces or a dragging foot).
+TOUCHDOWN_MIN_AIR = 0.1
 
 
 # --- the robot -----------------------------------------------------------------------------
@@ -129,6 +135,8 @@ class Robot:
     follower_offset: tuple[float, ...] = field(repr=False)
     spec_path: Path | None = field(default=None, repr=False)
     mjcf_path: Path | None = field(default=None, repr=False)
+    feet: tuple = field(default=(), repr=False)  # tuple[Foot, ...], the spec's [[feet]]
+    touchdown_min_air: float = field(default=TOUCHDOWN_MIN_AIR, repr=False)  # s
 
     # -- derived sizes --------------------------------------------------------------------
     @property
@@ -244,6 +252,15 @@ class Robot:
         return spine_angle(torso_pose(qpos)[1], self.spine_axis)
 
     list_robots = staticmethod(list_robots)
+
+
+class Foot(NamedTuple):
+    """A foot of the spec's ``[[feet]]`` (contact feedback, :mod:`cpgjax.physics.feedback`)."""
+
+    name: str  # the geom or body name the spec gives
+    geoms: tuple[int, ...]  # ids of the collidable geoms whose ground contact is this foot's
+    cells: tuple[int, ...]  # 0-based CPG cells a touchdown shifts; cells[0] is the reference
+    phase_reset: float | None  # rad, the reference cell's set phase; None = measured
 
 
 # --- loading and validation ----------------------------------------------------------------
@@ -595,6 +612,71 @@ def _parse_followers(
     return out
 
 
+def _parse_feet(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path, gait: Gait):
+    """[[feet]] (optional): the geoms whose floor contact is each leg's touchdown, the CPG
+    cells the leg's touchdown resets, and ``touchdown_min_air``; ``((), min_air)`` without."""
+    min_air = ck.get(spec, "touchdown_min_air", float, "robot", TOUCHDOWN_MIN_AIR)
+    if min_air <= 0:
+        ck.fail(f"touchdown_min_air must be positive (s), got {min_air}")
+    entries = ck.get(spec, "feet", list, "robot", [])
+    geom_names = _names(m, mujoco.mjtObj.mjOBJ_GEOM, m.ngeom)
+    collides = [bool(m.geom_contype[g] or m.geom_conaffinity[g]) for g in range(m.ngeom)]
+    feet: list[Foot] = []
+    used_geom: dict[int, str] = {}
+    used_cell: dict[int, str] = {}
+    for k, entry in enumerate(entries):
+        where = f"[[feet]] #{k + 1}"
+        ck.unknown_keys(entry, _FOOT_KEYS, where)
+        if ("geom" in entry) == ("body" in entry):
+            ck.fail(f"{where} needs exactly one of 'geom' or 'body' (the foot's MJCF name)")
+        if "geom" in entry:
+            name = ck.get(entry, "geom", str, where)
+            gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+            if gid < 0:
+                named = [n for n in geom_names if not n.startswith("#")]
+                ck.fail(f"{where} geom {name!r} is not in {mjcf.name}; geoms: {', '.join(named)}")
+            geoms = (int(gid),) if collides[gid] else ()
+        else:
+            name = ck.get(entry, "body", str, where)
+            bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+            if bid <= 0:
+                ck.fail(
+                    f"{where} body {name!r} is not a body of {mjcf.name}; bodies: "
+                    f"{', '.join(_names(m, mujoco.mjtObj.mjOBJ_BODY, m.nbody)[1:])}"
+                )
+            geoms = tuple(g for g in range(m.ngeom) if m.geom_bodyid[g] == bid and collides[g])
+        where = f"[[feet]] {name!r}"
+        if not geoms:
+            ck.fail(
+                f"{where} has no collidable geom (contype and conaffinity are 0): it can "
+                "never touch down"
+            )
+        for g in geoms:
+            if g in used_geom:
+                ck.fail(f"{where}: geom {geom_names[g]!r} is already a geom of {used_geom[g]}")
+            used_geom[g] = where
+        cells = entry.get("cells")
+        ok = (
+            isinstance(cells, list)
+            and cells
+            and all(isinstance(c, int) and not isinstance(c, bool) for c in cells)
+        )
+        if not ok:
+            ck.fail(f"{where} cells must be a non-empty list of 1-based CPG cells, got {cells!r}")
+        for c in cells:
+            if not 1 <= c <= gait.n_cells:
+                ck.fail(
+                    f"{where} cell {c} is out of range: gait {gait.name!r} has cells "
+                    f"1..{gait.n_cells}"
+                )
+            if c in used_cell:
+                ck.fail(f"{where}: cell {c} is already reset by {used_cell[c]}")
+            used_cell[c] = where
+        phase_reset = ck.get(entry, "phase_reset", float, where, None)
+        feet.append(Foot(name, geoms, tuple(c - 1 for c in cells), phase_reset))
+    return tuple(feet), float(min_air)
+
+
 def _check_controller_map(ck: _Checker, g: _GaitSpec, j: _Joints, f: _Followers) -> None:
     """Every entry is validated; let the controller validate the assembled map once too."""
     try:
@@ -618,8 +700,8 @@ def load_robot(name_or_path: str | Path) -> Robot:
     """Load and validate a robot by bundled name (``"nao"``, ``"ghostdog"``) or spec path.
 
     The spec's sections are read in order (top level, model, keyframe, torso, axes, timing,
-    [gait], [reward], [[joints]], [[followers]], the assembled controller map); the first
-    problem raises."""
+    [gait], [reward], [[joints]], [[followers]], the assembled controller map, [[feet]]); the
+    first problem raises."""
     path = resolve_spec(name_or_path).resolve()
     spec = load_spec(path)
     ck = _Checker(path)
@@ -638,6 +720,7 @@ def load_robot(name_or_path: str | Path) -> Robot:
     j = _parse_joints(ck, spec, m, mjcf, g.gait)
     f = _parse_followers(ck, spec, m, mjcf, j)
     _check_controller_map(ck, g, j, f)
+    feet, min_air = _parse_feet(ck, spec, m, mjcf, g.gait)
 
     return Robot(
         name=name,
@@ -672,4 +755,6 @@ def load_robot(name_or_path: str | Path) -> Robot:
         follower_offset=tuple(f.offset),
         spec_path=path,
         mjcf_path=mjcf.resolve(),
+        feet=feet,
+        touchdown_min_air=min_air,
     )
