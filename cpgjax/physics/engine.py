@@ -20,14 +20,16 @@ Backends
     in a persistent thread pool; the same reward terms are computed from the returned
     states. The episode runs in time segments (``segment_seconds``) so memory stays flat
     as episodes grow. A controller with feedback could not be split this way; this backend
-    refuses one (``feedback=True``). The CPU backend. With the gait's fixed frequencies the
-    controls are affine in theta and are built as ``f0 + J theta``
+    refuses one (``feedback="phase-reset"``) and a push. The CPU backend. With the gait's
+    fixed frequencies the controls are affine in theta and are built as ``f0 + J theta``
     (:class:`cpgjax.physics.native.AffineControls`); with learned frequencies
     (``frequency=``, :mod:`cpgjax.control.frequency`) they are not, and the vmapped scan
     computes them, segment by segment.
 ``auto``
     Native without an accelerator; with one, the backend measured faster on this machine for
-    the caller's batch (``batch_hint``; :mod:`cpgjax.physics.calibrate`).
+    the caller's batch (``batch_hint``; :mod:`cpgjax.physics.calibrate`). MJX whenever
+    contact feedback or a push is asked for (:mod:`cpgjax.physics.feedback`,
+    :mod:`cpgjax.physics.perturb`).
 
 The engine is a thin shell: the episode itself is the pure function
 :func:`cpgjax.physics.episode.mjx_episode` (MJX) or the loop
@@ -71,7 +73,8 @@ import numpy as np
 from cpgjax.control import controller
 from cpgjax.control import frequency as freq
 from cpgjax.physics import episode as ep
-from cpgjax.physics import native, rewards
+from cpgjax.physics import feedback as fbm
+from cpgjax.physics import native, perturb, rewards
 from cpgjax.physics.episode import (  # noqa: F401  (re-exported: the engine's public names)
     DEFAULT_MAX_SPEED,
     MAX_CTRL,
@@ -97,12 +100,15 @@ def resolve_backend(
     robot=None,
     batch: int | None = None,
     has_accelerator: Callable[[], bool] | None = None,
+    *,
+    needs_mjx: str | None = None,
 ) -> str:
     """The concrete backend for ``backend``. ``"auto"``: native without an accelerator
     (``has_accelerator``, default :func:`accelerator_available`, looked up at call time so
     tests can patch it); with one, whichever measured faster on this machine for ``batch``
-    rollouts of ``robot`` (:mod:`cpgjax.physics.calibrate`; MJX when no robot is given)."""
-    return resolve_auto(backend, robot, batch, has_accelerator)["chosen"]
+    rollouts of ``robot`` (:mod:`cpgjax.physics.calibrate`; MJX when no robot is given).
+    ``needs_mjx`` (what needs it, e.g. ``"a feedback controller"``): ``"auto"`` is MJX."""
+    return resolve_auto(backend, robot, batch, has_accelerator, needs_mjx=needs_mjx)["chosen"]
 
 
 def resolve_auto(
@@ -110,12 +116,16 @@ def resolve_auto(
     robot=None,
     batch: int | None = None,
     has_accelerator: Callable[[], bool] | None = None,
+    *,
+    needs_mjx: str | None = None,
 ) -> dict:
     """:func:`resolve_backend` with its reasons: ``{"chosen", "reason", ...}``."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; use one of {', '.join(BACKENDS)}")
     if backend != "auto":
         return {"chosen": backend, "reason": "asked for"}
+    if needs_mjx:
+        return {"chosen": "mjx", "reason": f"{needs_mjx} runs only on the MJX backend"}
     from cpgjax.physics import calibrate
 
     query = accelerator_available if has_accelerator is None else has_accelerator
@@ -138,8 +148,13 @@ class Engine:
         nthread: native threads (default: all cores).
         segment_seconds: native backend's time segment (memory bound).
         max_speed: divergence threshold on any |qvel|.
-        feedback: must be False; sensory-feedback controllers are not supported by the
-            native backend (the open-loop split would be wrong).
+        feedback: ``None`` (open loop, the paper's controller) or ``"phase-reset"`` (``True``
+            is the same): touchdown phase resetting (:mod:`cpgjax.physics.feedback`; needs the
+            robot's ``[[feet]]``). MJX only: the native backend refuses it (its open-loop split
+            would be wrong) and ``"auto"`` picks MJX.
+        feedback_gain: K in (0, 1] of the phase reset (default 1, a hard reset).
+        perturbation: a :class:`cpgjax.physics.perturb.Perturbation` (a lateral push, MJX
+            only; an incline, both backends); None = none.
         model: optional MjModel replacing the robot's (e.g. a perturbed simulator).
         mjx_impl: MJX implementation passed to ``mjx.put_model`` (e.g. ``"warp"``).
         shard: MJX backend only: split the batch over every device (:mod:`cpgjax.physics.sharding`);
@@ -166,7 +181,9 @@ class Engine:
         nthread: int | None = None,
         segment_seconds: float = 2.0,
         max_speed: float = DEFAULT_MAX_SPEED,
-        feedback: bool = False,
+        feedback: bool | str | None = None,
+        feedback_gain: float | None = None,
+        perturbation=None,
         model=None,
         mjx_impl: str | None = None,
         shard: bool = False,
@@ -178,22 +195,26 @@ class Engine:
         if not isinstance(robot, Robot):
             robot = load_robot(robot)
         self.robot = robot
-        self.auto_decision = resolve_auto(backend, robot, batch_hint)
+        self.feedback = fbm.check_name(feedback)
+        if feedback_gain is not None and self.feedback is None:
+            raise ValueError("feedback_gain applies only with feedback='phase-reset'")
+        self.perturbation = None if perturbation is None else perturb.Perturbation(*perturbation)
+        if self.perturbation is not None:
+            self.perturbation.check()
+        self.auto_decision = resolve_auto(backend, robot, batch_hint, needs_mjx=self._needs_mjx())
         self.backend = self.auto_decision["chosen"]
-        if feedback and self.backend == "native":
-            raise ValueError(
-                "the native backend computes the whole control sequence before stepping the "
-                "physics, which is only valid for open-loop controllers (the paper's CPG has no "
-                "sensory feedback); use backend='mjx' for a feedback controller"
-            )
-        if feedback:
-            raise ValueError("feedback controllers are not implemented; use feedback=False")
+        self._check_backend()
         self.seconds = float(robot.episode_seconds if seconds is None else seconds)
         if not (self.seconds > 0 and math.isfinite(self.seconds)):
             raise ValueError(f"episode seconds must be positive, got {seconds!r}")
         self.n_steps = robot.n_steps(self.seconds)
         self.reward = reward if reward is not None else default_reward(robot)
         self.model = robot.model if model is None else model
+        if self.perturbation is not None and self.perturbation.incline != 0.0:
+            p = self.perturbation
+            self.model = perturb.inclined_model(
+                self.model, p.incline, p.incline_heading, robot.forward_axis
+            )
         self.ctrl_params = robot.controller_params(
             amp_mode=amp_mode,
             n_basis=n_basis,
@@ -222,6 +243,19 @@ class Engine:
         )
         self.mjx_impl = mjx_impl
         self.shard = bool(shard)
+        fb_spec, self.feedback_info = None, None
+        if self.feedback is not None:
+            fb_spec, self.feedback_info = fbm.build(
+                robot,
+                self.ctrl_params,
+                self.ctrl_state0,
+                gain=fbm.DEFAULT_GAIN if feedback_gain is None else feedback_gain,
+                n_basis=int(n_basis),
+                model=self.model,
+            )
+        push = None
+        if self.perturbation is not None:
+            push = perturb.episode_push(self.perturbation, robot.forward_axis, robot.torso_body_id)
         self.spec = EpisodeSpec(
             ctrl_params=self.ctrl_params,
             ctrl_state0=self.ctrl_state0,
@@ -236,9 +270,41 @@ class Engine:
             forward_axis=np.asarray(robot.forward_axis, np.float64),
             max_speed=self.max_speed,
             frequency=frequency,
+            feedback=fb_spec,
+            push=push,
         )
         self._cache: dict = {}
         self._new_pool()
+
+    @property
+    def open_loop(self) -> bool:
+        """Whether the episode is the paper's open-loop one (no feedback, no push): then the
+        controls are a function of theta alone and the native backend can replay it."""
+        return self.feedback is None and not (
+            self.perturbation is not None and self.perturbation.has_push
+        )
+
+    def _needs_mjx(self) -> str | None:
+        if self.feedback is not None:
+            return "a feedback controller"
+        if self.perturbation is not None and self.perturbation.has_push:
+            return "a push"
+        return None
+
+    def _check_backend(self) -> None:
+        if self.backend != "native":
+            return
+        if self.feedback is not None:
+            raise ValueError(
+                "the native backend computes the whole control sequence before stepping the "
+                "physics, which is only valid for open-loop controllers (the paper's CPG has no "
+                "sensory feedback); use backend='mjx' or 'auto' for a feedback controller"
+            )
+        if self._needs_mjx():
+            raise ValueError(
+                "a push is applied inside the MJX step (xfrc_applied); the native backend "
+                "replays precomputed controls: use backend='mjx' or 'auto'"
+            )
 
     # -- public API --------------------------------------------------------------------
 
@@ -275,6 +341,8 @@ class Engine:
         is over T). Same divergence rule and reward as :meth:`rollout`; with ``record`` the
         trajectories hold ``qpos``, ``qvel`` and ``act`` (..., T, n) at the end of each
         control step."""
+        if self.spec.push is not None:
+            raise ValueError("rollout_controls replays given controls and applies no push")
         ctrl = np.asarray(ctrl, np.float64)
         if ctrl.ndim < 2 or ctrl.shape[-1] != self.model.nu:
             raise ValueError(
@@ -441,8 +509,9 @@ class Engine:
         """The same robot, controller, episode and reward on another backend (own caches and
         thread pool)."""
         twin = copy.copy(self)
-        twin.auto_decision = resolve_auto(backend, self.robot, None)
+        twin.auto_decision = resolve_auto(backend, self.robot, None, needs_mjx=self._needs_mjx())
         twin.backend = twin.auto_decision["chosen"]
+        twin._check_backend()
         twin._cache = {}
         twin._new_pool()
         return twin

@@ -88,6 +88,10 @@ class EpisodeSpec(NamedTuple):
     max_speed: float  # divergence threshold on any |qvel|
     # Learned CPG frequencies: theta = [weights, u1, u2] (None = the gait's fixed ones).
     frequency: freq.FrequencyLearning | None = None
+    #: Contact feedback (:class:`cpgjax.physics.feedback.FeedbackSpec`); None = open loop.
+    feedback: object = None
+    #: A push on the root body (:class:`cpgjax.physics.perturb.Push`); None = none.
+    push: object = None
 
 
 class RawEpisode(NamedTuple):
@@ -273,7 +277,14 @@ def mjx_episode(
 
     ``delay`` (an int, traced or not, at most the static ``max_delay``) delays the controls
     by that many control steps, the first row held meanwhile (a servo delay,
-    :func:`cpgjax.physics.randomize.delay_line`); ``max_delay = 0`` is the plain episode."""
+    :func:`cpgjax.physics.randomize.delay_line`); ``max_delay = 0`` is the plain episode.
+
+    With ``spec.feedback`` or ``spec.push`` set, the step is closed-loop or perturbed
+    (:func:`_perturbed_episode`); without, it is the open-loop step below, unchanged."""
+    if spec.feedback is not None or spec.push is not None:
+        return _perturbed_episode(
+            spec, mjx_model, data0, theta, record, delay=delay, max_delay=max_delay
+        )
     params, weights = controller_of(spec, theta)
     ctrl0 = jnp.asarray(spec.ctrl0, data0.ctrl.dtype)
     if max_delay > 0:
@@ -301,6 +312,74 @@ def mjx_episode(
     traj = None
     if record:
         traj = {"y": rec[0], "y_dot": rec[1], "targets": rec[2], "qpos": rec[3]}
+    return _raw(spec, data0, d, angle_sum, diverged, traj)
+
+
+def _perturbed_episode(
+    spec: EpisodeSpec, mjx_model, data0, theta, record: bool, *, delay=None, max_delay: int = 0
+) -> RawEpisode:
+    """:func:`mjx_episode` with contact feedback and/or a push, inside the fused MJX step.
+
+    Per control step: the controller step; the push's force on the root body for this step
+    (:func:`cpgjax.physics.perturb.push_force`); ``n_substeps`` physics steps; then, with
+    feedback, the feet's contacts of the last physics step, the touchdowns and the phase reset
+    of the controller state the next step starts from (:mod:`cpgjax.physics.feedback`). With
+    ``record``, ``traj`` also holds ``qvel`` and, with feedback, ``phase`` (the CPG phases
+    after the controller step, before feedback), ``phase_after_feedback``, ``contact`` and
+    ``touchdown`` (T, feet). A servo ``delay`` (randomised physics) delays the controls as in
+    :func:`mjx_episode`; the feedback reads the contacts of the physics as it is."""
+    from cpgjax.physics import feedback as fbm
+    from cpgjax.physics import perturb
+
+    fb, push = spec.feedback, spec.push
+    params, weights = controller_of(spec, theta)
+    ctrl0 = jnp.asarray(spec.ctrl0, data0.ctrl.dtype)
+    n_feet = 0 if fb is None else int(np.asarray(fb.ref_cell).shape[0])
+    if max_delay > 0:
+        from cpgjax.physics.randomize import delay_line
+
+        delay = jnp.asarray(0 if delay is None else delay, jnp.int32)
+
+    def contacts(d):
+        return fbm.foot_contacts(fb.foot_of_geom, fb.ground_geom, n_feet, *fbm.mjx_contact_list(d))
+
+    def body(carry, step):
+        cstate, d, angle_sum, diverged, air, line = carry
+        cstate, out = controller.step(params, cstate, weights, spec.dt, spec.substeps)
+        ctrl = ctrl_from_targets(ctrl0, spec.ctrl_index, out.targets.astype(ctrl0.dtype))
+        if max_delay > 0:
+            line, ctrl = delay_line(line, step, ctrl, delay)
+        if push is not None:
+            force = perturb.push_force(push, step.astype(d.qpos.dtype), spec.dt)
+            frc = perturb.xfrc(d.xfrc_applied.shape[0], push, force.astype(d.qpos.dtype))
+            d = d.replace(xfrc_applied=frc.astype(d.xfrc_applied.dtype))
+        d, angle, div = mjx_control_step(spec, mjx_model, d, ctrl)
+        rec = {}
+        if fb is not None:
+            contact = contacts(d)
+            touch, air = fbm.touchdown(air, contact, fb.min_air_steps)
+            phase = cstate.cpg.phase
+            cstate = cstate._replace(
+                cpg=cstate.cpg._replace(phase=fbm.reset_phase(phase, touch, fb))
+            )
+            rec = {
+                "phase": phase,
+                "phase_after_feedback": cstate.cpg.phase,
+                "contact": contact,
+                "touchdown": touch,
+            }
+        if record:
+            rec.update(y=out.y, y_dot=out.y_dot, targets=out.targets, qpos=d.qpos, qvel=d.qvel)
+        out = (cstate, d, angle_sum + angle, diverged | div, air, line)
+        return out, (rec if record else None)
+
+    air0 = None if fb is None else fbm.initial_air(contacts(data0), fb.min_air_steps)
+    line = None
+    if max_delay > 0:
+        line = jnp.zeros((int(max_delay) + 1, ctrl0.shape[0]), ctrl0.dtype)
+    init = (spec.ctrl_state0, data0, jnp.zeros(()), jnp.zeros((), bool), air0, line)
+    steps = jnp.arange(spec.n_steps, dtype=jnp.int32)
+    (_, d, angle_sum, diverged, _, _), traj = jax.lax.scan(body, init, steps)
     return _raw(spec, data0, d, angle_sum, diverged, traj)
 
 
