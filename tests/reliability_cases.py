@@ -70,6 +70,15 @@ def _spec_copy(case_dir: Path, *replace: tuple[str, str], xml: str | None = None
         (dog / "ghostdog.xml").write_text(xml)
 
 
+def _cut_feet(case_dir: Path) -> Path:
+    """The GhostDog spec copy of :func:`_spec_copy` without its [[feet]]."""
+    _spec_copy(case_dir)
+    spec = case_dir / "dog" / "robot.toml"
+    text = spec.read_text()
+    spec.write_text(text[: text.index("# Feet for contact feedback")])
+    return spec
+
+
 def _copy_base(case_dir: Path, base: Path) -> Path:
     run = case_dir / "run"
     shutil.copytree(base, run)
@@ -322,6 +331,52 @@ CLI_CASES: list[CliCase] = [
         ["--frequency-sigma applies only with --learn-frequency"],
         out="out",
         in_tests=False,
+    ),
+    CliCase(
+        "train: unknown feedback",
+        ["train", "gallop", *CHEAP, "--feedback", "reflex", "--out", "out"],
+        ["unknown --feedback 'reflex'", "phase-reset"],
+        out="out",
+    ),
+    CliCase(
+        "train: feedback gain > 1",
+        ["train", "gallop", *CHEAP, "--feedback", "phase-reset", "--feedback-gain", "1.5"],
+        ["--feedback-gain must be in (0, 1]", "got 1.5"],
+    ),
+    CliCase(
+        "train: feedback gain = 0",
+        ["train", "gallop", *CHEAP, "--feedback", "phase-reset", "--feedback-gain", "0"],
+        ["--feedback-gain must be in (0, 1]", "got 0.0"],
+        in_tests=False,
+    ),
+    CliCase(
+        "train: feedback gain without feedback",
+        ["train", "gallop", *CHEAP, "--feedback-gain", "0.5", "--out", "out"],
+        ["--feedback-gain applies only with --feedback phase-reset"],
+        out="out",
+        in_tests=False,
+    ),
+    CliCase(
+        "train: feedback for a robot without feet",
+        [
+            "train",
+            "dog/robot.toml",
+            *CHEAP[:-2],
+            "mjx",
+            "--feedback",
+            "phase-reset",
+            "--out",
+            "out",
+        ],
+        ["robot 'ghostdog' has none", "[[feet]]"],
+        lambda d, b: _cut_feet(d),
+        out="out",
+    ),
+    CliCase(
+        "train: feedback on the native backend",
+        ["train", "gallop", *CHEAP, "--feedback", "phase-reset", "--out", "out"],
+        ["--feedback needs the mjx backend", "open-loop", "--backend mjx or auto"],
+        out="out",
     ),
     CliCase(
         "train: --resume with other settings",
@@ -592,6 +647,14 @@ def _config(**kw):
     return TrainConfig(**kw).validate()
 
 
+def _feetless(tmp):
+    """An MJX engine with feedback for a GhostDog spec cut before its [[feet]]."""
+    from cpgjax.physics.engine import Engine
+    from cpgjax.physics.robot import load_robot
+
+    return Engine(load_robot(_cut_feet(tmp)), "mjx", seconds=0.1, feedback="phase-reset")
+
+
 def _lib(name):
     import importlib
 
@@ -798,6 +861,21 @@ LIB_CASES: list[LibCase] = [
         lambda t: _lib("cpgjax.physics.engine").Engine(_robot(), "cuda"),
         ValueError,
         r"unknown backend 'cuda'; use one of auto, mjx, native",
+    ),
+    LibCase(
+        "feedback on the native backend",
+        "Engine('ghostdog', 'native', feedback='phase-reset')",
+        lambda t: _engine(feedback="phase-reset"),
+        ValueError,
+        r"the native backend computes the whole control sequence .* only valid for open-loop "
+        r"controllers",
+    ),
+    LibCase(
+        "feedback for a robot without feet",
+        "Engine('dog/robot.toml', 'mjx', feedback='phase-reset')  # no [[feet]]",
+        _feetless,
+        ValueError,
+        r"robot 'ghostdog' has none: add \[\[feet\]\]",
     ),
     LibCase(
         "checkpoint of another run",

@@ -23,6 +23,7 @@ from cpgjax.physics import feedback as fbm
 from cpgjax.physics import perturb
 from cpgjax.physics.engine import Engine, resolve_backend
 from cpgjax.physics.robot import load_robot
+from cpgjax.training.config import ConfigError, TrainConfig
 
 ROBOTS = Path(__file__).resolve().parents[1] / "robots"
 DROP = 0.05  # m above the keyframe
@@ -363,3 +364,25 @@ def test_bad_perturbations_are_refused(dog):
         Engine(dog, "mjx", perturbation=perturb.Perturbation(push_impulse=1, push_duration=0))
     with pytest.raises(ValueError, match="incline must be within"):
         Engine(dog, "native", perturbation=perturb.Perturbation(incline=2.0))
+
+
+# ------------------------------------------------------------------ the run setting
+
+
+def test_train_config_validates_feedback():
+    def refused(**kw):
+        with pytest.raises(ConfigError) as exc:
+            TrainConfig(**kw).validate()
+        return exc.value.cli_message()
+
+    assert refused(feedback="reflex") == "unknown --feedback 'reflex'; use one of phase-reset"
+    for gain in (0.0, -0.5, 1.5, math.nan):
+        msg = refused(feedback="phase-reset", feedback_gain=gain)
+        assert msg.startswith("--feedback-gain must be in (0, 1]")
+    assert "only with --feedback" in refused(feedback_gain=0.5)
+    assert refused(feedback="phase-reset", backend="native").startswith(
+        "--feedback needs the MJX backend"
+    )
+    cfg = TrainConfig(feedback="phase-reset").resolved()
+    assert cfg.feedback_gain == 1.0
+    assert TrainConfig().resolved().feedback_gain is None

@@ -129,6 +129,14 @@ def train(
         "'mass=0.2,friction=0.5:1.2,gain=0.7:1.0,delay=0:0.04': mass +-20 % per body, "
         "friction and servo-kp scale ranges LO:HI, servo delay in s (docs/design.md §8)",
     ),
+    feedback: str = typer.Option(
+        None,
+        help="contact feedback: phase-reset (touchdown resets each leg's CPG phase; MJX only, "
+        "auto picks MJX)",
+    ),
+    feedback_gain: float = typer.Option(
+        None, help="phase-reset gain K in (0, 1]: phase += K wrap(target - phase) (default 1)"
+    ),
     video: bool = typer.Option(True, help="render video.mp4"),
     figures: bool = typer.Option(True, help="write the figures (returns, limit cycles, ...)"),
     as_json: bool = typer.Option(False, "--json", help="print results.json to stdout"),
@@ -161,6 +169,8 @@ def train(
         frequency_max=frequency_max,
         checkpoint_every=checkpoint_every,
         randomize=randomize,
+        feedback=feedback,
+        feedback_gain=feedback_gain,
     )
     out = out or Path("runs") / f"{Path(task).stem}-{cfg.learner}"
     try:

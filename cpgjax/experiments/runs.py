@@ -161,8 +161,10 @@ def evaluate(engine: Engine, thetas: np.ndarray, record: bool = True):
     """Rollouts of given thetas (R, P) with trajectories, on native MuJoCo: replaying a few
     episodes needs no GPU, and a recording MJX episode of a new batch shape would cost a
     compilation per run. (The two backends agree to ~1e-5 except where a grazing contact
-    sends them apart; see robots/README.md.)"""
-    if engine.backend != "native":
+    sends them apart; see robots/README.md.) A closed-loop or pushed episode
+    (``engine.open_loop`` false) cannot be replayed from precomputed controls: it is
+    evaluated on the engine's own MJX backend."""
+    if engine.backend != "native" and engine.open_loop:
         engine = engine.twin("native")
     return engine.rollout(np.asarray(thetas, np.float32), record=record)
 
@@ -183,7 +185,7 @@ def write_results(
         "robot": engine.robot.name,
         "learner": cfg.learner,
         "backend": engine.backend,
-        "evaluated_on": "native",
+        "evaluated_on": "native" if engine.open_loop else engine.backend,
         "seeds": seeds,
         "runs": result.hypers,
         "config": cfg.to_dict(),
@@ -211,6 +213,8 @@ def write_results(
         "steps_per_s": float(result.physics_steps / max(result.wall_s, 1e-9)),
         "figures": {},
     }
+    if engine.feedback_info is not None:
+        results["feedback"] = engine.feedback_info
     with atomic_path(out / "params.npz") as tmp:
         with open(tmp, "wb") as fh:
             np.savez(

@@ -36,6 +36,10 @@ A setting given (not ``None``) to a learner that does not have it is refused, ne
 fills the ``None`` settings the learner has with its defaults, so run.json and results.json
 record the values a run actually used.
 
+Contact feedback (``feedback``, ``feedback_gain``; :mod:`cpgjax.physics.feedback`) is a run
+setting, not a learner's: :func:`check_feedback` refuses an unknown name, a gain outside
+(0, 1] or without feedback, and feedback on the native backend.
+
 Validation. :meth:`TrainConfig.validate` checks the run's own settings and then builds the
 learner, so the learners' factories stay the single source of their hyperparameters' ranges.
 Every refusal is a :class:`ConfigError` whose message names the offending setting; the CLI
@@ -172,6 +176,8 @@ class TrainConfig:
     # Randomised physics of every rollout (cpgjax.physics.randomize), e.g.
     # "mass=0.2,friction=0.5:1.2,gain=0.7:1.0,delay=0:0.04"; None = the nominal model.
     randomize: str | None = None
+    feedback: str | None = None  # contact feedback: phase-reset (MJX only; docs/design.md §7)
+    feedback_gain: float | None = None  # its gain K in (0, 1] (default 1, a hard reset)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -205,6 +211,10 @@ class TrainConfig:
             from cpgjax.physics.randomize import canonical
 
             fill["randomize"] = canonical(self.randomize)
+        if self.feedback is not None and self.feedback_gain is None:
+            from cpgjax.physics.feedback import DEFAULT_GAIN
+
+            fill["feedback_gain"] = DEFAULT_GAIN
         return self.replace(n_rollouts=int(self.n_rollouts), **fill)
 
     def validate(self) -> None:
@@ -241,6 +251,7 @@ class TrainConfig:
                 raise _err("{0} must be a finite number > 0 ({u}), got {v!r}", name, u=unit, v=v)
         check_frequency(self)
         check_randomize(self.randomize)
+        check_feedback(self.feedback, self.feedback_gain, self.backend)
         has = config_keys(self.learner)
         foreign = [f for f in LEARNER_FIELDS if getattr(self, f) is not None and f not in has]
         if foreign:
@@ -358,6 +369,33 @@ def check_rollouts(h) -> int:
             v=h,
         )
     return int(h)
+
+
+def check_feedback(feedback, gain, backend: str) -> None:
+    """Contact feedback (:mod:`cpgjax.physics.feedback`): a known name, a gain K in (0, 1]
+    only with it, and not on the native backend (which replays precomputed controls)."""
+    from cpgjax.physics.feedback import FEEDBACKS
+
+    if feedback is not None and feedback not in FEEDBACKS:
+        raise _err(
+            "unknown {0} {v!r}; use one of {k}", "feedback", v=feedback, k=", ".join(FEEDBACKS)
+        )
+    if gain is not None:
+        if feedback is None:
+            raise _err("{0} applies only with {1} phase-reset", "feedback_gain", "feedback")
+        ok = not isinstance(gain, bool) and isinstance(gain, int | float) and math.isfinite(gain)
+        if not ok or not 0.0 < gain <= 1.0:
+            raise _err(
+                "{0} must be in (0, 1] (1 = a hard reset), got {v!r}", "feedback_gain", v=gain
+            )
+    if feedback is not None and backend == "native":
+        raise _err(
+            "{0} needs the MJX backend: the native backend computes the whole control "
+            "sequence before stepping the physics, which is only valid for open-loop "
+            "controllers; use {1} mjx or auto",
+            "feedback",
+            "backend",
+        )
 
 
 def learner_kwargs(config: TrainConfig, gram=None) -> dict:

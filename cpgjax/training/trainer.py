@@ -82,6 +82,8 @@ def make_engine(config: TrainConfig, robot=None, batch_hint: int | None = None) 
         ascending_freq=config.ascending_freq,
         descending_freq=config.descending_freq,
         frequency=frequency_learning(config),
+        feedback=config.feedback,
+        feedback_gain=config.feedback_gain,
     )
 
 
