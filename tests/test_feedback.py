@@ -386,3 +386,45 @@ def test_train_config_validates_feedback():
     cfg = TrainConfig(feedback="phase-reset").resolved()
     assert cfg.feedback_gain == 1.0
     assert TrainConfig().resolved().feedback_gain is None
+
+
+# ------------------------------------------------------------------ the study's trials
+
+
+def test_perturbation_trial_plan(dog):
+    from cpgjax.experiments import perturbation as P
+
+    e = Engine(dog, "native", seconds=10.0)
+    kw = dict(trials=6, impulse=3.0, push_duration=0.1, incline_deg=5.0)
+    plan = P.trial_plan(e, seed=0, **kw)
+    kinds = np.asarray(plan["kind"])
+    assert kinds.tolist() == ["nominal"] + ["push"] * 6 + ["incline"] * 6
+    push, slope = kinds == "push", kinds == "incline"
+    period = 1 / 1.7
+    t = plan["push_time"][push]
+    assert (t >= P.PUSH_SETTLE_S).all() and (t < P.PUSH_SETTLE_S + period).all()
+    assert len(set(np.round(t, 6))) == 6, "random phases"
+    left = perturb.lateral_impulse(1.0, dog.forward_axis)
+    assert (plan["impulse"][push] @ left).tolist() == [3.0, -3.0] * 3
+    assert not plan["impulse"][~push].any()
+    g = plan["gravity"]
+    tilt = np.degrees(np.arccos(-g[:, 2] / np.linalg.norm(g, axis=1)))
+    assert tilt[slope] == pytest.approx([5.0] * 6) and tilt[~slope] == pytest.approx(0.0, abs=1e-6)
+    headings = np.arctan2(-g[slope, 1], -g[slope, 0])
+    assert np.sort(np.mod(headings, 2 * np.pi)) == pytest.approx(2 * np.pi * np.arange(6) / 6)
+    again = P.trial_plan(e, seed=0, **kw)
+    assert np.array_equal(again["push_time"], plan["push_time"]), "a paired plan per seed"
+    assert not np.array_equal(P.trial_plan(e, seed=1, **kw)["push_time"], plan["push_time"])
+    with pytest.raises(ValueError, match="end before the pushes"):
+        P.trial_plan(Engine(dog, "native", seconds=2.0), seed=0, **kw)
+
+    res = {
+        "survived": np.array([[1, 1, 0, 1, 1], [1, 0, 0, 1, 0]], bool),
+        "distance": np.array([[1.0, 2.0, 9.0, 3.0, 4.0], [1.0, 9.0, 9.0, 5.0, 9.0]]),
+    }
+    small = {"kind": ["nominal", "push", "push", "incline", "incline"]}
+    s = P.summarize(small, res)
+    assert s["push"]["survival_rate"] == pytest.approx(0.25)  # seeds: 1/2 and 0/2
+    assert (s["push"]["survived"], s["push"]["of"]) == (1, 4)
+    assert s["incline"]["survival_rate"] == pytest.approx(0.75)
+    assert s["incline"]["mean_distance_survivors_m"] == pytest.approx(4.0)  # 3, 4, 5
