@@ -1,4 +1,4 @@
-"""Contact feedback under perturbations (docs/design.md §7): learned gaits with and without
+"""Contact feedback under perturbations (docs/design.md §9): learned gaits with and without
 touchdown phase resetting, each in ``--trials`` lateral pushes at random phases and as many
 slopes of ``--incline`` degrees; survival rates with 95 % intervals over seeds. Needs finished
 runs (``cpgjax train ... --out DIR``, see docs/results/beyond/README.md) and MJX (a GPU).

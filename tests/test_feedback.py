@@ -1,4 +1,4 @@
-"""Contact feedback (touchdown phase resetting) and perturbations (docs/design.md §7).
+"""Contact feedback (touchdown phase resetting) and perturbations (docs/design.md §9).
 
 MJX on a CPU compiles for 20-60 s, so every MJX episode here comes from one compiled, vmapped
 call (the ``drop`` fixture): a 0.3 s GhostDog episode that starts 5 cm above the floor, over

@@ -1,4 +1,4 @@
-"""Perturbation trials of learned gaits, with and without contact feedback (docs/design.md §7).
+"""Perturbation trials of learned gaits, with and without contact feedback (docs/design.md §9).
 
 For each finished run (``cpgjax train ... --out DIR``), every learned theta (one per seed) is
 rolled out on MJX under the run's own controller (open loop, or with the phase reset it was

@@ -5,7 +5,7 @@ is the rhythm generator and the DMPs reshape its output; the discussion names th
 sensory feedback as a limit). Phase resetting at touchdown is the standard way to close the
 loop around a phase oscillator: when a foot lands, the oscillator of its leg is pulled toward
 the phase at which the foot is expected to land, so the rhythm follows the body after a
-perturbation instead of running on in the wrong phase. docs/design.md §7 gives the choices.
+perturbation instead of running on in the wrong phase. docs/design.md §9 gives the choices.
 
 Detector (:func:`foot_contacts`, :func:`touchdown`). At the end of every control step the
 contacts of the last physics step are read (MJX: ``data._impl.contact``, native:

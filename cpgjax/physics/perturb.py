@@ -2,7 +2,7 @@
 
 The paper tests its learned gaits on flat ground without disturbances (section 3); its
 discussion names the lack of sensory feedback as a limit. These perturbations measure what
-contact feedback (:mod:`cpgjax.physics.feedback`) buys. docs/design.md §7.
+contact feedback (:mod:`cpgjax.physics.feedback`) buys. docs/design.md §9.
 
 * **Push.** An impulse ``J`` (N s, world frame) applied to the robot's root body over
   ``[time, time + duration)`` through ``xfrc_applied`` (a force at the body's centre of mass).

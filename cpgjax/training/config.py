@@ -176,7 +176,7 @@ class TrainConfig:
     # Randomised physics of every rollout (cpgjax.physics.randomize), e.g.
     # "mass=0.2,friction=0.5:1.2,gain=0.7:1.0,delay=0:0.04"; None = the nominal model.
     randomize: str | None = None
-    feedback: str | None = None  # contact feedback: phase-reset (MJX only; docs/design.md §7)
+    feedback: str | None = None  # contact feedback: phase-reset (MJX only; docs/design.md §9)
     feedback_gain: float | None = None  # its gain K in (0, 1] (default 1, a hard reset)
 
     def to_dict(self) -> dict:
