@@ -182,19 +182,24 @@ def _check_trials(trials) -> int:
     return int(trials)
 
 
-def check_out_dir(out: Path) -> None:
-    """Refuse an output directory that holds anything but a previous arena's files."""
+def check_out_dir(
+    out: Path,
+    files: Sequence[str] = FILES,
+    owner: str = "an arena only replaces a previous arena's arena.json/png/md",
+) -> None:
+    """Refuse an output directory that holds anything but ``files`` (a previous job's
+    outputs, which the job may replace); ``owner`` says so in the message."""
     if not out.exists():
         return
     if not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a directory")
     foreign = sorted(
-        p.name for p in out.iterdir() if not p.name.startswith(".") and p.name not in FILES
+        p.name for p in out.iterdir() if not p.name.startswith(".") and p.name not in files
     )
     if foreign:
         raise ValueError(
             f"output directory {out} holds other files ({', '.join(foreign[:3])}); choose a new "
-            "--out (an arena only replaces a previous arena's arena.json/png/md)"
+            f"--out ({owner})"
         )
 
 

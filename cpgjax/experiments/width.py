@@ -46,7 +46,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpgjax.experiments.arena import (
+    _ci,
     _Contestant,
+    _fmt,
     _init_keys,
     _interval_dict,
     _split,
@@ -57,6 +59,7 @@ from cpgjax.experiments.arena import (
     t_band,
     t_interval,
 )
+from cpgjax.experiments.arena import check_out_dir as _check_out_dir
 from cpgjax.io import atomic_write_bytes, atomic_write_text, dumps_json
 from cpgjax.learners.base import check_positive
 from cpgjax.learners.enac import enac_features, solve_regression
@@ -444,18 +447,7 @@ def _first_reach(cd: dict, threshold: float | None) -> dict:
 
 def check_out_dir(out: Path) -> None:
     """Refuse an output directory that holds anything but a previous study's files."""
-    if not out.exists():
-        return
-    if not out.is_dir():
-        raise ValueError(f"--out {out} exists and is not a directory")
-    foreign = sorted(
-        p.name for p in out.iterdir() if not p.name.startswith(".") and p.name not in FILES
-    )
-    if foreign:
-        raise ValueError(
-            f"output directory {out} holds other files ({', '.join(foreign[:3])}); choose a new "
-            "--out (a width study only replaces a previous study's width.* files)"
-        )
+    _check_out_dir(out, FILES, "a width study only replaces a previous study's width.* files")
 
 
 def _plt():
@@ -591,16 +583,6 @@ def render_cosine_png(result: dict) -> bytes:
     return _png(fig)
 
 
-def _fmt(v, digits=3):
-    return "–" if v is None else f"{v:.{digits}g}"
-
-
-def _ci(d, digits=3) -> str:
-    if d["lo"] is None:
-        return _fmt(d["mean"], digits)
-    return f"{_fmt(d['mean'], digits)} [{_fmt(d['lo'], digits)}, {_fmt(d['hi'], digits)}]"
-
-
 def render_md(result: dict) -> str:
     """The study's tables (Markdown)."""
     s = result["settings"]
@@ -617,8 +599,8 @@ def render_md(result: dict) -> str:
         f"episodes; backend {result['backend']}; whole study {result['wall_s']:.0f} s on "
         f"{m['cpu_count']} CPUs ({m['cpu_model']}), devices {', '.join(m['jax_devices'])}.",
         "",
-        f"Threshold: {_fmt(thr['distance'])} m = {s['threshold_fraction']:g} x the best final "
-        f"distance ({_fmt(thr['best']['distance'])} m: {thr['best']['learner']}, H = "
+        f"Threshold: {_fmt(thr['distance'], 3)} m = {s['threshold_fraction']:g} x the best final "
+        f"distance ({_fmt(thr['best']['distance'], 3)} m: {thr['best']['learner']}, H = "
         f"{thr['best']['n_rollouts']}, {thr['best']['comparison'].replace('_', ' ')}).",
         "",
         "| learner | H | final distance, same trials (m) | final distance, same rollouts (m) "
@@ -629,10 +611,10 @@ def render_md(result: dict) -> str:
         f, r = cd["final"]["same_trials"], cd["final"]["same_rollouts"]
         th = cd["to_threshold"]
         lines.append(
-            f"| {cd['learner']} | {cd['n_rollouts']} | {_ci(f['distance'])} (trial {f['trial']}) | "
-            f"{_ci(r['distance'])} (trial {r['trial']}) | {cd['trials_run']} | "
-            f"{_fmt(th['trial'])} | "
-            f"{_fmt(th['rollouts'], 6)} | {_fmt(th['seconds'])} | {cd['seconds_per_trial']:.3g} |"
+            f"| {cd['learner']} | {cd['n_rollouts']} | {_ci(f['distance'], 3)} "
+            f"(trial {f['trial']}) | {_ci(r['distance'], 3)} (trial {r['trial']}) | "
+            f"{cd['trials_run']} | {_fmt(th['trial'], 3)} | {_fmt(th['rollouts'], 6)} | "
+            f"{_fmt(th['seconds'], 3)} | {cd['seconds_per_trial']:.3g} |"
         )
     cos = result["gradient_cosine"]
     if cos:
@@ -649,7 +631,7 @@ def render_md(result: dict) -> str:
             "|---:|" + "---:|" * (len(feats) + 1),
         ]
         for h in s["rollouts"]:
-            cells = [_ci(cos["features"][f]["by_h"][str(h)]) for f in feats]
+            cells = [_ci(cos["features"][f]["by_h"][str(h)], 3) for f in feats]
             lines.append(
                 f"| {h} | "
                 + " | ".join(cells)
