@@ -176,10 +176,24 @@ def parse_seeds(seeds: int | Sequence[int]) -> tuple[int, ...]:
     return tuple(out)
 
 
-def _check_trials(trials) -> int:
-    if isinstance(trials, bool) or int(trials) != trials or trials < 1:
-        raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
-    return int(trials)
+def check_count(name: str, value, minimum: int = 1) -> int:
+    """An integer setting of a job (trials, a budget, a sample count), at least ``minimum``."""
+    if isinstance(value, bool) or int(value) != value or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def job_engine(task: str, backend: str, seconds, engine=None):
+    """The engine a study job runs on: ``engine`` if given, else one for ``task`` (as
+    ``cpgjax train``) on ``backend`` with ``seconds`` episodes (checked: finite, > 0)."""
+    if seconds is not None and not (math.isfinite(float(seconds)) and seconds > 0):
+        raise ValueError(f"seconds must be a finite number > 0, got {seconds!r}")
+    if engine is not None:
+        return engine
+    from cpgjax.physics.engine import Engine
+    from cpgjax.training.trainer import robot_for_task
+
+    return Engine(robot_for_task(task), backend, seconds=seconds)
 
 
 def check_out_dir(
@@ -377,21 +391,15 @@ def run_arena(
     """
     names = parse_learners(learners)
     seed_list = parse_seeds(seeds)
-    n_trials = _check_trials(trials)
+    n_trials = check_count("trials", trials)
     sigma = check_positive("sigma", sigma)
     n_rollouts = check_n_rollouts(n_rollouts)
     if not isinstance(gate, bool):
         raise ValueError(f"gate must be True or False, got {gate!r}")
-    if seconds is not None and not (math.isfinite(float(seconds)) and seconds > 0):
-        raise ValueError(f"seconds must be a finite number > 0, got {seconds!r}")
     out = Path(out) if out is not None else None
     if out is not None:
         check_out_dir(out)
-    if engine is None:
-        from cpgjax.physics.engine import Engine
-        from cpgjax.training.trainer import robot_for_task
-
-        engine = Engine(robot_for_task(task), backend, seconds=seconds)
+    engine = job_engine(task, backend, seconds, engine)
     report = _progress_printer() if progress is True else (progress or None)
 
     t_start = time.perf_counter()

@@ -53,6 +53,8 @@ from cpgjax.experiments.arena import (
     _interval_dict,
     _split,
     build_learner,
+    check_count,
+    job_engine,
     machine_info,
     parse_learners,
     parse_seeds,
@@ -114,12 +116,6 @@ def parse_rollouts(spec: str | Sequence, n_params: int) -> tuple[int, ...]:
     if not out:
         raise ValueError(f"no rollouts given; for example {DEFAULT_ROLLOUTS}")
     return tuple(out)
-
-
-def _check_count(name: str, value, minimum: int) -> int:
-    if isinstance(value, bool) or int(value) != value or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
 
 
 # ---------------------------------------------------------------------------- gradients
@@ -315,23 +311,17 @@ def run_width(
 
     names = parse_learners(learners)
     seed_list = parse_seeds(seeds)
-    trials = _check_count("trials", trials, 1)
-    budget = _check_count("budget", budget, 1)
-    cosine_samples = _check_count("cosine_samples", cosine_samples, 0)
-    reference_rollouts = _check_count("reference_rollouts", reference_rollouts, 4)
+    trials = check_count("trials", trials, 1)
+    budget = check_count("budget", budget, 1)
+    cosine_samples = check_count("cosine_samples", cosine_samples, 0)
+    reference_rollouts = check_count("reference_rollouts", reference_rollouts, 4)
     sigma = check_positive("sigma", sigma)
     if not 0 < float(threshold_fraction) <= 1:
         raise ValueError(f"threshold_fraction must be in (0, 1], got {threshold_fraction!r}")
-    if seconds is not None and not (math.isfinite(float(seconds)) and seconds > 0):
-        raise ValueError(f"seconds must be a finite number > 0, got {seconds!r}")
     out = Path(out) if out is not None else None
     if out is not None:
         check_out_dir(out)
-    if engine is None:
-        from cpgjax.physics.engine import Engine
-        from cpgjax.training.trainer import robot_for_task
-
-        engine = Engine(robot_for_task(task), backend, seconds=seconds)
+    engine = job_engine(task, backend, seconds, engine)
     hs = parse_rollouts(rollouts, engine.n_params)
     from cpgjax.training.trainer import check_batch
 
