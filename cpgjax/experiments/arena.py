@@ -317,6 +317,13 @@ class _Contestant:
     def theta(self) -> np.ndarray:
         return np.asarray(L.current_theta(self.state))
 
+    def stopped_at(self) -> list[int | None] | None:
+        """Per seed, the trial at which the gate stopped it (None: never); None if ungated."""
+        if not self.gated:
+            return None
+        st = np.stack(self.stopped_hist, axis=0)  # (T, S)
+        return [int(np.argmax(st[:, s])) + 1 if st[:, s].any() else None for s in range(self.n)]
+
 
 # ---------------------------------------------------------------------------- the job
 
@@ -511,12 +518,7 @@ def _summarise(*, task, engine, contestants, final, r0, d0, settings) -> dict:
             hit = np.nonzero(mean >= threshold)[0]
             reached = int(hit[0]) + 1 if hit.size else None
         failed = fdiv[i] | ~(fret[i] > r0)
-        stopped_at = None
-        if c.gated:
-            st = np.stack(c.stopped_hist, axis=0)  # (T, S)
-            stopped_at = [
-                int(np.argmax(st[:, s])) + 1 if st[:, s].any() else None for s in range(n_seeds)
-            ]
+        stopped_at = c.stopped_at()
         rows.append(
             {
                 "name": c.name,

@@ -188,7 +188,7 @@ def gradient_cosines(
 # ---------------------------------------------------------------------------- the study
 
 
-def _warm_up(c: _Contestant, theta0, r0: float, n_rollouts: int, p: int) -> None:
+def _warm_up(c: _Contestant, theta0, r0: float) -> None:
     """Compile a condition's vmapped init/ask/tell (pure: no state of ``c`` changes)."""
     state = c.init(_init_keys(c.keys), theta0, c.hyper, jnp.float32(r0))
     _, ask_keys = _split(c.keys)  # eager ops compile on first use too
@@ -221,7 +221,7 @@ def run_condition(
     shape = (len(seeds), n_rollouts, p) if engine.backend == "mjx" else (1, p)
     base = engine.rollout(jnp.broadcast_to(theta0, shape))
     r0 = float(np.asarray(base.ret).reshape(-1)[0])
-    _warm_up(c, theta0, r0, n_rollouts, p)
+    _warm_up(c, theta0, r0)
     c.start(theta0, r0)
     kept: dict[str, np.ndarray] = {}
     seconds, t_done = [], 0.0
@@ -255,12 +255,7 @@ def run_condition(
         "learner": learner_name,
         "n_rollouts": int(n_rollouts),
         "trials_run": int(trials_run),
-        "stopped_at_trial": [
-            int(np.argmax(np.stack(c.stopped_hist)[:, s])) + 1
-            if c.gated and np.stack(c.stopped_hist)[:, s].any()
-            else None
-            for s in range(len(seeds))
-        ],
+        "stopped_at_trial": c.stopped_at() or [None] * len(seeds),
         "seconds": seconds,
         "seconds_per_trial": seconds[-1] / len(seconds),
         "mean_distances": curves_d.tolist(),
