@@ -428,3 +428,34 @@ def test_perturbation_trial_plan(dog):
     assert (s["push"]["survived"], s["push"]["of"]) == (1, 4)
     assert s["incline"]["survival_rate"] == pytest.approx(0.75)
     assert s["incline"]["mean_distance_survivors_m"] == pytest.approx(4.0)  # 3, 4, 5
+
+
+# ------------------------------------------------------------------ transfer of a feedback run
+
+
+def test_transfer_evaluates_a_feedback_run_on_mjx_with_its_reset(tmp_path, fb_engine, dog):
+    """A run trained with phase resetting is evaluated under the same closed-loop controller
+    on MJX (the native backend cannot run it): the nominal cell equals the nominal rollout, a
+    lighter robot differs, and a native engine is refused."""
+    import json
+
+    from cpgjax.experiments import transfer as T
+    from cpgjax.experiments.runs import train_run
+
+    run = tmp_path / "run"
+    cfg = TrainConfig(task="gallop", learner="power", n_trials=1, backend="mjx")
+    cfg = cfg.replace(seconds=SECONDS, feedback="phase-reset")
+    train_run(cfg, [0], run, engine=fb_engine, progress=False, figures=False, video=False)
+    doc = T.run_transfer(run, "mass=0.7,1", engine=fb_engine)
+    assert doc["evaluated_on"] == "mjx" and doc["feedback"] == "phase-reset"
+    assert doc["feedback_gain"] == fbm.DEFAULT_GAIN
+    dist = np.asarray(doc["distance"])  # mass x seeds
+    assert dist.shape == (2, 1)
+    np.testing.assert_array_equal(dist[1], doc["nominal"]["distance"])
+    assert not np.allclose(dist[0], doc["nominal"]["distance"])
+    assert json.loads((run / "transfer.json").read_text())["evaluated_on"] == "mjx"
+    with pytest.raises(ValueError, match="must be a mjx engine .* contact feedback"):
+        T.run_transfer(
+            run, "mass=1", out=tmp_path / "o", engine=Engine(dog, "native", seconds=SECONDS)
+        )
+    assert not (tmp_path / "o").exists()

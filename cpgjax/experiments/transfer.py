@@ -4,10 +4,13 @@ The paper moved its learned crawls from Webots to the physical NAO by hand-tunin
 frequency doubled, pitch amplitudes at 70 %, paper section 3.2). This measures transfer
 instead: each seed's final theta of a ``cpgjax train`` run directory is rolled out on the
 nominal model and on every cell of a grid of model variants (:func:`cpgjax.physics.
-randomize.parse_grid`), one or two factors crossed, on native MuJoCo, for the run's episode
-length. A cell is one deterministic variant: every body's mass times the same ``mass``
-scale, the sliding friction times ``friction``, the position servos' kp times ``gain``, the
-targets ``delay`` seconds late (rounded to control steps). "Held out": the cells are fixed
+randomize.parse_grid`), one or two factors crossed, for the run's episode length: on native
+MuJoCo for the paper's open-loop controller, on MJX for a run trained with contact feedback
+(the native backend cannot run a closed-loop controller; the reset is the one the run
+learned with, gain and phases included). A cell is one deterministic variant: every
+body's mass times the same ``mass`` scale, the sliding friction times ``friction``, the
+position servos' kp times ``gain``, the targets ``delay`` seconds late (rounded to control
+steps). "Held out": the cells are fixed
 variants a training run never samples as such (it draws every body's mass independently),
 and the default grid reaches beyond the usual training ranges.
 
@@ -83,11 +86,17 @@ def success_flags(distance, diverged, fell, fraction: float = SUCCESS_FRACTION):
     return success, nominal_ok
 
 
+def transfer_backend(cfg) -> str:
+    """The backend a run is evaluated on: native MuJoCo (fast, exact for the open-loop
+    controller), or MJX when the run learned with contact feedback, which only MJX runs."""
+    return "native" if cfg.feedback is None else "mjx"
+
+
 def run_transfer(run_dir, grid=None, out=None, *, engine=None) -> dict:
     """Evaluate a finished run's learned thetas on a grid of variants; write
     ``transfer.json`` and ``transfer.png`` to ``out`` (default: ``run_dir``); return the
-    JSON document. ``engine``: a native engine of the run's robot and episode to reuse
-    (default: built from the run's settings)."""
+    JSON document. ``engine``: an engine of the run's robot, episode and controller to reuse
+    (default: built from the run's settings; native, or MJX for a feedback run)."""
     from cpgjax.experiments.runs import load_run
     from cpgjax.physics.check import fallen
     from cpgjax.training.trainer import TrainConfig, make_engine
@@ -104,15 +113,21 @@ def run_transfer(run_dir, grid=None, out=None, *, engine=None) -> dict:
         raise ValueError(
             f"cannot read the run's settings in {run_dir / 'params.npz'}: {exc}"
         ) from None
+    backend = transfer_backend(cfg)
     own = engine is None
     if own:
-        engine = make_engine(cfg.replace(backend="native"))
+        engine = make_engine(cfg.replace(backend=backend))
     else:
         robot = engine.robot
         seconds = robot.episode_seconds if cfg.seconds is None else cfg.seconds
-        if engine.backend != "native" or robot.name != results.get("robot"):
+        if engine.backend != backend or robot.name != results.get("robot"):
             raise ValueError(
-                f"the engine must be a native engine of robot {results.get('robot')!r}"
+                f"the engine must be a {backend} engine of robot {results.get('robot')!r}"
+                + (" (the run learned with contact feedback)" if cfg.feedback else "")
+            )
+        if engine.feedback != cfg.feedback:
+            raise ValueError(
+                f"the engine's feedback is {engine.feedback!r}, the run's {cfg.feedback!r}"
             )
         if engine.seconds != float(seconds):
             raise ValueError(
@@ -154,8 +169,10 @@ def run_transfer(run_dir, grid=None, out=None, *, engine=None) -> dict:
         "task": cfg.task,
         "learner": cfg.learner,
         "trained_with_randomize": cfg.randomize,
+        "feedback": cfg.feedback,
+        "feedback_gain": cfg.feedback_gain,
         "episode_seconds": engine.seconds,
-        "evaluated_on": "native",
+        "evaluated_on": engine.backend,
         "seeds": seeds,
         "grid": randomize.format_grid(axes),
         "axes": [{"factor": k, "values": list(v)} for k, v in axes],
