@@ -284,3 +284,42 @@ def test_resume_with_another_h_names_the_flag(tmp_path):
     res = cli(*args[:-2], "6", "--resume", "--out", str(out))
     assert_one_line_exit_2(res, "belong to another run", "--rollouts: 4 there vs 6 now")
     assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
+
+
+def test_sweep_passes_randomised_physics_and_learned_frequencies_to_every_run(tmp_path):
+    base = ["sweep", "gallop", "--learner", "power", "--grid", "sigma=0.1,0.2", "--seeds", "1"]
+    base += [*CHEAP[:-1], "--json"]
+    tables = {}
+    for name, extra in {
+        "nominal": [],
+        "randomized": ["--randomize", "mass=0.2,friction=0.5:1.2"],
+        "frequency": ["--learn-frequency"],
+    }.items():
+        res = cli(*base, *extra, "--out", str(tmp_path / name))
+        assert res.exit_code == 0, res.output
+        tables[name] = json.loads((tmp_path / name / "sweep.json").read_text())
+    assert tables["nominal"]["randomize"] is None and not tables["nominal"]["learn_frequency"]
+    assert tables["randomized"]["randomize"] == "mass=0.2,friction=0.5:1.2"
+    assert tables["frequency"]["learn_frequency"] is True
+    nominal = np.asarray(tables["nominal"]["returns"])
+    for name in ("randomized", "frequency"):
+        # same seeds and grid: only the setting differs, and it reaches every run's returns
+        other = np.asarray(tables[name]["returns"])
+        assert other.shape == nominal.shape
+        assert all(not np.allclose(o, n) for o, n in zip(other, nominal, strict=True)), name
+
+
+def test_sweep_refuses_feedback_on_native(tmp_path):
+    res = cli(
+        "sweep",
+        "gallop",
+        "--grid",
+        "sigma=0.1",
+        *CHEAP[:-1],
+        "--feedback",
+        "phase-reset",
+        "--out",
+        str(tmp_path / "s"),
+    )
+    assert res.exit_code == 2 and "feedback" in res.output, res.output
+    assert not (tmp_path / "s").exists()

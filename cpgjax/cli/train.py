@@ -67,6 +67,41 @@ def _summary_table(results: dict) -> None:
     )
 
 
+# Options shared by train and sweep: the run settings beyond the paper (docs/design.md §7-9).
+_LEARN_FREQUENCY_OPT = typer.Option(
+    False,
+    "--learn-frequency",
+    help="also learn the CPG's ascending and descending frequencies (omega1, omega2) as "
+    "two more parameters, in log space (docs/design.md §7)",
+)
+_FREQUENCY_SIGMA_OPT = typer.Option(
+    None,
+    help="with --learn-frequency: exploration std of log(omega) (0.05, about 5 % of the "
+    "frequency per rollout)",
+)
+_FREQUENCY_MIN_OPT = typer.Option(
+    None, help="with --learn-frequency: lowest frequency, x the gait's (0.5)"
+)
+_FREQUENCY_MAX_OPT = typer.Option(
+    None, help="with --learn-frequency: highest frequency, x the gait's (2)"
+)
+_RANDOMIZE_OPT = typer.Option(
+    None,
+    metavar="SPEC",
+    help="randomise every rollout's physics, e.g. "
+    "'mass=0.2,friction=0.5:1.2,gain=0.7:1.0,delay=0:0.04': mass +-20 % per body, "
+    "friction and servo-kp scale ranges LO:HI, servo delay in s (docs/design.md §8)",
+)
+_FEEDBACK_OPT = typer.Option(
+    None,
+    help="contact feedback: phase-reset (touchdown resets each leg's CPG phase; MJX only, "
+    "auto picks MJX)",
+)
+_FEEDBACK_GAIN_OPT = typer.Option(
+    None, help="phase-reset gain K in (0, 1]: phase += K wrap(target - phase) (default 1)"
+)
+
+
 @user_errors
 def train(
     task: str = typer.Argument(..., help="crawl, gallop, a robot name, or a robot.toml path"),
@@ -104,39 +139,14 @@ def train(
     transform: str = typer.Option(None, help="PoWER return weights: shift (default) or clip"),
     amp_mode: str = typer.Option(None, help="DMP amp: unit (default) or paper (27)"),
     target_spine_angle: float = typer.Option(None, help="crawl posture target x0 (rad)"),
-    learn_frequency: bool = typer.Option(
-        False,
-        "--learn-frequency",
-        help="also learn the CPG's ascending and descending frequencies (omega1, omega2) as "
-        "two more parameters, in log space (docs/design.md §7)",
-    ),
-    frequency_sigma: float = typer.Option(
-        None,
-        help="with --learn-frequency: exploration std of log(omega) (0.05, about 5 % of the "
-        "frequency per rollout)",
-    ),
-    frequency_min: float = typer.Option(
-        None, help="with --learn-frequency: lowest frequency, x the gait's (0.5)"
-    ),
-    frequency_max: float = typer.Option(
-        None, help="with --learn-frequency: highest frequency, x the gait's (2)"
-    ),
+    learn_frequency: bool = _LEARN_FREQUENCY_OPT,
+    frequency_sigma: float = _FREQUENCY_SIGMA_OPT,
+    frequency_min: float = _FREQUENCY_MIN_OPT,
+    frequency_max: float = _FREQUENCY_MAX_OPT,
     checkpoint_every: int = typer.Option(None, help="checkpoint every K trials"),
-    randomize: str = typer.Option(
-        None,
-        metavar="SPEC",
-        help="randomise every rollout's physics, e.g. "
-        "'mass=0.2,friction=0.5:1.2,gain=0.7:1.0,delay=0:0.04': mass +-20 % per body, "
-        "friction and servo-kp scale ranges LO:HI, servo delay in s (docs/design.md §8)",
-    ),
-    feedback: str = typer.Option(
-        None,
-        help="contact feedback: phase-reset (touchdown resets each leg's CPG phase; MJX only, "
-        "auto picks MJX)",
-    ),
-    feedback_gain: float = typer.Option(
-        None, help="phase-reset gain K in (0, 1]: phase += K wrap(target - phase) (default 1)"
-    ),
+    randomize: str = _RANDOMIZE_OPT,
+    feedback: str = _FEEDBACK_OPT,
+    feedback_gain: float = _FEEDBACK_GAIN_OPT,
     video: bool = typer.Option(True, help="render video.mp4"),
     figures: bool = typer.Option(True, help="write the figures (returns, limit cycles, ...)"),
     as_json: bool = typer.Option(False, "--json", help="print results.json to stdout"),
@@ -233,13 +243,35 @@ def sweep(
     backend: str = typer.Option("auto"),
     seconds: float = typer.Option(None),
     fail_below: int = typer.Option(20, help="failure = fewer accepted updates than this"),
+    learn_frequency: bool = _LEARN_FREQUENCY_OPT,
+    frequency_sigma: float = _FREQUENCY_SIGMA_OPT,
+    frequency_min: float = _FREQUENCY_MIN_OPT,
+    frequency_max: float = _FREQUENCY_MAX_OPT,
+    randomize: str = _RANDOMIZE_OPT,
+    feedback: str = _FEEDBACK_OPT,
+    feedback_gain: float = _FEEDBACK_GAIN_OPT,
     out: Path = typer.Option(Path("runs/sweep")),
     as_json: bool = typer.Option(False, "--json"),
 ):
-    """A hyperparameter grid x seeds, one batched job per H; writes sweep.json + sweep.md."""
+    """A hyperparameter grid x seeds, one batched job per H; writes sweep.json + sweep.md.
+    Learned frequencies, randomised physics and contact feedback apply to every run."""
     from cpgjax.experiments.sweeps import parse_grid, run_sweep
 
-    cfg = _config(task, learner, trials, backend, seconds=seconds, n_rollouts=rollouts)
+    cfg = _config(
+        task,
+        learner,
+        trials,
+        backend,
+        seconds=seconds,
+        n_rollouts=rollouts,
+        learn_frequency=learn_frequency or None,
+        frequency_sigma=frequency_sigma,
+        frequency_min=frequency_min,
+        frequency_max=frequency_max,
+        randomize=randomize,
+        feedback=feedback,
+        feedback_gain=feedback_gain,
+    )
     table = run_sweep(
         cfg,
         parse_grid(grid, cfg),

@@ -150,6 +150,11 @@ def run_sweep(
         "learner": config.learner,
         "backend": engine.backend,
         "fail_below": fail_below,
+        # the run settings every grid point shares beyond the paper's (docs/design.md §7-9)
+        "learn_frequency": bool(config.learn_frequency),
+        "randomize": config.randomize,
+        "feedback": config.feedback,
+        "feedback_gain": config.feedback_gain,
         "trials": trials,
         "batches": [{"rollouts": h, "runs": len(p) * len(seeds)} for h, p in by_h.items()],
         "wall_s": wall,
