@@ -101,8 +101,9 @@ class Interval(NamedTuple):
 
 
 def t_interval(values, confidence: float = 0.95) -> Interval:
-    """Mean and two-sided Student-t confidence interval of ``values`` (1-D) over seeds."""
-    from scipy import stats
+    """Mean and two-sided Student-t confidence interval of ``values`` (1-D) over seeds
+    (non-finite values kept: they make the interval non-finite)."""
+    from cpgjax.experiments.stats import t_half_width
 
     x = np.asarray(values, np.float64).reshape(-1)
     n = int(x.size)
@@ -111,20 +112,20 @@ def t_interval(values, confidence: float = 0.95) -> Interval:
     mean = float(x.mean())
     if n < 2:
         return Interval(mean, None, None, n)
-    half = float(stats.t.ppf(0.5 + confidence / 2, n - 1) * x.std(ddof=1) / math.sqrt(n))
+    half = float(t_half_width(x, confidence))
     return Interval(mean, mean - half, mean + half, n)
 
 
 def t_band(curves: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, ...]:
     """Per-trial mean and t-interval bounds of ``curves`` (S, T) over seeds (axis 0)."""
-    from scipy import stats
+    from cpgjax.experiments.stats import t_half_width
 
     c = np.asarray(curves, np.float64)
     n = c.shape[0]
     mean = c.mean(axis=0)
     if n < 2:
         return mean, mean.copy(), mean.copy()
-    half = stats.t.ppf(0.5 + confidence / 2, n - 1) * c.std(axis=0, ddof=1) / math.sqrt(n)
+    half = t_half_width(c, confidence, axis=0)
     return mean, mean - half, mean + half
 
 
