@@ -1,7 +1,8 @@
 """Contact feedback under perturbations (docs/design.md §9): learned gaits with and without
 touchdown phase resetting, each in ``--trials`` lateral pushes at random phases and as many
 slopes of ``--incline`` degrees; survival rates with 95 % intervals over seeds. Needs finished
-runs (``cpgjax train ... --out DIR``, see docs/results/beyond/README.md) and MJX (a GPU).
+runs (``cpgjax train ... --out DIR``, see docs/results/beyond/README.md); the trials are MJX
+episodes (fast on a GPU; 234 s for 15 gallop seeds x 41 trials on a 2-core CPU).
 
 Run: python experiments/contact_feedback.py RUN_DIR [RUN_DIR ...] --out DIR [--trials 20]
      [--impulse 3.0] [--push-duration 0.1] [--incline 5] [--seed 0]
