@@ -102,6 +102,26 @@ _FEEDBACK_GAIN_OPT = typer.Option(
 )
 
 
+#: The options above, by their TrainConfig names (the parameter names of train and sweep).
+_BEYOND_PAPER = (
+    "learn_frequency",
+    "frequency_sigma",
+    "frequency_min",
+    "frequency_max",
+    "randomize",
+    "feedback",
+    "feedback_gain",
+)
+
+
+def _beyond_paper(options: dict) -> dict:
+    """The settings beyond the paper among a command's ``options`` (its ``locals()``), as
+    TrainConfig fields; None = not given."""
+    given = {k: options[k] for k in _BEYOND_PAPER}
+    given["learn_frequency"] = given["learn_frequency"] or None
+    return given
+
+
 @user_errors
 def train(
     task: str = typer.Argument(..., help="crawl, gallop, a robot name, or a robot.toml path"),
@@ -173,14 +193,8 @@ def train(
         transform=transform,
         amp_mode=amp_mode,
         target_spine_angle=target_spine_angle,
-        learn_frequency=learn_frequency or None,
-        frequency_sigma=frequency_sigma,
-        frequency_min=frequency_min,
-        frequency_max=frequency_max,
         checkpoint_every=checkpoint_every,
-        randomize=randomize,
-        feedback=feedback,
-        feedback_gain=feedback_gain,
+        **_beyond_paper(locals()),
     )
     out = out or Path("runs") / f"{Path(task).stem}-{cfg.learner}"
     try:
@@ -264,13 +278,7 @@ def sweep(
         backend,
         seconds=seconds,
         n_rollouts=rollouts,
-        learn_frequency=learn_frequency or None,
-        frequency_sigma=frequency_sigma,
-        frequency_min=frequency_min,
-        frequency_max=frequency_max,
-        randomize=randomize,
-        feedback=feedback,
-        feedback_gain=feedback_gain,
+        **_beyond_paper(locals()),
     )
     table = run_sweep(
         cfg,
