@@ -39,3 +39,22 @@ def enable_compilation_cache(path: str | None = None, min_compile_seconds: float
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_seconds))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
+
+
+def clear_caches() -> None:
+    """Drop every compiled program this process holds: JAX's caches and cpgjax's own caches
+    of compiled learner runs and evosax strategies. A long-lived process that builds many
+    engines (a notebook, a test worker) keeps each compiled episode otherwise; the next call
+    compiles what it needs again."""
+    import sys
+
+    import jax
+
+    jax.clear_caches()
+    for name, attr in (
+        ("cpgjax.learners.base", "_compiled_run"),
+        ("cpgjax.learners.es", "_strategy"),
+    ):
+        module = sys.modules.get(name)  # only what is loaded; importing it would cost more
+        if module is not None:
+            getattr(module, attr).cache_clear()

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import ctypes
 import gc
-import sys
 
 import pytest
 
@@ -28,17 +27,9 @@ def _trim_heap() -> None:
 @pytest.fixture(scope="module", autouse=True)
 def _release_compiled_programs():
     yield
-    import jax
+    import cpgjax
 
     gc.collect()  # engines of the module's fixtures, and what only cycles still hold
-    jax.clear_caches()
-    # learners' own caches of compiled runs and evosax strategies, where loaded
-    for name, attr in (
-        ("cpgjax.learners.base", "_compiled_run"),
-        ("cpgjax.learners.es", "_strategy"),
-    ):
-        module = sys.modules.get(name)
-        if module is not None:
-            getattr(module, attr).cache_clear()
+    cpgjax.clear_caches()
     gc.collect()
     _trim_heap()
