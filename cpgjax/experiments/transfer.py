@@ -10,9 +10,9 @@ MuJoCo for the paper's open-loop controller, on MJX for a run trained with conta
 learned with, gain and phases included). A cell is one deterministic variant: every
 body's mass times the same ``mass`` scale, the sliding friction times ``friction``, the
 position servos' kp times ``gain``, the targets ``delay`` seconds late (rounded to control
-steps). "Held out": the cells are fixed
-variants a training run never samples as such (it draws every body's mass independently),
-and the default grid reaches beyond the usual training ranges.
+steps). "Held out": the cells are fixed variants a training run never samples as such (it
+draws every body's mass independently), and the default grid reaches beyond the usual
+training ranges.
 
 **Success** of a seed on a cell (docs/design.md §8):
 
