@@ -781,6 +781,15 @@ _finite = st.floats(min_value=-1e30, max_value=1e30, allow_nan=False)
 )
 @example(sigma=0.0, lr=1.0, returns=[1e30] * H, theta=[0.0] * _P_PROP, seed=0)
 @example(sigma=-1e-3, lr=1e3, returns=[-1e30, 1e30] * (H // 2), theta=[1e3] * _P_PROP, seed=1)
+# Hypothesis's derandomised CI profile finds this one: the second eNAC tell's features overflow
+# float32 (eps / sigma^2 = inf), and LAPACK's SVD behind lstsq never returned on the NaN.
+@example(
+    sigma=2.220446049250313e-16,
+    lr=799.0419337422921,
+    returns=[-5.98e16, 0.0, -1e30, -0.31, -6.3e16, 0.0, -1.5, 0.0, 9.02e29, -9.11e29],
+    theta=[0.0, -669.74, -923.26, 888.47, 257.30],
+    seed=20005,
+)
 def test_tell_never_produces_nan(sigma, lr, returns, theta, seed):
     """Any finite returns and any traced sigma (even <= 0, which factories refuse) or lr: theta
     stays finite (a non-finite step is skipped)."""
@@ -794,3 +803,30 @@ def test_tell_never_produces_nan(sigma, lr, returns, theta, seed):
     )
     for name, th in out.items():
         assert np.all(np.isfinite(np.asarray(th))), (name, sigma, lr)
+
+
+def test_non_finite_regression_is_nan_and_the_update_skipped():
+    """A NaN or inf in eNAC's regression gives NaN, never a finite guess, in every baseline
+    and ridge mode, and tell keeps theta with ``finite`` False. (The hang this guards against
+    is the CI example of :func:`test_tell_never_produces_nan`.)"""
+    from cpgjax.learners.enac import solve_regression
+
+    phi = jnp.ones((H, _P_PROP + 1)).at[3, 1].set(jnp.inf)
+    for baseline in ("free", "joint"):
+        for ridge in (0.0, 1e-3):
+            sol = jax.jit(solve_regression, static_argnums=(2, 3))(
+                phi, jnp.arange(H, dtype=jnp.float32), ridge, baseline
+            )
+            assert np.all(np.isnan(np.asarray(sol))), (baseline, ridge)
+    ok = jax.jit(solve_regression, static_argnums=(2, 3))(
+        phi.at[3, 1].set(2.0), jnp.arange(H, dtype=jnp.float32), 0.0, "free"
+    )
+    assert np.all(np.isfinite(np.asarray(ok)))
+    learner = enac()
+    theta = jnp.full((_P_PROP,), 1e3, jnp.float32)
+    hyper = learner.default_hyper._replace(sigma=jnp.float32(1e-20))
+    state = learner.init(KEY0, theta, hyper, 0.0)
+    pop = theta + jnp.asarray(np.eye(H, _P_PROP), jnp.float32) * 1e3  # eps / sigma^2 = inf
+    new, metrics = jax.jit(learner.tell)(pop, jnp.arange(H, dtype=jnp.float32), state, hyper)
+    assert not bool(metrics["finite"])
+    np.testing.assert_array_equal(np.asarray(new.theta), np.asarray(theta))

@@ -122,6 +122,17 @@ def gaussian_ask(n_rollouts: int):
     return ask
 
 
+def finite_inputs(*arrays: Array) -> tuple[Array, tuple[Array, ...]]:
+    """``(ok, arrays)``: ``ok`` whether every entry of every array is finite, and the arrays,
+    zeroed all together unless ``ok``. LAPACK's SVD and eigensolvers (behind
+    ``jnp.linalg.lstsq`` and ``eigh`` on the CPU) may never return on NaN or inf input, so a
+    decomposition is fed the zeroed arrays and its result is discarded where ``ok`` is False."""
+    ok = jnp.array(True)
+    for a in arrays:
+        ok = ok & jnp.all(jnp.isfinite(a))
+    return ok, tuple(jnp.where(ok, a, jnp.zeros_like(a)) for a in arrays)
+
+
 def current_theta(state: State) -> Array:
     """The policy parameters of a learner state (unwraps gates such as Cacla's ``inner``)."""
     while not hasattr(state, "theta"):

@@ -77,6 +77,7 @@ from cpgjax.learners.base import (
     check_n_rollouts,
     check_positive,
     check_theta,
+    finite_inputs,
     gaussian_ask,
     scalar,
 )
@@ -139,15 +140,22 @@ def _ridge_or_pinv(x: Array, y: Array, ridge: float) -> Array:
 
     The ridge system is solved in the smaller of its primal (n, n) and dual (H, H) forms (a
     rank-deficient dual with a tiny ridge would lose float32 precision).
+
+    With a non-finite x or y the result is NaN (the decomposition sees zeros: LAPACK's SVD
+    can loop forever on NaN), which :func:`tell` treats as a skipped update.
     """
+    ok, (x, y) = finite_inputs(x, y)
     if ridge <= 0.0:
-        return jnp.linalg.lstsq(x, y)[0]
-    h, n = x.shape
-    if n <= h:
-        k = x.T @ x + ridge * jnp.eye(n, dtype=x.dtype)
-        return jax.scipy.linalg.solve(k, x.T @ y, assume_a="pos")
-    k = x @ x.T + ridge * jnp.eye(h, dtype=x.dtype)
-    return x.T @ jax.scipy.linalg.solve(k, y, assume_a="pos")
+        b = jnp.linalg.lstsq(x, y)[0]
+    else:
+        h, n = x.shape
+        if n <= h:
+            k = x.T @ x + ridge * jnp.eye(n, dtype=x.dtype)
+            b = jax.scipy.linalg.solve(k, x.T @ y, assume_a="pos")
+        else:
+            k = x @ x.T + ridge * jnp.eye(h, dtype=x.dtype)
+            b = x.T @ jax.scipy.linalg.solve(k, y, assume_a="pos")
+    return jnp.where(ok, b, jnp.nan)
 
 
 def enac(

@@ -51,6 +51,7 @@ from cpgjax.learners.base import (
     check_n_rollouts,
     check_positive,
     check_theta,
+    finite_inputs,
     scalar,
 )
 
@@ -157,13 +158,14 @@ def pibb(
         if covariance == "full":
             cov_w = (eps_w * w[:, None]).T @ eps_w
             cov = (1.0 - lr_c) * state.cov + lr_c * cov_w
+            cov_ok, (cov,) = finite_inputs(cov)
             d, b = jnp.linalg.eigh(0.5 * (cov + cov.T))
             d = jnp.maximum(d, floor)
             cov = (b * d[None, :]) @ b.T
             # the Cholesky factor, unique (B sqrt(D) is not when eigenvalues repeat, as the
             # floored ones do), so batched and single runs sample alike
             scale = jnp.linalg.cholesky(0.5 * (cov + cov.T))
-            finite_cov = jnp.all(jnp.isfinite(scale))
+            finite_cov = cov_ok & jnp.all(jnp.isfinite(scale))
         elif covariance == "diag":
             cov_w = w @ (eps_w**2)
             cov = jnp.maximum((1.0 - lr_c) * state.cov + lr_c * cov_w, floor)
