@@ -272,6 +272,19 @@ CLI_CASES: list[CliCase] = [
         out="out",
     ),
     CliCase(
+        "train: --resume without checkpoints",
+        ["train", "gallop", *CHEAP, "--resume", "--no-checkpoints", "--out", "out"],
+        ["--resume needs checkpoints", "drop --no-checkpoints"],
+        out="out",
+    ),
+    CliCase(
+        "train: --checkpoint-every without checkpoints",
+        ["train", "gallop", *CHEAP, "--checkpoint-every", "5", "--no-checkpoints", "--out", "out"],
+        ["--checkpoint-every needs checkpoints"],
+        out="out",
+        in_tests=False,
+    ),
+    CliCase(
         "train: --resume with an empty --out",
         ["train", "gallop", *CHEAP, "--resume", "--out", "empty"],
         ["--resume", "is empty", "nothing to resume"],

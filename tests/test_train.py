@@ -156,6 +156,17 @@ def test_cli_train_writes_artefacts(cli_run):
     assert (out / "checkpoints" / "run.json").exists()
 
 
+def test_cli_train_without_checkpoints_writes_results_and_no_orbax_files(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "cpgjax", "train", "gallop", "--learner", "power"]
+    cmd += ["--trials", "2", "--seconds", "0.5", "--backend", "native", "--no-video"]
+    cmd += ["--no-figures", "--no-checkpoints", "--out", str(out), "--json"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((out / "results.json").read_text())["seeds"] == [0]
+    assert not (out / "checkpoints").exists()
+
+
 def test_cli_refuses_a_used_out_dir(cli_run):
     out, _ = cli_run
     proc = subprocess.run(

@@ -164,6 +164,9 @@ def train(
     frequency_min: float = _FREQUENCY_MIN_OPT,
     frequency_max: float = _FREQUENCY_MAX_OPT,
     checkpoint_every: int = typer.Option(None, help="checkpoint every K trials"),
+    checkpoints: bool = typer.Option(
+        True, help="orbax checkpoints (needed for --resume); off for machines without orbax"
+    ),
     randomize: str = _RANDOMIZE_OPT,
     feedback: str = _FEEDBACK_OPT,
     feedback_gain: float = _FEEDBACK_GAIN_OPT,
@@ -173,6 +176,10 @@ def train(
 ):
     """Learn a gait; write results.json, figures, video, params and checkpoints to --out."""
     from cpgjax.experiments.runs import Interrupted, train_run
+
+    if not checkpoints and (resume or checkpoint_every is not None):
+        flag = "--resume" if resume else "--checkpoint-every"
+        raise UserError(f"{flag} needs checkpoints; drop --no-checkpoints or {flag}")
 
     cfg = _config(
         task,
@@ -206,6 +213,7 @@ def train(
             video=video,
             figures=figures,
             progress=sys.stderr.isatty() or not as_json,
+            checkpoints=checkpoints,
         )
     except Interrupted as exc:
         typer.echo(str(exc), err=True)
