@@ -223,9 +223,9 @@ def plot(report: dict, path: Path) -> Path:
         m = np.array([r["summary"][k]["survival_rate"] for k in KINDS], float)
         ci = np.array([r["summary"][k]["survival_ci95"] for k in KINDS], float)
         err = np.nan_to_num(np.abs(ci.T - m), nan=0.0)
-        label = f"{r['robot']} open loop"
-        if r["feedback"]:
-            label = f"{r['robot']} {r['feedback']} K = {r['feedback_gain']:g}"
+        arm = f"{r['feedback']} K = {r['feedback_gain']:g}" if r["feedback"] else "open loop"
+        # the run's folder tells apart arms of one kind (e.g. two trial budgets)
+        label = f"{r['robot']} {arm} ({len(r['seeds'])} seeds, {Path(r['run']).name})"
         ax.bar(x + (i - (len(runs) - 1) / 2) * width, m, width, yerr=err, capsize=3, label=label)
     ax.set_xticks(x, KINDS)
     ax.set_ylim(0, 1.05)
