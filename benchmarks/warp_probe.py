@@ -28,28 +28,14 @@ import json
 import os
 import platform
 import sys
-import time
 import traceback
 from functools import partial
 
 import numpy as np
+from gpu_probe import _timed  # this folder's: compile time (approx.) and best of three runs
 
 # Warp allocates its own device memory beside JAX's pool.
 os.environ.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", "0.5")
-
-
-def _timed(fn, *args, reps=3):
-    import jax
-
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    first = time.perf_counter() - t0
-    best = np.inf
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t0)
-    return first - best, best  # compile (approx.), run
 
 
 def _capacity(engine, ctrl):
@@ -90,13 +76,14 @@ def probe_robot(robot_name, impls, batches, seconds, steps, emit, engine_impls=(
     import jax
     import jax.numpy as jnp
 
+    from cpgjax.bench import random_thetas
     from cpgjax.physics import episode as ep
     from cpgjax.physics.engine import Engine
 
     eng = Engine(robot_name, "native", seconds=seconds, nthread=os.cpu_count())
-    rng = np.random.default_rng(0)
-    thetas = np.zeros((8, eng.n_params), np.float32)
-    thetas[1:] = 0.1 * rng.standard_normal((7, eng.n_params))
+    thetas = np.concatenate(
+        [np.zeros((1, eng.n_params), np.float32), random_thetas(eng.n_params, 7)]
+    )
     ctrl, _ = eng.controls(thetas)  # (8, T, nu)
     ref = eng.rollout_controls(ctrl)
     ncon, nefc = _capacity(eng, ctrl)
@@ -130,40 +117,30 @@ def probe_robot(robot_name, impls, batches, seconds, steps, emit, engine_impls=(
                 u = jnp.asarray(np.broadcast_to(ctrl[:1, :steps], (b, steps, eng.model.nu)))
                 u = u.astype(jnp.float32)
                 fn = jax.jit(jax.vmap(partial(ep.mjx_episode_from_controls, eng.spec, mx, dx)))
-                comp, t = _timed(fn, u)
                 n = steps * sub
-                emit(
-                    {
-                        **base,
-                        "kind": "physics",
-                        "impl": impl,
-                        "batch": b,
-                        "physics_steps": n,
-                        "us_per_step": 1e6 * t / n,
-                        "steps_per_s": b * n / t,
-                        "compile_s": comp,
-                    }
-                )
+                row = {**base, "impl": impl, "batch": b, "physics_steps": n}
+                emit(_timed_row(row, "physics", fn, u))
                 if impl not in engine_impls:
                     continue
                 th = jnp.zeros((b, eng.n_params), jnp.float32)
                 spec = eng.spec._replace(n_steps=steps)
                 fn = jax.jit(jax.vmap(partial(ep.mjx_episode, spec, mx, dx)))
-                comp, t = _timed(fn, th)
-                emit(
-                    {
-                        **base,
-                        "kind": "engine",
-                        "impl": impl,
-                        "batch": b,
-                        "physics_steps": n,
-                        "us_per_step": 1e6 * t / n,
-                        "steps_per_s": b * n / t,
-                        "compile_s": comp,
-                    }
-                )
+                emit(_timed_row(row, "engine", fn, th))
             except Exception as exc:  # noqa: BLE001
                 emit({**base, "kind": "physics", "impl": impl, "batch": b, "error": _err(exc)})
+
+
+def _timed_row(row, kind, fn, arg):
+    """``row`` with ``kind`` and the µs per batched step, steps/s and compile time of fn(arg)."""
+    comp, t = _timed(fn, arg)
+    n, b = row["physics_steps"], row["batch"]
+    return {
+        **row,
+        "kind": kind,
+        "us_per_step": 1e6 * t / n,
+        "steps_per_s": b * n / t,
+        "compile_s": comp,
+    }
 
 
 def _err(exc):
