@@ -811,22 +811,21 @@ def test_non_finite_regression_is_nan_and_the_update_skipped():
     is the CI example of :func:`test_tell_never_produces_nan`.)"""
     from cpgjax.learners.enac import solve_regression
 
-    phi = jnp.ones((H, _P_PROP + 1)).at[3, 1].set(jnp.inf)
+    solve = jax.jit(solve_regression, static_argnums=(2, 3))
+    phi, returns = (
+        jnp.ones((H, _P_PROP + 1)).at[3, 1].set(jnp.inf),
+        jnp.arange(H, dtype=jnp.float32),
+    )
     for baseline in ("free", "joint"):
         for ridge in (0.0, 1e-3):
-            sol = jax.jit(solve_regression, static_argnums=(2, 3))(
-                phi, jnp.arange(H, dtype=jnp.float32), ridge, baseline
-            )
+            sol = solve(phi, returns, ridge, baseline)
             assert np.all(np.isnan(np.asarray(sol))), (baseline, ridge)
-    ok = jax.jit(solve_regression, static_argnums=(2, 3))(
-        phi.at[3, 1].set(2.0), jnp.arange(H, dtype=jnp.float32), 0.0, "free"
-    )
-    assert np.all(np.isfinite(np.asarray(ok)))
+    assert np.all(np.isfinite(np.asarray(solve(phi.at[3, 1].set(2.0), returns, 0.0, "free"))))
     learner = enac()
     theta = jnp.full((_P_PROP,), 1e3, jnp.float32)
     hyper = learner.default_hyper._replace(sigma=jnp.float32(1e-20))
     state = learner.init(KEY0, theta, hyper, 0.0)
     pop = theta + jnp.asarray(np.eye(H, _P_PROP), jnp.float32) * 1e3  # eps / sigma^2 = inf
-    new, metrics = jax.jit(learner.tell)(pop, jnp.arange(H, dtype=jnp.float32), state, hyper)
+    new, metrics = jax.jit(learner.tell)(pop, returns, state, hyper)
     assert not bool(metrics["finite"])
     np.testing.assert_array_equal(np.asarray(new.theta), np.asarray(theta))
