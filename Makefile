@@ -11,7 +11,7 @@ $(BIN)/python:
 	$(BIN)/python -m pip install -q --upgrade pip
 
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e '.[dev]'
+	$(BIN)/python -m pip install -q -e '.[dev,warp]'
 	@# Offscreen rendering (video, snapshots) on a headless CPU machine uses OSMesa.
 	-@if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then \
 	  if command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \

@@ -149,7 +149,7 @@ def raw_mjx(engine, ctrl: np.ndarray):
     import jax.numpy as jnp
 
     mjx = import_mjx()
-    _, mjx_model, data0 = engine.episode_parts()
+    _, mjx_model, data0 = engine.episode_parts(int(ctrl.shape[0]))
     dtype = data0.ctrl.dtype
 
     def episode(ctrls):

@@ -60,6 +60,23 @@ def test_make_train_vmaps_over_seeds(engine, host_and_device):
     np.testing.assert_allclose(np.asarray(hist["mean_return"]).T, host.history["mean_return"], 1e-5)
 
 
+@pytest.mark.slow
+def test_mujoco_warp_trains_as_mjx_jax(host_and_device):
+    """The on-device program with MuJoCo Warp's physics (on the CPU here) makes the same
+    accepted updates as with MJX-JAX's."""
+    pytest.importorskip("mujoco_warp")
+    _, device = host_and_device
+    warp = Trainer(CFG.replace(mjx_impl="warp")).run(seeds=(0, 1))
+    np.testing.assert_array_equal(warp.history["accepted"], device.history["accepted"])
+    np.testing.assert_allclose(
+        warp.history["mean_return"], device.history["mean_return"], rtol=1e-4, atol=1e-6
+    )
+    # float32 differences of the two physics (~5e-8 in the returns) pass through lr = 50:
+    # the parameters agree to 0.5 % of their scale
+    scale = np.abs(device.thetas).max()
+    np.testing.assert_allclose(warp.thetas, device.thetas, rtol=0, atol=5e-3 * scale)
+
+
 def test_make_train_refuses_the_native_backend():
     with pytest.raises(ValueError, match="MJX backend"):
         on_device.make_train(CFG, make_engine(CFG.replace(backend="native", seconds=0.1)))

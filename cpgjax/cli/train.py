@@ -97,6 +97,11 @@ _FEEDBACK_OPT = typer.Option(
     help="contact feedback: phase-reset (touchdown resets each leg's CPG phase; MJX only, "
     "auto picks MJX)",
 )
+_MJX_IMPL_OPT = typer.Option(
+    None,
+    help="with --backend mjx: MJX's implementation, jax (default) or warp (MuJoCo Warp, "
+    "pip install 'cpgjax[warp]')",
+)
 _FEEDBACK_GAIN_OPT = typer.Option(
     None, help="phase-reset gain K in (0, 1]: phase += K wrap(target - phase) (default 1)"
 )
@@ -111,6 +116,7 @@ _BEYOND_PAPER = (
     "randomize",
     "feedback",
     "feedback_gain",
+    "mjx_impl",
 )
 
 
@@ -138,6 +144,7 @@ def train(
         "0.5 x available memory / (seeds x per-rollout bytes)",
     ),
     backend: str = typer.Option("auto", help="auto, mjx or native"),
+    mjx_impl: str = _MJX_IMPL_OPT,
     out: Path = typer.Option(None, help="output directory (default runs/<task>-<learner>)"),
     resume: bool = typer.Option(False, help="continue the run in --out from its checkpoint"),
     seconds: float = typer.Option(None, help="episode length (s); default from the spec"),
@@ -263,6 +270,7 @@ def sweep(
     trials: int = typer.Option(100),
     rollouts: float = typer.Option(None, metavar="H", help="H where the grid has no rollouts"),
     backend: str = typer.Option("auto"),
+    mjx_impl: str = _MJX_IMPL_OPT,
     seconds: float = typer.Option(None),
     fail_below: int = typer.Option(20, help="failure = fewer accepted updates than this"),
     learn_frequency: bool = _LEARN_FREQUENCY_OPT,
@@ -342,6 +350,7 @@ def demo(
 def paper(
     out: Path = typer.Option(Path("runs/paper"), help="output directory"),
     backend: str = typer.Option("auto"),
+    mjx_impl: str = _MJX_IMPL_OPT,
     trials: int = typer.Option(None, help="trial budget per run (default 100)"),
     seconds: float = typer.Option(None, help="episode length (default 10 s)"),
     quick: bool = typer.Option(False, help="CPU-sized: fewer trials, shorter episodes"),
@@ -358,6 +367,7 @@ def paper(
     report = run_paper(
         out,
         backend=backend,
+        mjx_impl=mjx_impl,
         trials=trials,
         seconds=seconds,
         quick=quick,

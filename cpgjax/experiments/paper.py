@@ -37,6 +37,7 @@ from cpgjax.training.trainer import TrainConfig, make_engine
 @dataclasses.dataclass
 class Settings:
     backend: str = "auto"
+    mjx_impl: str | None = None  # with backend "mjx": jax (default) or warp (MuJoCo Warp)
     trials: int = 100
     seconds: float | None = None  # None: the robot specs' 10 s
     progress: bool = True
@@ -51,7 +52,13 @@ class Settings:
     seeds_per_condition: int | None = None
 
     def config(self, **kw) -> TrainConfig:
-        return TrainConfig(backend=self.backend, n_trials=self.trials, seconds=self.seconds, **kw)
+        return TrainConfig(
+            backend=self.backend,
+            mjx_impl=self.mjx_impl,
+            n_trials=self.trials,
+            seconds=self.seconds,
+            **kw,
+        )
 
 
 def seeds_for(settings: Settings, paper_seeds: list[int]) -> list[int]:
@@ -84,6 +91,7 @@ def engine_for(cfg: TrainConfig, batch: int | None = None) -> Engine:
     key = (
         cfg.task,
         cfg.backend,
+        cfg.mjx_impl,
         cfg.seconds,
         cfg.amp_mode,
         cfg.n_basis,
@@ -453,6 +461,7 @@ def run_paper(
     out: str | Path,
     *,
     backend: str = "auto",
+    mjx_impl: str | None = None,
     trials: int | None = None,
     seconds: float | None = None,
     quick: bool = False,
@@ -474,6 +483,7 @@ def run_paper(
         seconds = seconds or 4.0
     settings = Settings(
         backend=backend,
+        mjx_impl=mjx_impl,
         trials=trials or 100,
         seconds=seconds,
         progress=progress,
@@ -482,6 +492,7 @@ def run_paper(
         seeds_per_condition=seeds_per_condition,
     )
     seeds_for(settings, [0])  # refuse a bad count before any simulation
+    settings.config().validate()  # and a bad backend / implementation
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary_path = out / "summary.json"

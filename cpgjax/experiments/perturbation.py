@@ -86,13 +86,15 @@ def run_trials(engine, thetas: np.ndarray, plan: dict) -> dict:
     ``distance``, ``max_tilt`` and ``min_height``."""
     if engine.backend != "mjx":
         engine = engine.twin("mjx")
+    if engine.mjx_impl == "warp":  # its gravity edit and overflow check are MJX-JAX's
+        raise ValueError("the perturbation trials run on MJX-JAX; use mjx_impl='jax'")
+    thetas = np.asarray(thetas, np.float32)
+    s, n = thetas.shape[0], len(plan["kind"])
     spec, mjx_model, data0 = engine.episode_parts()
     q0 = np.asarray(engine.robot.qpos0)
     h0 = float(q0[2])
     body = int(engine.robot.torso_body_id)
     dur = plan["push_duration"]
-    thetas = np.asarray(thetas, np.float32)
-    s, n = thetas.shape[0], len(plan["kind"])
 
     def one(theta, t_push, impulse, gravity):
         sp = spec._replace(push=perturb.Push(t_push, dur, impulse, body))

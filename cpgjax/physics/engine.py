@@ -89,6 +89,32 @@ Array = jax.Array
 
 BACKENDS = ("auto", "mjx", "native")
 
+#: MJX's implementations (``Engine(mjx_impl=...)``; ``None`` is ``"jax"``).
+MJX_IMPLS = ("jax", "warp")
+
+#: MuJoCo Warp's default contacts per world (its own default for a model without height
+#: fields or flexes is 48 for the whole buffer, i.e. one world); at most
+#: :data:`WARP_MAX_CONTACTS` after doubling on overflow.
+WARP_CONTACTS = 16
+WARP_MAX_CONTACTS = 4096
+
+
+def check_mjx_impl(impl: str | None) -> str | None:
+    """``impl`` checked: None, ``"jax"`` or ``"warp"`` (importable)."""
+    if impl is None or impl == "jax":
+        return impl
+    if impl != "warp":
+        raise ValueError(f"unknown MJX implementation {impl!r}; use one of {', '.join(MJX_IMPLS)}")
+    try:
+        import mujoco_warp  # noqa: F401
+        import warp  # noqa: F401
+    except ImportError as exc:
+        raise ValueError(
+            f"mjx_impl='warp' needs MuJoCo Warp ({exc.name} is not installed): "
+            "pip install 'cpgjax[warp]'"
+        ) from None
+    return impl
+
 
 def accelerator_available() -> bool:
     """Whether JAX sees a GPU or TPU."""
@@ -156,7 +182,13 @@ class Engine:
         perturbation: a :class:`cpgjax.physics.perturb.Perturbation` (a lateral push, MJX
             only; an incline, both backends); None = none.
         model: optional MjModel replacing the robot's (e.g. a perturbed simulator).
-        mjx_impl: MJX implementation passed to ``mjx.put_model`` (e.g. ``"warp"``).
+        mjx_impl: MJX's implementation: ``None`` or ``"jax"`` (MJX in JAX) or ``"warp"``
+            (MuJoCo Warp, ``pip install cpgjax[warp]``). MuJoCo Warp keeps contacts and
+            constraint rows in buffers sized when the data is put on the device; the engine
+            sizes them per batch (``warp_contacts`` per world) and, should a rollout overflow
+            them (the physics would then drop contacts), doubles them and runs the batch again.
+        warp_contacts: contacts per world MuJoCo Warp's buffer holds at first (default
+            :data:`WARP_CONTACTS`, or 4x the keyframe's if more).
         shard: MJX backend only: split the batch over every device (:mod:`cpgjax.physics.sharding`);
             ignored by the native backend, which is parallel over C threads.
         batch_hint: rollouts per call the caller will make; ``backend="auto"`` picks the
@@ -189,6 +221,7 @@ class Engine:
         shard: bool = False,
         batch_hint: int | None = None,
         frequency: freq.FrequencyLearning | None = None,
+        warp_contacts: int | None = None,
     ):
         from cpgjax.physics.robot import Robot, load_robot
 
@@ -241,8 +274,17 @@ class Engine:
         self.segment_steps = max(
             1, min(self.n_steps, int(round(segment_seconds / robot.control_dt)))
         )
-        self.mjx_impl = mjx_impl
+        self.mjx_impl = check_mjx_impl(mjx_impl)
         self.shard = bool(shard)
+        if self.mjx_impl == "warp" and self.shard:
+            raise ValueError(
+                "mjx_impl='warp' is not sharded over devices; use shard=False (one device)"
+            )
+        if warp_contacts is not None and not (
+            isinstance(warp_contacts, int) and warp_contacts >= 1
+        ):
+            raise ValueError(f"warp_contacts must be an integer >= 1, got {warp_contacts!r}")
+        self.warp_contacts = warp_contacts
         fb_spec, self.feedback_info = None, None
         if self.feedback is not None:
             fb_spec, self.feedback_info = fbm.build(
@@ -351,7 +393,9 @@ class Engine:
         lead, n = ctrl.shape[:-2], ctrl.shape[-2]
         flat = ctrl.reshape((-1,) + ctrl.shape[-2:])
         if self.backend == "mjx":
-            raw = self.mjx_fn(record, from_controls=True)(jnp.asarray(flat))
+            raw = self._run_mjx(
+                lambda b: self.mjx_fn(record, from_controls=True, batch=b), jnp.asarray(flat)
+            )
         else:
             raw = native.native_rollout(
                 self._pool_obj(),
@@ -380,18 +424,67 @@ class Engine:
         """MjData of this engine's model at the robot's keyframe (:meth:`Robot.make_data`)."""
         return self.robot.make_data(self.model)
 
-    def episode_parts(self) -> tuple[EpisodeSpec, object, object]:
+    def episode_parts(self, batch: int = 1) -> tuple[EpisodeSpec, object, object]:
         """``(spec, mjx_model, data0)`` for the pure episode functions of
         :mod:`cpgjax.physics.episode`: e.g. ``jax.vmap(lambda th: mjx_episode(spec, m, d0,
         th))``, then :meth:`finish` on its output. The MJX model and keyframe data are put on
-        the device once and cached."""
-        if "parts" not in self._cache:
-            mjx = import_mjx()
+        the device once and cached. ``batch``: the worlds the caller vmaps over; MuJoCo
+        Warp's contact buffer is shared by all of them and is sized for it (MJX-JAX
+        ignores it)."""
+        mjx = import_mjx()
+        if "model" not in self._cache:
             kw = {} if self.mjx_impl is None else {"impl": self.mjx_impl}
-            mjx_model = mjx.put_model(self.model, **kw)
-            data0 = mjx.put_data(self.model, self.initial_data(), **kw)
-            self._cache["parts"] = (self.spec, mjx_model, data0)
-        return self._cache["parts"]
+            self._cache["model"] = mjx.put_model(self.model, **kw)
+        mjx_model = self._cache["model"]
+        if self.mjx_impl != "warp":
+            if "data0" not in self._cache:
+                self._cache["data0"] = mjx.put_data(self.model, self.initial_data())
+            return self.spec, mjx_model, self._cache["data0"]
+        batch = int(batch)
+        if batch < 1:
+            raise ValueError(f"batch must be >= 1, got {batch}")
+        per_world = self.warp_capacity()
+        key = ("warp-data0", batch, per_world)
+        if key not in self._cache:
+            self._cache[key] = mjx.put_data(
+                self.model, self.initial_data(), impl="warp", naconmax=per_world * batch
+            )
+        return self.spec, mjx_model, self._cache[key]
+
+    def warp_capacity(self) -> int:
+        """Contacts per world MuJoCo Warp's buffer holds now (see ``warp_contacts``)."""
+        if "warp_capacity" not in self._cache:
+            import mujoco
+
+            d = self.initial_data()
+            mujoco.mj_forward(self.model, d)
+            start = self.warp_contacts or max(WARP_CONTACTS, 4 * int(d.ncon))
+            self._cache["warp_capacity"] = int(start)
+        return self._cache["warp_capacity"]
+
+    def grow_warp_capacity(self) -> int:
+        """Double MuJoCo Warp's per-world contact capacity after an overflow; the new one."""
+        cap = 2 * self.warp_capacity()
+        if cap > WARP_MAX_CONTACTS:
+            raise RuntimeError(
+                f"MuJoCo Warp's buffers overflowed with {cap // 2} contacts per world "
+                f"(robot {self.robot.name!r}); the model makes more contacts than "
+                f"{WARP_MAX_CONTACTS} per world: use mjx_impl='jax' or the native backend"
+            )
+        sized = ("mjx", "mjx-randomized", "warp-data0")  # built for the old buffers
+        self._cache = {
+            k: v for k, v in self._cache.items() if not (isinstance(k, tuple) and k[0] in sized)
+        }
+        self._cache["warp_capacity"] = cap
+        import warnings
+
+        warnings.warn(
+            f"MuJoCo Warp's contact or constraint buffer overflowed; running the batch again "
+            f"with {cap} contacts per world",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return cap
 
     def finish(self, raw: RawEpisode, n_steps: int | None = None) -> RolloutResult:
         """This engine's reward and divergence rule on raw episode outcomes
@@ -451,16 +544,20 @@ class Engine:
         from_controls: bool = False,
         randomized: bool = False,
         max_delay: int = 0,
+        batch: int = 1,
     ):
         """The compiled ``jit(vmap(mjx_episode))`` over a (B, P) batch of thetas (or, with
         ``from_controls``, of :func:`~cpgjax.physics.episode.mjx_episode_from_controls` over
         (B, T, nu) ctrl), returning :class:`RawEpisode` without the final data (cached).
         ``randomized``: a function ``(thetas, factors)`` of randomised physics
-        (:func:`~cpgjax.physics.episode.mjx_episodes`; delays up to ``max_delay`` steps)."""
+        (:func:`~cpgjax.physics.episode.mjx_episodes`; delays up to ``max_delay`` steps).
+        ``batch``: the batch it will be called with (MuJoCo Warp sizes its buffers for it,
+        :meth:`episode_parts`)."""
+        batch = int(batch) if self.mjx_impl == "warp" else 1
         if randomized:
 
             def build_randomized():
-                spec, mjx_model, data0 = self.episode_parts()
+                spec, mjx_model, data0 = self.episode_parts(batch)
                 return jax.jit(
                     partial(
                         ep.mjx_episodes,
@@ -472,15 +569,15 @@ class Engine:
                     )
                 )
 
-            return self.cached(("mjx-randomized", record, int(max_delay)), build_randomized)
+            return self.cached(("mjx-randomized", record, int(max_delay), batch), build_randomized)
 
         def build():
-            spec, mjx_model, data0 = self.episode_parts()
+            spec, mjx_model, data0 = self.episode_parts(batch)
             fn = ep.mjx_episode_from_controls if from_controls else ep.mjx_episode
             one = partial(fn, spec, mjx_model, data0, record=record)
-            return jax.jit(jax.vmap(lambda x: one(x)._replace(final=None)))
+            return jax.jit(jax.vmap(lambda x: ep.drop_final(one(x))))
 
-        return self.cached(("mjx", record, from_controls), build)
+        return self.cached(("mjx", record, from_controls, batch), build)
 
     def controls_fn(self, n_steps: int):
         """The compiled batched controller of ``n_steps`` steps:
@@ -540,14 +637,29 @@ class Engine:
             # The ring of the delay line is as long as this batch's largest delay; one
             # compilation per distinct length (at most the spec's largest delay + 1).
             k_max = int(randomize.delay_steps(physics.delay, self.spec.dt).max(initial=0))
-            fn = self.mjx_fn(record, randomized=True, max_delay=k_max)
             factors = randomize.Factors(*map(jnp.asarray, physics))
-            return self.finish(fn(thetas, factors))
+            return self.finish(
+                self._run_mjx(
+                    lambda b: self.mjx_fn(record, randomized=True, max_delay=k_max, batch=b),
+                    thetas,
+                    factors,
+                )
+            )
         if self.shard:
             from cpgjax.physics.sharding import sharded_rollout
 
             return sharded_rollout(self, thetas, record=record)
-        return self.finish(self.mjx_fn(record)(thetas))
+        return self.finish(self._run_mjx(lambda b: self.mjx_fn(record, batch=b), thetas))
+
+    def _run_mjx(self, make_fn, x, *args) -> RawEpisode:
+        """``make_fn(batch)(x, *args)``; under MuJoCo Warp, again with larger buffers for as
+        long as a rollout overflowed them (:meth:`grow_warp_capacity`), so no result comes
+        from physics that dropped contacts."""
+        while True:
+            raw = make_fn(int(x.shape[0]))(x, *args)
+            if raw.overflow is None or not np.any(np.asarray(raw.overflow)):
+                return raw._replace(overflow=None)
+            self.grow_warp_capacity()
 
     # -- native backend -----------------------------------------------------------------
 

@@ -102,6 +102,22 @@ class RawEpisode(NamedTuple):
     diverged: Array  # bool
     traj: dict | None = None  # with record=True: arrays (T, ...)
     final: object = None  # the final mjx.Data (to continue an episode in chunks)
+    overflow: Array | None = None  # MuJoCo Warp only: its buffer-overflow bits (0 = none)
+
+
+def buffer_overflow(data) -> Array | None:
+    """The overflow bitmask of MuJoCo Warp data (contacts or constraint rows beyond the
+    buffers sized by ``mjx.put_data``; the physics then dropped some and is wrong), or None
+    for MJX's JAX implementation, which has no such buffers. Bits accumulate over steps."""
+    impl = getattr(data, "_impl", None)
+    return getattr(impl, "overflow", None)
+
+
+def drop_final(raw: RawEpisode) -> RawEpisode:
+    """``raw`` without its final data (a batch of it is large), keeping MuJoCo Warp's
+    overflow bits (:func:`buffer_overflow`) so the caller can tell wrong physics."""
+    over = None if raw.final is None else buffer_overflow(raw.final)
+    return raw._replace(final=None, overflow=None if over is None else jnp.reshape(over, (-1,))[0])
 
 
 class RolloutResult(NamedTuple):
@@ -417,13 +433,13 @@ def mjx_episodes(
     (:class:`cpgjax.physics.randomize.Factors`, leading axis B), rollout b runs on
     ``mjx_model`` randomised by factors b (a batched model, :func:`~cpgjax.physics.randomize.
     apply_mjx`) with its servo delay (``max_delay``: static, at least every rollout's delay in
-    control steps). Pure; ``final`` is dropped."""
+    control steps). Pure; ``final`` is dropped (:func:`drop_final`)."""
 
     def one(model, theta, delay):
         raw = mjx_episode(
             spec, model, data0, theta, record=record, delay=delay, max_delay=max_delay
         )
-        return raw._replace(final=None)
+        return drop_final(raw)
 
     if factors is None:
         return jax.vmap(lambda th: one(mjx_model, th, None))(thetas)

@@ -162,6 +162,7 @@ class TrainConfig:
     memory: int | None = None  # PoWER importance-sampling memory K (0 = current trial only)
     transform: str | None = None  # PoWER returns -> weights: shift (default) | clip
     backend: str = "auto"
+    mjx_impl: str | None = None  # MJX's implementation: jax (default) | warp (MuJoCo Warp)
     seconds: float | None = None  # episode length (default: robot spec)
     amp_mode: str = "unit"
     n_basis: int = 50
@@ -252,6 +253,7 @@ class TrainConfig:
         check_frequency(self)
         check_randomize(self.randomize)
         check_feedback(self.feedback, self.feedback_gain, self.backend)
+        check_mjx_impl(self.mjx_impl, self.backend)
         has = config_keys(self.learner)
         foreign = [f for f in LEARNER_FIELDS if getattr(self, f) is not None and f not in has]
         if foreign:
@@ -369,6 +371,24 @@ def check_rollouts(h) -> int:
             v=h,
         )
     return int(h)
+
+
+def check_mjx_impl(impl, backend: str) -> None:
+    """MJX's implementation (:data:`cpgjax.physics.engine.MJX_IMPLS`): a known one, and
+    only with the MJX backend (``auto`` may pick native, which would ignore it)."""
+    from cpgjax.physics.engine import MJX_IMPLS
+
+    if impl is None:
+        return
+    if impl not in MJX_IMPLS:
+        raise _err("unknown {0} {v!r}; use one of {k}", "mjx_impl", v=impl, k=", ".join(MJX_IMPLS))
+    if backend != "mjx":
+        raise _err(
+            "{0} applies to the MJX backend only; add {1} mjx (got {v!r})",
+            "mjx_impl",
+            "backend",
+            v=backend,
+        )
 
 
 def check_feedback(feedback, gain, backend: str) -> None:

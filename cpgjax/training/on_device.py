@@ -27,7 +27,7 @@ import jax.numpy as jnp
 
 from cpgjax.learners.base import Learner
 from cpgjax.physics import randomize
-from cpgjax.physics.episode import mjx_episode, mjx_episodes
+from cpgjax.physics.episode import drop_final, mjx_episode, mjx_episodes
 
 #: Per-trial metrics a chunk returns, one (n, runs) array each (``Trainer`` history keys).
 CHUNK_METRICS = ("mean_return", "accepted", "delta", "value", "stopped", "n_accepted")
@@ -62,21 +62,32 @@ trial_physics_jit = jax.jit(trial_physics, static_argnums=(1, 2, 3))
 
 
 def batched_returns(
-    engine, population: jax.Array, physics: randomize.Factors | None = None, max_delay: int = 0
-) -> jax.Array:
+    engine,
+    population: jax.Array,
+    physics: randomize.Factors | None = None,
+    max_delay: int = 0,
+    *,
+    with_overflow: bool = False,
+):
     """Returns (R, H) of a population (R, H, P): the pure MJX episode
     (:func:`cpgjax.physics.episode.mjx_episode`) vmapped over every rollout, then the
     engine's reward. ``physics`` (factors (R, H, ...)) randomises each rollout's model
-    (:func:`cpgjax.physics.episode.mjx_episodes`), with delays up to ``max_delay`` steps."""
-    spec, mjx_model, data0 = engine.episode_parts()
+    (:func:`cpgjax.physics.episode.mjx_episodes`), with delays up to ``max_delay`` steps.
+    ``with_overflow``: also the number of each run's rollouts whose MuJoCo Warp buffers
+    overflowed (R,), zeros under MJX-JAX (:func:`cpgjax.physics.episode.buffer_overflow`)."""
     runs, h, p = population.shape
+    spec, mjx_model, data0 = engine.episode_parts(runs * h)
     flat = population.reshape(runs * h, p)
     if physics is None:
-        raw = jax.vmap(lambda theta: mjx_episode(spec, mjx_model, data0, theta))(flat)
+        raw = jax.vmap(lambda theta: drop_final(mjx_episode(spec, mjx_model, data0, theta)))(flat)
     else:
         factors = jax.tree.map(lambda x: x.reshape((runs * h,) + x.shape[2:]), physics)
         raw = mjx_episodes(spec, mjx_model, data0, flat, factors, max_delay=max_delay)
-    return engine.finish(raw).ret.reshape(runs, h).astype(jnp.float32)
+    ret = engine.finish(raw).ret.reshape(runs, h).astype(jnp.float32)
+    if not with_overflow:
+        return ret
+    over = jnp.zeros((runs, h), bool) if raw.overflow is None else raw.overflow != 0
+    return ret, jnp.sum(over.reshape(runs, h), axis=1)
 
 
 def make_chunk(
@@ -84,8 +95,10 @@ def make_chunk(
 ):
     """``chunk(states, keys, hypers) -> (states, keys, metrics)``: ``n_trials`` trials of a
     batch of runs (leading axis R of states, keys and hypers) as one jit-compiled scan.
-    ``metrics`` holds :data:`CHUNK_METRICS`, each of shape (n_trials, R). ``physics``: the
-    randomised physics of every rollout (:func:`trial_physics`)."""
+    ``metrics`` holds :data:`CHUNK_METRICS`, each of shape (n_trials, R), and ``overflow``
+    (rollouts whose MuJoCo Warp buffers overflowed, :func:`batched_returns`; the caller
+    reruns the chunk with larger buffers, as :class:`~cpgjax.training.trainer.Trainer`
+    does). ``physics``: the randomised physics of every rollout (:func:`trial_physics`)."""
     ask = jax.vmap(learner.ask)
     tell = jax.vmap(learner.tell)
     n_body = engine.model.nbody
@@ -98,7 +111,9 @@ def make_chunk(
         factors = None
         if physics is not None:
             factors = trial_physics(ask_keys, physics, population.shape[1], n_body)
-        returns = batched_returns(engine, population, factors, max_delay)
+        returns, overflow = batched_returns(
+            engine, population, factors, max_delay, with_overflow=True
+        )
         states, m = tell(population, returns, states, hypers)
         out = {
             "mean_return": jnp.mean(returns, axis=1),
@@ -107,6 +122,7 @@ def make_chunk(
             "value": m["value"],
             "stopped": states.stopped,
             "n_accepted": states.n_accepted,
+            "overflow": overflow,
         }
         return (states, keys, hypers), out
 
@@ -124,7 +140,9 @@ def make_train(config, engine=None):
     """``train(key, hyper=None) -> (final learner state, history)`` of one run of ``config``
     (purejaxrl's ``make_train``), every trial inside one ``lax.scan`` on the MJX backend.
 
-    ``history`` maps :data:`CHUNK_METRICS` to arrays of shape (n_trials,). The Cacla critic
+    ``history`` maps :data:`CHUNK_METRICS` and ``overflow`` to arrays of shape (n_trials,);
+    under MuJoCo Warp a nonzero ``overflow`` means some trial's physics dropped contacts
+    (rebuild the engine with a larger ``warp_contacts``). The Cacla critic
     starts at the return of ``theta0 = 0``, rolled out inside the program. ``train`` is pure:
     ``jax.jit(jax.vmap(train))(keys, hypers)`` runs a batch of seeds and hyperparameters.
     """

@@ -84,6 +84,7 @@ def make_engine(config: TrainConfig, robot=None, batch_hint: int | None = None) 
         frequency=frequency_learning(config),
         feedback=config.feedback,
         feedback_gain=config.feedback_gain,
+        mjx_impl=config.mjx_impl,
     )
 
 
@@ -264,9 +265,16 @@ class Trainer:
     def _advance(self, states, keys, hypers, n: int):
         """``n`` trials from ``(states, keys)``: (states, keys, per-trial metrics (n, R))."""
         if self.on_device:
-            if n not in self._chunks:
-                self._chunks[n] = on_device.make_chunk(self.engine, self.learner, n, self.physics)
-            return self._chunks[n](states, keys, hypers)
+            while True:  # again with larger buffers if MuJoCo Warp's overflowed (pure: same keys)
+                if n not in self._chunks:
+                    self._chunks[n] = on_device.make_chunk(
+                        self.engine, self.learner, n, self.physics
+                    )
+                out_states, out_keys, metrics = self._chunks[n](states, keys, hypers)
+                if not np.any(np.asarray(metrics.pop("overflow"))):
+                    return out_states, out_keys, metrics
+                self.engine.grow_warp_capacity()
+                self._chunks.clear()
         keys, ask_keys = on_device.split_keys(keys)
         pop, states = self._ask(ask_keys, states, hypers)
         factors = None
