@@ -9,8 +9,8 @@
 #   unzip warp_lang-1.20.1-*.whl -d w && xz -9 -T0 -c w/warp/bin/warp.so | split -b 20000000 -d - warpso.xz.part
 #   tar -cJf warp_py.tar.xz -C w --exclude warp/bin --exclude warp/examples --exclude warp/tests warp warp_lang-1.20.1.dist-info
 # (warp-clang.so, Warp's CPU compiler, is not needed on a GPU.) Knobs: OUT, PYTHON, PARTS,
-# SITE (default /tmp/site), INSTALL=0 (keep the installed mujoco), T_PROBE (default 420 s),
-# PROBE_ARGS (extra warp_probe.py arguments).
+# SITE (default /tmp/site), INSTALL=0 (keep the installed mujoco), T_PROBE (default 300 s),
+# PROBE_ARGS (extra warp_probe.py arguments), T_BENCH (default 200 s).
 set -u
 PY=${PYTHON:-python3}
 OUT=${OUT:-./gpu_out}
@@ -30,10 +30,17 @@ fi
 export PYTHONPATH=$SITE:$PWD MUJOCO_GL=disabled PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/warp_cache
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/warp_gpu.txt" 2>&1
 nproc >> "$OUT/warp_gpu.txt"
-t0=$(date +%s)
+step() {  # step NAME SECONDS CMD...
+  local name=$1 limit=$2; shift 2
+  local t0=$(date +%s)
+  timeout --signal=INT --kill-after=15 "$limit" "$@" > "$OUT/$name.log" 2>&1
+  echo "$name: exit $? after $(($(date +%s) - t0)) s" | tee -a "$OUT/warp_gpu.txt"
+}
 # shellcheck disable=SC2086
-timeout --signal=INT --kill-after=15 "${T_PROBE:-420}" "$PY" benchmarks/warp_probe.py \
-  --out "$OUT/warp.json" ${PROBE_ARGS:-} > "$OUT/warp.log" 2>&1
-echo "warp_probe: exit $? after $(($(date +%s) - t0)) s" | tee -a "$OUT/warp_gpu.txt"
-tail -5 "$OUT/warp.log"
+step warp_probe "${T_PROBE:-300}" "$PY" benchmarks/warp_probe.py --out "$OUT/warp.json" ${PROBE_ARGS:-}
+# the engine itself on MuJoCo Warp (buffers sized per batch), beside raw MJX on the same impl
+step bench_warp "${T_BENCH:-200}" "$PY" -m cpgjax bench --backend mjx --impl warp \
+  --robot ghostdog --robot nao --batch 10 400 4096 16384 --seconds 1 --repeats 2 --json \
+  --partial "$OUT/bench_warp.json"
+tail -3 "$OUT/warp_probe.log" "$OUT/bench_warp.log"
 exit 0
