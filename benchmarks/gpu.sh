@@ -22,12 +22,9 @@ fi
 export MUJOCO_GL=disabled PYTHONUNBUFFERED=1 CPGJAX_CACHE=/tmp/cpgjax_cache
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
 nproc >> "$OUT/gpu.txt"
-step() {  # step NAME SECONDS CMD...
-  local name=$1 limit=$2; shift 2
-  local t0=$(date +%s)
-  timeout --signal=INT --kill-after=15 "$limit" "$@" > "$OUT/$name.log" 2>&1
-  echo "$name: exit $? after $(($(date +%s) - t0)) s" | tee -a "$OUT/gpu.txt"
-}
+LOG=$OUT/gpu.txt
+# shellcheck source=benchmarks/step.sh
+source benchmarks/step.sh
 if [[ "${PROBE:-0}" == 1 ]]; then
   step probe "${T_PROBE:-540}" "$PY" benchmarks/gpu_probe.py --out "$OUT/probe.json"
 fi

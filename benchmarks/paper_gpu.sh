@@ -55,4 +55,4 @@ row = {"machine": f"{gpu}, {os.cpu_count()} CPU cores", "args": args, "exit": rc
 json.dump(row, open(f"{out}/paper_{tag}.json", "w"), indent=1)
 print(json.dumps(row))
 PY
-tail -3 "$OUT/paper_$TAG.log"
+tail -n 3 "$OUT/paper_$TAG.log"

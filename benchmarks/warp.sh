@@ -30,17 +30,14 @@ fi
 export PYTHONPATH=$SITE:$PWD MUJOCO_GL=disabled PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/warp_cache
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/warp_gpu.txt" 2>&1
 nproc >> "$OUT/warp_gpu.txt"
-step() {  # step NAME SECONDS CMD...
-  local name=$1 limit=$2; shift 2
-  local t0=$(date +%s)
-  timeout --signal=INT --kill-after=15 "$limit" "$@" > "$OUT/$name.log" 2>&1
-  echo "$name: exit $? after $(($(date +%s) - t0)) s" | tee -a "$OUT/warp_gpu.txt"
-}
+LOG=$OUT/warp_gpu.txt
+# shellcheck source=benchmarks/step.sh
+source benchmarks/step.sh
 # shellcheck disable=SC2086
 step warp_probe "${T_PROBE:-300}" "$PY" benchmarks/warp_probe.py --out "$OUT/warp.json" ${PROBE_ARGS:-}
 # the engine itself on MuJoCo Warp (buffers sized per batch), beside raw MJX on the same impl
 step bench_warp "${T_BENCH:-200}" "$PY" -m cpgjax bench --backend mjx --impl warp \
   --robot ghostdog --robot nao --batch 10 400 4096 16384 --seconds 1 --repeats 2 --json \
   --partial "$OUT/bench_warp.json"
-tail -3 "$OUT/warp_probe.log" "$OUT/bench_warp.log"
+tail -n 3 "$OUT/warp_probe.log" "$OUT/bench_warp.log"
 exit 0
