@@ -446,8 +446,16 @@ class Engine:
         per_world = self.warp_capacity()
         key = ("warp-data0", batch, per_world)
         if key not in self._cache:
+            # constraint rows per world: 4 per contact (a pyramidal friction cone of condim
+            # 3) plus every joint limit and equality, so both buffers grow together; at
+            # least the keyframe's rows, which MuJoCo Warp requires
+            rows = max(4 * per_world + self.model.njnt + self.model.neq, self._cache["nefc0"])
             self._cache[key] = mjx.put_data(
-                self.model, self.initial_data(), impl="warp", naconmax=per_world * batch
+                self.model,
+                self.initial_data(),
+                impl="warp",
+                naconmax=per_world * batch,
+                njmax=rows,
             )
         return self.spec, mjx_model, self._cache[key]
 
@@ -460,10 +468,12 @@ class Engine:
             mujoco.mj_forward(self.model, d)
             start = self.warp_contacts or max(WARP_CONTACTS, 4 * int(d.ncon))
             self._cache["warp_capacity"] = int(start)
+            self._cache["nefc0"] = int(d.nefc)
         return self._cache["warp_capacity"]
 
     def grow_warp_capacity(self) -> int:
-        """Double MuJoCo Warp's per-world contact capacity after an overflow; the new one."""
+        """Double MuJoCo Warp's per-world contact capacity (and with it the constraint rows,
+        :meth:`episode_parts`) after an overflow; the new one."""
         cap = 2 * self.warp_capacity()
         if cap > WARP_MAX_CONTACTS:
             raise RuntimeError(
