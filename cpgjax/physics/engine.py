@@ -92,9 +92,9 @@ BACKENDS = ("auto", "mjx", "native")
 #: MJX's implementations (``Engine(mjx_impl=...)``; ``None`` is ``"jax"``).
 MJX_IMPLS = ("jax", "warp")
 
-#: MuJoCo Warp's default contacts per world (its own default for a model without height
-#: fields or flexes is 48 for the whole buffer, i.e. one world); at most
-#: :data:`WARP_MAX_CONTACTS` after doubling on overflow.
+#: Contacts per world the engine's MuJoCo Warp buffer starts with (MJX's own default is 48
+#: for the whole buffer, one world's worth); doubled on overflow up to
+#: :data:`WARP_MAX_CONTACTS`.
 WARP_CONTACTS = 16
 WARP_MAX_CONTACTS = 4096
 

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 
 from cpgjax.learners.base import Learner
 from cpgjax.physics import randomize
-from cpgjax.physics.episode import drop_final, mjx_episode, mjx_episodes
+from cpgjax.physics.episode import mjx_episodes
 
 #: Per-trial metrics a chunk returns, one (n, runs) array each (``Trainer`` history keys).
 CHUNK_METRICS = ("mean_return", "accepted", "delta", "value", "stopped", "n_accepted")
@@ -78,11 +78,10 @@ def batched_returns(
     runs, h, p = population.shape
     spec, mjx_model, data0 = engine.episode_parts(runs * h)
     flat = population.reshape(runs * h, p)
-    if physics is None:
-        raw = jax.vmap(lambda theta: drop_final(mjx_episode(spec, mjx_model, data0, theta)))(flat)
-    else:
+    factors = None
+    if physics is not None:
         factors = jax.tree.map(lambda x: x.reshape((runs * h,) + x.shape[2:]), physics)
-        raw = mjx_episodes(spec, mjx_model, data0, flat, factors, max_delay=max_delay)
+    raw = mjx_episodes(spec, mjx_model, data0, flat, factors, max_delay=max_delay)
     ret = engine.finish(raw).ret.reshape(runs, h).astype(jnp.float32)
     if not with_overflow:
         return ret
