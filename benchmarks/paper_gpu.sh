@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # `cpgjax paper` at full size on a GPU machine, timed, as benchmarks/results/paper_<gpu>.json
-# rows {"machine", "backend", "chosen", "wall_s", "per_experiment"}. From the repository root,
-# after benchmarks/gpu.sh or warp.sh installed the wheels into /tmp/site:
+# rows {"machine", "backend", "chosen", "wall_s", "per_experiment", "batches"} (per_experiment:
+# each experiment's own time after its batch trained; batches: the shared training batches).
+# From the repository root, after benchmarks/gpu.sh or warp.sh installed the wheels into
+# /tmp/site:
 #   OUT=out TAG=auto bash benchmarks/paper_gpu.sh --backend auto
 #   OUT=out TAG=warp bash benchmarks/paper_gpu.sh --backend mjx --mjx-impl warp
 # Knobs: OUT, PYTHON, TAG (names the files), T_PAPER (default 560 s).
@@ -48,9 +50,11 @@ for name, e in s.items():
     walk(r)
     chosen[name] = sorted(set(found))
 import os
+batches = [{k: b.get(k) for k in ("task", "learner", "backend", "runs", "rollouts_per_trial",
+                                   "train_wall_s", "wall_s")} for b in s.get("_batches") or []]
 row = {"machine": f"{gpu}, {os.cpu_count()} CPU cores", "args": args, "exit": rc,
        "backend": args[args.index("--backend") + 1] if "--backend" in args else "auto",
-       "chosen": chosen, "wall_s": wall, "per_experiment": per,
+       "chosen": chosen, "wall_s": wall, "per_experiment": per, "batches": batches,
        "complete": rc == 0}
 json.dump(row, open(f"{out}/paper_{tag}.json", "w"), indent=1)
 print(json.dumps(row))

@@ -77,6 +77,26 @@ def test_mujoco_warp_trains_as_mjx_jax(host_and_device):
     np.testing.assert_allclose(warp.thetas, device.thetas, rtol=0, atol=5e-3 * scale)
 
 
+@pytest.mark.slow
+def test_per_run_features_on_device(engine, host_and_device):
+    """A batch whose runs choose their eNAC feature (a traced 0/1 in the hyper) trains on
+    the device as on the host; its paper-feature run is the one trained without a per-run
+    choice (CFG's feature is the training default, paper; same seed and batch shape), and
+    its natural-feature run differs from that one's seed-1 run."""
+    _, device = host_and_device
+    runs = [{"seed": 0, "feature": "paper"}, {"seed": 1, "feature": "natural"}]
+    host = Trainer(CFG, engine, on_device=False).run(runs=runs)
+    dev = Trainer(CFG, engine, on_device=True).run(runs=runs)
+    np.testing.assert_array_equal(dev.history["accepted"], host.history["accepted"])
+    np.testing.assert_allclose(dev.history["mean_return"], host.history["mean_return"], 1e-5)
+    np.testing.assert_allclose(dev.thetas, host.thetas, rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(dev.history["accepted"][:, 0], device.history["accepted"][:, 0])
+    np.testing.assert_allclose(dev.thetas[0], device.thetas[0], rtol=1e-5, atol=1e-6)
+    # the natural step (alpha sigma^2 w) is far shorter than the paper's: max |theta| 3e-5
+    # against the paper run's 1e-2 (measured)
+    assert np.abs(dev.thetas[1]).max() < 0.1 * np.abs(device.thetas[1]).max()
+
+
 def test_make_train_refuses_the_native_backend():
     with pytest.raises(ValueError, match="MJX backend"):
         on_device.make_train(CFG, make_engine(CFG.replace(backend="native", seconds=0.1)))

@@ -40,6 +40,53 @@ def test_every_experiment_reports(report):
     assert "| paper | 0.5 | 5 |" in text
 
 
+@pytest.mark.slow
+def test_each_robot_and_learner_trains_as_one_batch(report, tmp_path):
+    out, text, summary = report
+    batches = {(b["task"], b["learner"]): b for b in summary["_batches"]}
+    # 3 reshaping + 2 x 2 posture crawls; the gallop's 3 eNAC runs are the paper sweep's
+    # alpha = 0.1 runs (same seeds and settings), so 3 + 2 x 25 - 3 = 50; PoWER alone
+    assert {k: b["runs"] for k, b in batches.items()} == {
+        ("crawl", "enac"): 7,
+        ("gallop", "enac"): 50,
+        ("gallop", "power"): 3,
+    }
+    assert batches[("crawl", "enac")]["rollouts_per_trial"] == 70
+    assert "Every run of one robot and learner trained in one batch" in text
+    shared = json.loads((out / "gallop_enac" / "results.json").read_text())
+    assert shared["batch"]["name"] == batches[("gallop", "enac")]["name"]
+    sweep = summary["lr_sweep"]["result"]["paper"]["runs"]
+    same = [r for r in sweep if r["lr"] == 0.1 and r["seed"] in (0, 1, 2)]
+    gallop = summary["gallop"]["result"]["enac"]["results"]
+    assert [r["final_return"] for r in same] == [r[-1] for r in gallop["returns"]]
+    # trained each part alone instead, the crawls come out the same
+    alone = paper.run_paper(
+        tmp_path,
+        backend="native",
+        trials=1,
+        seconds=0.3,
+        progress=False,
+        video=False,
+        joint=False,
+        only=["reshaping", "posture"],
+    )
+    alone = json.loads((alone.parent / "summary.json").read_text())
+    assert alone["_batches"] == []
+    for a, b in (
+        (alone["reshaping"]["result"]["results"], summary["reshaping"]["result"]["results"]),
+        *(
+            (
+                alone["posture"]["result"]["parts"][x]["results"],
+                summary["posture"]["result"]["parts"][x]["results"],
+            )
+            for x in ("1.03", "1.08")
+        ),
+    ):
+        assert a["accepted_updates"] == b["accepted_updates"]
+        assert a["initial_return"] == pytest.approx(b["initial_return"], rel=1e-6)
+        np.testing.assert_allclose(a["distance_after"], b["distance_after"], rtol=1e-4, atol=1e-6)
+
+
 def test_perturbed_robot_changes_the_simulator():
     robot = load_robot("nao")
     p = paper.perturbed_robot(robot)

@@ -63,6 +63,67 @@ def test_batched_runs_equal_separate_runs(short_engine):
             k += 1
 
 
+@pytest.fixture(scope="module")
+def crawl_engine():
+    return make_engine(TrainConfig(task="crawl", backend="native", seconds=0.3))
+
+
+def test_runs_of_different_postures_and_features_share_a_batch(crawl_engine):
+    """Explicit runs with their own posture target x0 (in the reward, per rollout) and eNAC
+    feature train as one batch exactly as each would alone: the paper's reshaping and
+    posture crawls share one engine call per trial this way."""
+    cfg = TrainConfig(task="crawl", learner="enac", n_trials=4, seconds=0.3)
+    runs = [
+        {"seed": 0, "target_spine_angle": 1.05},
+        {"seed": 0, "target_spine_angle": 1.08},
+        {"seed": 11, "target_spine_angle": 1.08, "feature": "natural", "lr": 0.3},
+        {"seed": 11, "target_spine_angle": 1.08, "lr": 0.3},
+    ]
+    joint = Trainer(cfg, crawl_engine).run(runs=runs)
+    assert [r["feature"] for r in joint.hypers] == ["paper", "paper", "natural", "paper"]
+    for i, run in enumerate(runs):
+        alone_cfg = cfg.replace(
+            target_spine_angle=run["target_spine_angle"],
+            feature=run.get("feature"),
+            lr=run.get("lr"),
+        )
+        alone = Trainer(alone_cfg, make_engine(alone_cfg)).run(seeds=(run["seed"],))
+        assert joint.initial_returns[i] == pytest.approx(alone.initial_return, rel=1e-6)
+        np.testing.assert_array_equal(
+            joint.history["accepted"][:, i], alone.history["accepted"][:, 0]
+        )
+        np.testing.assert_allclose(
+            joint.history["mean_return"][:, i], alone.history["mean_return"][:, 0], rtol=1e-5
+        )
+        scale = np.abs(alone.thetas).max()
+        np.testing.assert_allclose(joint.thetas[i], alone.thetas[0], rtol=0, atol=1e-5 * scale)
+    # the targets are not inert: same seed, same start, other x0 -> other critic and steps
+    # (measured: theta0's return 0.824 at x0 = 1.05, 0.046 at 1.08)
+    assert joint.initial_returns[0] > 10 * joint.initial_returns[1]
+    assert not np.allclose(joint.thetas[0], joint.thetas[1])
+    # nor is the feature: same seed and x0, the paper's features step elsewhere
+    assert not np.allclose(joint.thetas[2], joint.thetas[3], rtol=0.1)
+
+
+def test_batch_runs_refuse_settings_that_cannot_differ(crawl_engine, short_engine):
+    crawl = Trainer(
+        TrainConfig(task="crawl", learner="enac", n_trials=1, seconds=0.3), crawl_engine
+    )
+    with pytest.raises(ValueError, match=r"run keys \['ridge'\] cannot differ"):
+        crawl.run(runs=[{"seed": 0, "ridge": 0.1}])
+    with pytest.raises(ValueError, match="feature must be one of"):
+        crawl.run(runs=[{"seed": 0, "feature": "textbook"}])
+    power = Trainer(
+        TrainConfig(task="gallop", learner="power", n_trials=1, seconds=0.5), short_engine
+    )
+    with pytest.raises(ValueError, match=r"run keys \['feature'\] cannot differ"):
+        power.run(runs=[{"seed": 0, "feature": "paper"}])
+    with pytest.raises(ValueError, match=r"run keys \['target_spine_angle'\] cannot differ"):
+        power.run(runs=[{"seed": 0, "target_spine_angle": 1.05}])
+    with pytest.raises(ValueError, match="has no seed"):
+        power.run(runs=[{"sigma": 0.2}])
+
+
 def test_different_seeds_differ_same_seed_repeats(short_engine):
     # eNAC: PoWER's clipped weights are all zero while 0.5 s returns are still negative
     cfg = TrainConfig(task="gallop", learner="enac", feature="paper", n_trials=3, seconds=0.5)

@@ -361,7 +361,7 @@ def paper(
         None, help="seeds for every condition (default: the paper's 2-5); a wide study"
     ),
 ):
-    """Every experiment of the paper's section 3, as few batched jobs; writes report.md."""
+    """The paper's section 3 experiments, one batch per robot and learner; writes report.md."""
     from cpgjax.experiments.paper import run_paper
 
     report = run_paper(

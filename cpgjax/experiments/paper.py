@@ -13,9 +13,13 @@ lr_sweep       eNAC on the gallop, alpha in {0.1 .. 0.5} x 5 seeds, failure rate
                (< 20 accepted updates), with the ``natural`` and ``paper`` features
 =============  ====================================================================  =========
 
-Each experiment is one batched job per distinct static setting (seeds and traced
-hyperparameters share one engine call per trial). :func:`run_paper` runs them and writes
-``report.md`` with every figure, a results table and the paper's statements beside ours.
+Every training run of one robot and learner is one batch (:func:`train_batches`): the
+reshaping and posture crawls (7 runs, the posture target x0 per run in the reward), and the
+gallop's eNAC runs with both lr sweeps (alpha and the feature per run; the gallop's eNAC
+runs are the ``paper`` sweep's alpha = 0.1 runs, so they train once), each batch one engine
+call per trial and, on MJX, one compiled program. Each experiment then reads its runs out of
+its batch. :func:`run_paper` runs them and writes ``report.md`` with every figure, a results
+table and the paper's statements beside ours.
 """
 
 from __future__ import annotations
@@ -50,6 +54,11 @@ class Settings:
     # Seeds per condition (every x0, learner, alpha, feature); None: the paper's counts
     # (3 reshaping, 2 per posture, 3 per gallop learner, 5 per sweep point).
     seeds_per_condition: int | None = None
+    # True: every run of one robot and learner in one batch (train_batches); False: one
+    # batch per experiment part.
+    joint: bool = True
+    # job directory -> its results, filled by train_batches (not a setting: not reported)
+    trained: dict = dataclasses.field(default_factory=dict, repr=False)
 
     def config(self, **kw) -> TrainConfig:
         return TrainConfig(
@@ -106,17 +115,195 @@ def engine_for(cfg: TrainConfig, batch: int | None = None) -> Engine:
     return base.with_reward(default_reward(base.robot))
 
 
-def _train(settings: Settings, out: Path, seeds, cfg: TrainConfig, grid=None) -> dict:
-    resume = (out / "checkpoints" / "run.json").exists()
+@dataclasses.dataclass(frozen=True)
+class Job:
+    """One training part of an experiment: its directory, config and seeds, and for a
+    sweep its grid of traced hyperparameters (written as ``sweep.json``)."""
+
+    dir: str
+    config: TrainConfig
+    seeds: tuple
+    grid: tuple | None = None
+
+
+def jobs(settings: Settings, name: str) -> list[Job]:
+    """The training parts of experiment ``name`` (none for the transfer test)."""
+    feature = settings.enac_feature
+    if name == "reshaping":
+        cfg = settings.config(
+            task="crawl", learner="enac", feature=feature, target_spine_angle=1.05
+        )
+        return [Job("reshaping", cfg, tuple(seeds_for(settings, [0, 1, 2])))]
+    if name == "posture":
+        return [
+            Job(
+                f"posture_x0_{x0:g}",
+                settings.config(
+                    task="crawl", learner="enac", feature=feature, target_spine_angle=x0
+                ),
+                tuple(seeds_for(settings, [10, 11])),
+            )
+            for x0 in POSTURES
+        ]
+    if name == "gallop":
+        return [
+            Job(
+                f"gallop_{learner}",
+                settings.config(
+                    task="gallop",
+                    learner=learner,
+                    feature=feature if learner == "enac" else None,  # PoWER has none
+                ),
+                tuple(seeds_for(settings, [0, 1, 2])),
+            )
+            for learner in ("enac", "power")
+        ]
+    if name == "lr_sweep":
+        grid = tuple({"lr": a} for a in LR_GRID)
+        return [
+            Job(
+                f"lr_sweep_{f}",
+                settings.config(task="gallop", learner="enac", feature=f),
+                tuple(seeds_for(settings, [0, 1, 2, 3, 4])),
+                grid,
+            )
+            for f in ("natural", "paper")
+        ]
+    return []
+
+
+POSTURES = (1.03, 1.08)
+LR_GRID = (0.1, 0.2, 0.3, 0.4, 0.5)
+
+
+def job_runs(job: Job) -> list[dict]:
+    """The job's runs, grid-major as :func:`cpgjax.training.trainer.cross_runs`, each with
+    its posture target (crawl) and eNAC feature, so runs of several jobs can share a batch."""
+    from cpgjax.training.config import learner_kwargs
+    from cpgjax.training.trainer import cross_runs, robot_for_task
+
+    cfg = job.config
+    runs = cross_runs(cfg, job.seeds, list(job.grid) if job.grid else None)
+    extra = {}
+    if robot_for_task(cfg.task).reward_kind == "crawl":
+        x0 = cfg.target_spine_angle
+        extra["target_spine_angle"] = float(
+            robot_for_task(cfg.task).target_spine_angle if x0 is None else x0
+        )
+    if cfg.learner == "enac":
+        extra["feature"] = learner_kwargs(cfg)["feature"]
+    return [{**r, **extra} for r in runs]
+
+
+def batch_key(cfg: TrainConfig) -> str:
+    """Jobs whose configs agree but for what may differ per run (the traced hyperparameters,
+    the posture target, eNAC's feature) share a batch."""
+    from cpgjax.training.config import RUN_KEYS, TRACED_KEYS
+
+    d = cfg.to_dict()
+    for k in (*TRACED_KEYS, *RUN_KEYS):
+        d.pop(k, None)
+    return json.dumps(d, sort_keys=True, default=str)
+
+
+def train_batches(settings: Settings, out: Path, names: list[str]) -> list[dict]:
+    """Train every job of the experiments ``names`` in one batch per robot and learner
+    (:func:`batch_key`), identical runs once, and write each job's directory as a separate
+    run would (``results.json`` and figures, or ``sweep.json``), with a ``batch`` entry
+    naming its batch. Checkpoints are in ``out/batches/<name>/checkpoints``, so an
+    interrupted paper run resumes. Returns one record per batch (its runs, jobs, wall)."""
+    import hashlib
+
+    from cpgjax.experiments.runs import train_batch, write_results
+    from cpgjax.experiments.sweeps import write_sweep
+    from cpgjax.training.trainer import select_runs
+
+    groups: dict[str, list[Job]] = {}
+    for name in names:
+        for job in jobs(settings, name):
+            groups.setdefault(batch_key(job.config), []).append(job)
+    records = []
+    for group in groups.values():
+        runs, index = [], {}
+        for job in group:
+            index[job.dir] = []
+            for r in job_runs(job):
+                if r not in runs:
+                    runs.append(r)
+                index[job.dir].append(runs.index(r))
+        cfg = group[0].config.replace(target_spine_angle=None)
+        digest = hashlib.sha1(json.dumps(runs, sort_keys=True).encode()).hexdigest()[:8]
+        name = f"{cfg.task}_{cfg.learner}_{digest}"
+        bdir = out / "batches" / name
+        engine = engine_for(cfg, len(runs) * cfg.n_rollouts)
+        t0 = time.perf_counter()
+        result = train_batch(
+            cfg,
+            runs,
+            bdir,
+            engine,
+            resume=(bdir / "checkpoints" / "run.json").exists(),
+            progress=settings.progress,
+            checkpoints=settings.checkpoints,
+        )
+        record = {
+            "name": name,
+            "task": cfg.task,
+            "learner": cfg.learner,
+            "backend": engine.backend,
+            "runs": len(runs),
+            "rollouts_per_trial": len(runs) * int(cfg.n_rollouts),
+            "jobs": [j.dir for j in group],
+            "trials_run": int(result.n_trials_run),
+            "train_wall_s": float(result.wall_s),
+        }
+        for job in group:
+            sub = select_runs(result, index[job.dir], job.config.resolved())
+            job_engine = engine_for(job.config, len(runs) * cfg.n_rollouts)
+            if job.grid is None:
+                settings.trained[job.dir] = write_results(
+                    sub,
+                    job_engine,
+                    out / job.dir,
+                    video=settings.video,
+                    batch={k: record[k] for k in ("name", "runs", "jobs")},
+                )
+            else:
+                settings.trained[job.dir] = write_sweep(
+                    job.config,
+                    list(job.grid),
+                    [(int(cfg.n_rollouts), sub, len(runs))],
+                    engine.backend,
+                    out / job.dir,
+                    batch={k: record[k] for k in ("name", "runs", "jobs")},
+                )
+        record["wall_s"] = time.perf_counter() - t0
+        records.append(record)
+    return records
+
+
+def _train(settings: Settings, out: Path, job: Job) -> dict:
+    """The job's results (``results.json``, or a sweep's table): from its robot's batch when
+    :func:`train_batches` trained it, else trained now as a batch of its own."""
+    if job.dir in settings.trained:
+        return settings.trained[job.dir]
+    cfg, d = job.config, out / job.dir
+    n_runs = len(job.seeds) * len(job.grid or [{}])
+    engine = engine_for(cfg, n_runs * cfg.n_rollouts)
+    if job.grid is not None:
+        from cpgjax.experiments.sweeps import run_sweep
+
+        return run_sweep(
+            cfg, list(job.grid), list(job.seeds), d, progress=settings.progress, engine=engine
+        )
     return train_run(
         cfg,
-        seeds,
-        out,
-        resume=resume,
+        job.seeds,
+        d,
+        resume=(d / "checkpoints" / "run.json").exists(),
         progress=settings.progress,
         video=settings.video,
-        grid=grid,
-        engine=engine_for(cfg, len(seeds) * len(grid or [{}]) * cfg.n_rollouts),
+        engine=engine,
         checkpoints=settings.checkpoints,
     )
 
@@ -125,11 +312,8 @@ def _train(settings: Settings, out: Path, seeds, cfg: TrainConfig, grid=None) ->
 
 
 def reshaping(settings: Settings, out: Path) -> dict:
-    cfg = settings.config(
-        task="crawl", learner="enac", feature=settings.enac_feature, target_spine_angle=1.05
-    )
-    res = _train(settings, out / "reshaping", seeds_for(settings, [0, 1, 2]), cfg)
-    return {"results": res, "dir": "reshaping"}
+    (job,) = jobs(settings, "reshaping")
+    return {"results": _train(settings, out, job), "dir": job.dir}
 
 
 # --- experiment 2: posture ---------------------------------------------------------------
@@ -148,16 +332,12 @@ def roll_centres(engine: Engine, thetas: np.ndarray) -> dict[str, list[float]]:
 
 def posture(settings: Settings, out: Path) -> dict:
     parts = {}
-    for x0 in (1.03, 1.08):
-        cfg = settings.config(
-            task="crawl", learner="enac", feature=settings.enac_feature, target_spine_angle=x0
-        )
-        d = out / f"posture_x0_{x0:g}"
-        res = _train(settings, d, seeds_for(settings, [10, 11]), cfg)
-        engine = engine_for(cfg).twin("native")
-        with np.load(d / "params.npz") as z:
+    for x0, job in zip(POSTURES, jobs(settings, "posture"), strict=True):
+        res = _train(settings, out, job)
+        engine = engine_for(job.config).twin("native")
+        with np.load(out / job.dir / "params.npz") as z:
             centres = roll_centres(engine, z["thetas"])
-        parts[f"{x0:g}"] = {"results": res, "centres": centres, "dir": d.name}
+        parts[f"{x0:g}"] = {"results": res, "centres": centres, "dir": job.dir}
     _posture_figure(parts, out, settings.seconds)
     names = list(parts["1.03"]["centres"])
     shift = {
@@ -395,12 +575,11 @@ def gallop(settings: Settings, out: Path) -> dict:
     from cpgjax.experiments import plots
 
     parts = {}
-    for learner in ("enac", "power"):
-        feature = settings.enac_feature if learner == "enac" else None  # PoWER has none
-        cfg = settings.config(task="gallop", learner=learner, feature=feature)
-        res = _train(settings, out / f"gallop_{learner}", seeds_for(settings, [0, 1, 2]), cfg)
-        engine = engine_for(cfg).twin("native")
-        with np.load(out / f"gallop_{learner}" / "params.npz") as z:
+    for job in jobs(settings, "gallop"):
+        learner = job.config.learner
+        res = _train(settings, out, job)
+        engine = engine_for(job.config).twin("native")
+        with np.load(out / job.dir / "params.npz") as z:
             r = engine.rollout(np.concatenate([z["theta0"][None], z["thetas"]]), record=True)
         q = np.asarray(r.trajectories["qpos"])
         k = int(round(4.0 / engine.robot.control_dt))
@@ -430,22 +609,7 @@ def _pad(per_seed: list[list[float]]) -> np.ndarray:
 
 
 def lr_sweep(settings: Settings, out: Path) -> dict:
-    from cpgjax.experiments.sweeps import run_sweep
-
-    grid = [{"lr": a} for a in (0.1, 0.2, 0.3, 0.4, 0.5)]
-    seeds = seeds_for(settings, [0, 1, 2, 3, 4])
-    parts = {}
-    for feature in ("natural", "paper"):
-        cfg = settings.config(task="gallop", learner="enac", feature=feature)
-        parts[feature] = run_sweep(
-            cfg,
-            grid,
-            seeds,
-            out / f"lr_sweep_{feature}",
-            progress=settings.progress,
-            engine=engine_for(cfg, len(grid) * len(seeds) * cfg.n_rollouts),
-        )
-    return parts
+    return {job.config.feature: _train(settings, out, job) for job in jobs(settings, "lr_sweep")}
 
 
 RUNNERS = {
@@ -470,10 +634,12 @@ def run_paper(
     video: bool = True,
     checkpoints: bool = True,
     seeds_per_condition: int | None = None,
+    joint: bool = True,
 ) -> Path:
     """Run the experiments (all, or ``only``) and write ``out/report.md``; return its path.
     ``seeds_per_condition`` runs every condition with that many seeds (a wide study; the
-    report gives means with 95 % Student-t intervals)."""
+    report gives means with 95 % Student-t intervals). ``joint``: every run of one robot and
+    learner in one batch (:func:`train_batches`); False trains each experiment part alone."""
     only = list(only or EXPERIMENTS)
     bad = [o for o in only if o not in RUNNERS]
     if bad:
@@ -490,6 +656,7 @@ def run_paper(
         video=video,
         checkpoints=checkpoints,
         seeds_per_condition=seeds_per_condition,
+        joint=joint,
     )
     seeds_for(settings, [0])  # refuse a bad count before any simulation
     settings.config().validate()  # and a bad backend / implementation
@@ -497,6 +664,11 @@ def run_paper(
     out.mkdir(parents=True, exist_ok=True)
     summary_path = out / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    names = [n for n in EXPERIMENTS if n in only]
+    retrained = {job.dir for n in names for job in jobs(settings, n)}
+    kept = [b for b in summary.get("_batches") or [] if not set(b["jobs"]) & retrained]
+    summary["_batches"] = kept + (train_batches(settings, out, names) if joint else [])
+    atomic_write_text(summary_path, dumps_json(summary))
     for name in EXPERIMENTS:
         if name not in only:
             continue
@@ -504,7 +676,11 @@ def run_paper(
         res = RUNNERS[name](settings, out)
         summary[name] = {"wall_s": time.perf_counter() - t0, "result": jsonable(res)}
         atomic_write_text(summary_path, dumps_json(summary))
-    summary["_settings"] = dataclasses.asdict(settings)
+    summary["_settings"] = {
+        f.name: getattr(settings, f.name)
+        for f in dataclasses.fields(settings)
+        if f.name != "trained"
+    }
     atomic_write_text(summary_path, dumps_json(summary))
     from cpgjax.experiments.report import write_report
 

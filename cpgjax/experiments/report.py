@@ -59,6 +59,30 @@ def _run_rows(label: str, res: dict) -> str:
     return line + f" {res['wall_s']:.0f} |"
 
 
+def total_wall_s(summary: dict) -> float:
+    """The paper run's wall time: every experiment's own time plus its shared batches'."""
+    own = sum(v["wall_s"] for k, v in summary.items() if not k.startswith("_"))
+    return own + sum(b["wall_s"] for b in summary.get("_batches") or [])
+
+
+def _batch_lines(batches: list[dict]) -> list[str]:
+    """What trained together: one line per batch (the table's wall column is its batch's)."""
+    if not batches:
+        return []
+    lines = [
+        "Every run of one robot and learner trained in one batch; a row's wall time is its "
+        "batch's training time:",
+        "",
+    ]
+    for b in batches:
+        lines.append(
+            f"- {b['task']}, {b['learner']} ({b['backend']}): {b['runs']} runs, "
+            f"{b['rollouts_per_trial']} rollouts per trial, {b['trials_run']} trials in "
+            f"{b['train_wall_s']:.0f} s; parts: {', '.join(b['jobs'])}"
+        )
+    return [*lines, ""]
+
+
 def write_report(out: Path, summary: dict) -> Path:
     import jax
     import mujoco
@@ -70,10 +94,10 @@ def write_report(out: Path, summary: dict) -> Path:
         f"Backend `{s.get('backend')}`, {s.get('trials')} trials budget per run, episodes of "
         f"{s.get('seconds') or 10} s. Machine: {platform.machine()}, "
         f"JAX devices {[d.platform for d in jax.devices()]}, JAX {jax.__version__}, "
-        f"MuJoCo {mujoco.__version__}. Total wall time "
-        f"{sum(v['wall_s'] for k, v in summary.items() if not k.startswith('_')):.0f} s "
+        f"MuJoCo {mujoco.__version__}. Total wall time {total_wall_s(summary):.0f} s "
         "(the paper: 6-7 hours of Webots per experiment).",
         "",
+        *_batch_lines(summary.get("_batches") or []),
         "| experiment | seeds | accepted updates | distance before (m) | distance after (m) | "
         "distance after: mean [95 % CI] (m) | spine angle (rad) | wall (s) |",
         "|---|---|---|---|---|---|---|---|",

@@ -31,7 +31,7 @@ import numpy as np
 
 from cpgjax.io import atomic_path, atomic_write_text, dumps_json
 from cpgjax.physics.engine import Engine
-from cpgjax.training.trainer import TrainConfig, Trainer, TrainResult, make_engine
+from cpgjax.training.trainer import TrainConfig, Trainer, TrainResult, cross_runs, make_engine
 
 RESULTS = "results.json"
 #: How the figures name the learners.
@@ -137,13 +137,37 @@ def train_run(
     check_out_dir(out, config, seeds, resume)
     batch = len(seeds) * len(grid or [{}]) * int(config.n_rollouts)
     engine = engine if engine is not None else make_engine(config, batch_hint=batch)
+    result = train_batch(
+        config,
+        cross_runs(config, seeds, grid),
+        out,
+        engine,
+        resume=resume,
+        progress=progress,
+        checkpoints=checkpoints,
+    )
+    return write_results(result, engine, out, figures=figures, video=video)
+
+
+def train_batch(
+    config: TrainConfig,
+    runs: list[dict],
+    out: Path,
+    engine: Engine,
+    *,
+    resume: bool = False,
+    progress: bool = True,
+    checkpoints: bool = True,
+) -> TrainResult:
+    """Train ``runs`` (:meth:`cpgjax.training.trainer.Trainer.run`) as one batch with a
+    progress bar, checkpoints in ``out/checkpoints`` and SIGINT/SIGTERM turned into a
+    checkpoint and :class:`Interrupted`; no other artefacts."""
     trainer = Trainer(config, engine)
-    bar = _Progress(config.n_trials, len(seeds) * len(grid or [{}])) if progress else None
+    bar = _Progress(config.n_trials, len(runs)) if progress else None
     with _SignalFlag() as flag:
         try:
             result = trainer.run(
-                seeds,
-                grid,
+                runs=runs,
                 callback=bar.update if bar else None,
                 checkpoint_dir=out / "checkpoints" if checkpoints else None,
                 resume=resume,
@@ -154,7 +178,7 @@ def train_run(
                 bar.close()
     if flag.signum:
         raise Interrupted(result.n_trials_run, out, flag.signum)
-    return write_results(result, engine, out, figures=figures, video=video)
+    return result
 
 
 def evaluate(engine: Engine, thetas: np.ndarray, record: bool = True):
@@ -170,9 +194,10 @@ def evaluate(engine: Engine, thetas: np.ndarray, record: bool = True):
 
 
 def write_results(
-    result: TrainResult, engine: Engine, out: Path, *, figures=True, video=True
+    result: TrainResult, engine: Engine, out: Path, *, figures=True, video=True, batch=None
 ) -> dict:
-    """Evaluate before/after, write results.json, params.npz and the figures."""
+    """Evaluate before/after, write results.json, params.npz and the figures. ``batch``
+    (recorded as is) describes the larger batch these runs trained in, if any."""
     out.mkdir(parents=True, exist_ok=True)
     cfg = result.config
     before = evaluate(engine, result.theta0[None])
@@ -213,6 +238,8 @@ def write_results(
         "steps_per_s": float(result.physics_steps / max(result.wall_s, 1e-9)),
         "figures": {},
     }
+    if batch is not None:
+        results["batch"] = batch
     if engine.feedback_info is not None:
         results["feedback"] = engine.feedback_info
     with atomic_path(out / "params.npz") as tmp:

@@ -99,7 +99,7 @@ def run_sweep(
     engine = engine if engine is not None else make_engine(config)
     for h, points in by_h.items():
         check_batch(engine, h, len(points) * len(seeds))
-    rows, returns, wall, steps, trials = [], [], 0.0, 0, 0
+    parts = []
     for h, points in by_h.items():
         trainer = Trainer(config.replace(n_rollouts=h), engine)
         bar = None
@@ -112,6 +112,26 @@ def run_sweep(
         finally:
             if bar:
                 bar.close()
+        parts.append((h, result, len(points) * len(seeds)))
+    return write_sweep(config, grid, parts, engine.backend, out, fail_below=fail_below)
+
+
+def write_sweep(
+    config: TrainConfig,
+    grid: list[dict],
+    parts: list,
+    backend: str,
+    out: str | Path,
+    *,
+    fail_below: int = 20,
+    batch: dict | None = None,
+) -> dict:
+    """The sweep's outcome table from its trained batches ``parts`` ((H, TrainResult, batch
+    runs) each), written as ``sweep.json`` and ``sweep.md`` in ``out``; returned. ``batch``
+    (recorded as is) describes the larger batch the runs trained in, if any."""
+    out = Path(out)
+    rows, returns, wall, steps, trials = [], [], 0.0, 0, 0
+    for h, result, _ in parts:
         hist = result.history["mean_return"]
         wall += float(result.wall_s)
         steps += int(result.physics_steps)
@@ -148,7 +168,7 @@ def run_sweep(
     table = {
         "task": config.task,
         "learner": config.learner,
-        "backend": engine.backend,
+        "backend": backend,
         "fail_below": fail_below,
         # the run settings every grid point shares beyond the paper's (docs/design.md §7-9)
         "learn_frequency": bool(config.learn_frequency),
@@ -156,13 +176,15 @@ def run_sweep(
         "feedback": config.feedback,
         "feedback_gain": config.feedback_gain,
         "trials": trials,
-        "batches": [{"rollouts": h, "runs": len(p) * len(seeds)} for h, p in by_h.items()],
+        "batches": [{"rollouts": h, "runs": n} for h, _, n in parts],
         "wall_s": wall,
         "physics_steps": steps,
         "runs": rows,
         "summary": summary,
         "returns": returns,
     }
+    if batch is not None:
+        table["batch"] = batch
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "sweep.json", dumps_json(table))
     atomic_write_text(out / "sweep.md", sweep_markdown(table, keys))

@@ -91,6 +91,9 @@ class EnacHyper(NamedTuple):
 
     lr: Array  # () learning rate alpha (paper 0.1)
     sigma: Array  # () exploration standard deviation (paper 0.1)
+    # () 1: the paper's features, 0: the natural ones, per run (a batch of runs with both
+    # feature variants shares one compiled tell; needs ``gram``); None: the static ``feature``.
+    paper_feature: Array | None = None
 
 
 class EnacState(NamedTuple):
@@ -101,10 +104,20 @@ class EnacState(NamedTuple):
 
 
 def enac_features(
-    eps: Array, sigma: Array, feature: str = "natural", gram: Array | None = None
+    eps: Array,
+    sigma: Array,
+    feature: str = "natural",
+    gram: Array | None = None,
+    paper_feature: Array | None = None,
 ) -> Array:
-    """Regression matrix Phi (H, P + 1) = [psi_h, 1] for explorations eps (H, P)."""
-    if feature == "natural":
+    """Regression matrix Phi (H, P + 1) = [psi_h, 1] for explorations eps (H, P).
+    ``paper_feature`` (a traced 0/1 scalar) chooses between the two features at run time,
+    overriding ``feature``."""
+    if paper_feature is not None:
+        if gram is None:
+            raise ValueError("a per-run feature choice (paper_feature) needs gram")
+        psi = jnp.where(paper_feature > 0.5, sigma**2 * eps @ gram.T, eps / sigma**2)
+    elif feature == "natural":
         psi = eps / sigma**2
     elif feature == "paper":
         psi = sigma**2 * eps @ gram.T  # rows sigma^2 G eps_h
@@ -174,7 +187,9 @@ def enac(
     Static: ``n_rollouts`` (H), ``feature`` ("natural" | "paper"), ``ridge`` (0 = minimum-norm
     pseudo-inverse), ``gram`` ((P, P), required for ``feature="paper"``), ``optimizer`` (an optax
     factory taking ``learning_rate``), ``baseline`` ("free" | "joint", how the minimum norm
-    treats J; see the module docstring). Traced (``default_hyper``): ``lr``, ``sigma``.
+    treats J; see the module docstring). Traced (``default_hyper``): ``lr``, ``sigma``, and
+    ``paper_feature`` (None in the default: the static ``feature``; 0/1 chooses per run and
+    needs ``gram``).
     """
     lr = check_positive("lr", lr)
     sigma = check_positive("sigma", sigma)
@@ -217,7 +232,8 @@ def enac(
         theta = state.theta
         returns = jnp.asarray(returns, theta.dtype)
         eps = population - theta[None, :]
-        phi = enac_features(eps, jnp.asarray(hyper.sigma, theta.dtype), feature, gram)
+        sigma = jnp.asarray(hyper.sigma, theta.dtype)
+        phi = enac_features(eps, sigma, feature, gram, hyper.paper_feature)
         sol = solve_regression(phi, returns, ridge, baseline)
         w, j_hat = sol[:-1], sol[-1]
         opt_state = with_lr(state.opt_state, hyper.lr)

@@ -26,6 +26,7 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 
 
 class EpisodeMetrics(NamedTuple):
@@ -55,15 +56,27 @@ def angle_reward(spine_angle, target, width=0.02):
     return jnp.expm1(e)
 
 
-def crawl(target_spine_angle: float = 1.05, width: float = 0.02) -> Reward:
-    """The crawl reward of paper Eq. 8 with posture target x0 (rad)."""
+def crawl(target_spine_angle=1.05, width: float = 0.02) -> Reward:
+    """The crawl reward of paper Eq. 8 with posture target x0 (rad).
+
+    An array of targets gives each rollout of a batch its own x0 (one per rollout, in the
+    batch's order): a batch of runs learning different postures shares one engine call
+    (:meth:`cpgjax.training.trainer.Trainer.run`)."""
     if not width > 0:
         raise ValueError(f"spine-angle width must be positive, got {width}")
+    target = np.asarray(target_spine_angle, np.float32)
+    if not np.all(np.isfinite(target)):
+        raise ValueError(f"posture target x0 must be finite, got {target_spine_angle!r}")
+    if target.ndim == 0:
+        target = float(target_spine_angle)
+        name = f"crawl(x0={target:g})"
+    else:
+        name = "crawl(x0 per rollout)"
 
     def fn(m: EpisodeMetrics):
-        return distance_reward(m.distance) + angle_reward(m.spine_angle, target_spine_angle, width)
+        return distance_reward(m.distance) + angle_reward(m.spine_angle, target, width)
 
-    return Reward(f"crawl(x0={target_spine_angle:g})", fn, -2.0)
+    return Reward(name, fn, -2.0)
 
 
 def gallop() -> Reward:

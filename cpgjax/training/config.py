@@ -69,6 +69,10 @@ LEARNER_FIELDS = ("lr", "sigma", "feature", "ridge", "baseline", "memory", "tran
 GATE_FIELDS = ("beta", "stop_window", "stop_tol")
 #: Traced hyperparameters (batchable in one job) among the config fields.
 TRACED_KEYS = ("lr", "sigma", "beta")
+#: Run settings beyond the traced hyperparameters that may differ between the runs of one
+#: batch (:meth:`cpgjax.training.trainer.Trainer.run`'s ``runs``): the crawl reward's posture
+#: target x0 (per rollout in the reward) and eNAC's feature (a traced 0/1 in its hyper).
+RUN_KEYS = ("target_spine_angle", "feature")
 
 #: Training defaults that differ from the learner factory's default, with the reason.
 #: eNAC: the paper's own features (Algorithm 2.2.3, Psi_h = sigma^2 G eps_h, the ones the

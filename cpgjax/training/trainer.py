@@ -37,6 +37,7 @@ from cpgjax.physics.engine import Engine
 from cpgjax.training import on_device
 from cpgjax.training.checkpoint import HISTORY_KEYS
 from cpgjax.training.config import (  # TrainConfig re-exported: it lived here
+    RUN_KEYS,
     TRACED_KEYS,  # noqa: F401 -- re-exported: the batchable config fields
     ConfigError,
     TrainConfig,
@@ -100,13 +101,18 @@ def check_engine(config: TrainConfig, engine: Engine) -> None:
         )
 
 
-def make_learner(config: TrainConfig, engine: Engine | None = None) -> L.Learner:
+def make_learner(
+    config: TrainConfig, engine: Engine | None = None, *, per_run_feature: bool = False
+) -> L.Learner:
     """The Cacla-gated learner of a config, built by name through
     :func:`cpgjax.learners.make_learner` with only the settings that learner has
     (:func:`cpgjax.training.config.learner_kwargs`); eNAC's ``paper`` feature gets the
-    episode's basis Gram matrix from ``engine``."""
+    episode's basis Gram matrix from ``engine``, as does an eNAC whose runs choose their
+    feature each (``per_run_feature``)."""
     config.validate()
     kw = learner_kwargs(config)
+    if per_run_feature:
+        kw["gram"] = None
     if "gram" in kw:
         if engine is None:
             raise ValueError("eNAC feature='paper' needs the engine's basis Gram matrix")
@@ -119,7 +125,13 @@ def make_hyper(learner: L.Learner, values: dict[str, float]):
     from ``values``."""
     h = learner.default_hyper
     inner = h.inner
-    fields = {k: jnp.asarray(v, jnp.float32) for k, v in values.items() if k in inner._fields}
+    fields = {
+        k: jnp.asarray(v, jnp.float32)
+        for k, v in values.items()
+        if k in inner._fields and k != "feature"
+    }
+    if "feature" in values and "paper_feature" in inner._fields:  # eNAC's per-run feature
+        fields["paper_feature"] = jnp.asarray(values["feature"] == "paper", jnp.float32)
     inner = inner._replace(**fields)
     beta = jnp.asarray(values.get("beta", h.beta), jnp.float32)
     return h._replace(inner=inner, beta=beta)
@@ -217,12 +229,55 @@ class TrainResult(NamedTuple):
     hypers: list[dict]  # per run: seed and traced hyperparameters
     theta0: np.ndarray  # (P,)
     thetas: np.ndarray  # (R, P) final parameters
-    initial_return: float
+    initial_return: float  # the first run's return of theta0 (the critic's start)
     history: dict  # name -> (n_done, R) arrays: mean_return, accepted, delta, value, stopped
     accepted_updates: np.ndarray  # (R,)
     n_trials_run: int
     wall_s: float
     physics_steps: int
+    # (R,) each run's return of theta0: they differ where the runs' rewards do
+    initial_returns: np.ndarray | None = None
+
+
+def select_runs(result: TrainResult, index, config: TrainConfig | None = None) -> TrainResult:
+    """The runs ``index`` of a batch's result as a result of their own (``config``: theirs,
+    e.g. with their shared posture target; default the batch's). ``wall_s`` stays the
+    batch's (the runs trained together); ``physics_steps`` is their share."""
+    index = [int(i) for i in index]
+    n_runs = len(result.hypers)
+    r0 = result.initial_returns
+    r0 = np.full(n_runs, result.initial_return) if r0 is None else np.asarray(r0)
+    return result._replace(
+        config=result.config if config is None else config,
+        hypers=[result.hypers[i] for i in index],
+        thetas=np.asarray(result.thetas)[index],
+        initial_return=float(r0[index[0]]),
+        initial_returns=r0[index],
+        history={k: np.asarray(v)[:, index] for k, v in result.history.items()},
+        accepted_updates=np.asarray(result.accepted_updates)[index],
+        physics_steps=int(result.physics_steps * len(index) // max(n_runs, 1)),
+    )
+
+
+def cross_runs(config: TrainConfig, seeds: Sequence[int], grid: Sequence[dict] | None) -> list:
+    """Every (grid point, seed) combination as a run dict: ``seed`` and the learner's traced
+    hyperparameters (the grid's value, else the config's), grid-major. A grid key that is
+    not a traced hyperparameter of the learner is refused."""
+    config = config.resolved()  # the learner's defaults for hyperparameters left at None
+    grid = list(grid) if grid else [{}]
+    traced = traced_keys(config.learner)
+    for g in grid:
+        bad = sorted(set(g) - set(traced))
+        if bad:
+            raise ValueError(
+                f"grid keys {bad} are not batchable for learner {config.learner!r}; "
+                f"batchable keys: {', '.join(traced)}"
+            )
+    return [
+        {"seed": int(s), **{k: float(g.get(k, getattr(config, k))) for k in traced}}
+        for g in grid
+        for s in seeds
+    ]
 
 
 class Trainer:
@@ -235,11 +290,10 @@ class Trainer:
         self.config = config
         self.engine = engine if engine is not None else make_engine(config)
         check_engine(config, self.engine)
-        self.learner = make_learner(config, self.engine)
+        self._set_learner(make_learner(config, self.engine))
+        self._per_run_feature = False  # the learner holds the Gram matrix for per-run features
         self.n_params = self.engine.n_params
-        self._ask = jax.jit(jax.vmap(self.learner.ask))
-        self._tell = jax.jit(jax.vmap(self.learner.tell))
-        self._init = jax.jit(jax.vmap(self.learner.init, in_axes=(0, None, 0, None)))
+        self.batch_engine = self.engine  # this batch's: with per-rollout rewards where runs differ
         self.physics = None
         if config.randomize is not None:
             from cpgjax.physics.randomize import parse_spec
@@ -252,7 +306,6 @@ class Trainer:
         self.on_device = self.engine.backend == "mjx" if on_device is None else bool(on_device)
         if self.on_device and self.engine.backend != "mjx":
             raise ValueError("on_device training needs the MJX backend (backend='mjx')")
-        self._chunks: dict = {}  # compiled on-device chunks by length
 
     def _chunk_length(self, trial: int) -> int:
         """Trials advanced per step of the loop: 1 on the host (native backend); on the MJX
@@ -268,7 +321,7 @@ class Trainer:
             while True:  # again with larger buffers if MuJoCo Warp's overflowed (pure: same keys)
                 if n not in self._chunks:
                     self._chunks[n] = on_device.make_chunk(
-                        self.engine, self.learner, n, self.physics
+                        self.batch_engine, self.learner, n, self.physics
                     )
                 out_states, out_keys, metrics = self._chunks[n](states, keys, hypers)
                 if not np.any(np.asarray(metrics.pop("overflow"))):
@@ -281,7 +334,7 @@ class Trainer:
         if self.physics is not None:
             h, n_body = int(pop.shape[1]), int(self.engine.model.nbody)
             factors = self._trial_physics(ask_keys, self.physics, h, n_body)
-        ret = jnp.asarray(self.engine.rollout(pop, physics=factors).ret, jnp.float32)
+        ret = jnp.asarray(self.batch_engine.rollout(pop, physics=factors).ret, jnp.float32)
         states, m = self._tell(pop, ret, states, hypers)
         metrics = {k: m[k] for k in ("accepted", "delta", "value")}
         metrics.update(
@@ -290,6 +343,70 @@ class Trainer:
             n_accepted=states.n_accepted,
         )
         return states, keys, {k: jnp.asarray(v)[None] for k, v in metrics.items()}
+
+    def _check_runs(self, runs: Sequence[dict]) -> list[dict]:
+        """Explicit runs, completed from the config and checked: every key a traced
+        hyperparameter of the learner or a run setting it has, and a seed each."""
+        cfg = self.config
+        traced = traced_keys(cfg.learner)
+        has = {"target_spine_angle": self.engine.robot.reward_kind == "crawl"}
+        has["feature"] = cfg.learner == "enac"
+        allowed = {"seed", *traced, *(k for k in RUN_KEYS if has[k])}
+        runs = [dict(r) for r in runs]
+        if not runs:
+            raise ValueError("runs must list at least one run")
+        present = {k for r in runs for k in r}
+        for r in runs:
+            bad = sorted(set(r) - allowed)
+            if bad:
+                raise ValueError(
+                    f"run keys {bad} cannot differ between the runs of one batch for learner "
+                    f"{cfg.learner!r} on robot {self.engine.robot.name!r}; they can: "
+                    f"{', '.join(sorted(allowed))}"
+                )
+            if "seed" not in r:
+                raise ValueError(f"run {r} has no seed")
+        out = []
+        for r in runs:
+            run = {"seed": int(r["seed"]), **{k: float(r.get(k, getattr(cfg, k))) for k in traced}}
+            if "target_spine_angle" in present:
+                x0 = r.get("target_spine_angle", cfg.target_spine_angle)
+                run["target_spine_angle"] = float(
+                    self.engine.robot.target_spine_angle if x0 is None else x0
+                )
+            if "feature" in present:
+                from cpgjax.learners.enac import FEATURES
+
+                feature = r.get("feature", learner_kwargs(cfg).get("feature"))
+                if feature not in FEATURES:
+                    raise ValueError(f"run {r}: feature must be one of {', '.join(FEATURES)}")
+                run["feature"] = feature
+            out.append(run)
+        return out
+
+    def _set_batch(self, runs: list[dict]) -> None:
+        """This batch's engine (a per-rollout crawl reward where the runs' x0 differ) and
+        learner (with the basis Gram matrix where the runs choose their eNAC feature)."""
+        from cpgjax.physics import rewards
+
+        engine = self.engine
+        if "target_spine_angle" in runs[0]:
+            h = self.learner_rollouts()
+            x0 = np.repeat([r["target_spine_angle"] for r in runs], h).astype(np.float32)
+            engine = self.engine.with_reward(rewards.crawl(x0))
+        if engine is not self.batch_engine:
+            self.batch_engine = engine
+            self._chunks.clear()
+        if "feature" in runs[0] and not self._per_run_feature:
+            self._set_learner(make_learner(self.config, self.engine, per_run_feature=True))
+            self._per_run_feature = True
+
+    def _set_learner(self, learner: L.Learner) -> None:
+        self.learner = learner
+        self._ask = jax.jit(jax.vmap(learner.ask))
+        self._tell = jax.jit(jax.vmap(learner.tell))
+        self._init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, 0, 0)))
+        self._chunks = {}  # compiled on-device chunks by length
 
     def learner_rollouts(self) -> int:
         """H, the rollouts per trial."""
@@ -307,8 +424,9 @@ class Trainer:
         checkpoint_dir: str | Path | None = None,
         resume: bool = False,
         should_stop: Callable[[], bool] | None = None,
+        runs: Sequence[dict] | None = None,
     ) -> TrainResult:
-        """Run every (seed, grid point) combination as one batch.
+        """Run every (seed, grid point) combination as one batch, or the given ``runs``.
 
         ``grid`` is a list of dicts of the learner's traced hyperparameters
         (:func:`cpgjax.training.config.traced_keys`: ``sigma`` and ``beta`` for every learner,
@@ -317,22 +435,17 @@ class Trainer:
         an H above :func:`max_rollouts` is refused before anything is simulated or written.
         ``should_stop()`` is polled after each trial (e.g. a signal flag): when it returns True
         a checkpoint is written and the run returns early.
+
+        ``runs`` (instead of ``seeds`` and ``grid``) lists the batch's runs one by one, each a
+        dict with its ``seed``, any traced hyperparameters and any run settings of
+        :data:`cpgjax.training.config.RUN_KEYS` (the rest from the config): runs of different
+        experiments can then share one batch, e.g. crawls with different posture targets
+        ``target_spine_angle`` (each rollout gets its run's x0 in the reward, and each run's
+        critic starts at its own return of theta0), or eNAC runs with either ``feature``.
         """
         cfg = self.config
-        grid = list(grid) if grid else [{}]
-        traced = traced_keys(cfg.learner)
-        for g in grid:
-            bad = sorted(set(g) - set(traced))
-            if bad:
-                raise ValueError(
-                    f"grid keys {bad} are not batchable for learner {cfg.learner!r}; batchable "
-                    f"keys: {', '.join(traced)}"
-                )
-        runs = [
-            {"seed": int(s), **{k: float(g.get(k, getattr(cfg, k))) for k in traced}}
-            for g in grid
-            for s in seeds
-        ]
+        runs = cross_runs(cfg, seeds, grid) if runs is None else self._check_runs(runs)
+        self._set_batch(runs)
         hypers = jax.tree.map(
             lambda *xs: jnp.stack(xs), *[make_hyper(self.learner, r) for r in runs]
         )
@@ -354,13 +467,14 @@ class Trainer:
         restored = None
         if ckpt is not None and resume:  # a corrupt step fails here too, before any physics
             restored = ckpt.restore_latest(
-                self._init(_init_keys(keys), theta0, hypers, jnp.float32(0.0)), keys
+                self._init(_init_keys(keys), theta0, hypers, jnp.zeros(n_runs, jnp.float32)), keys
             )
         # The unperturbed theta0's return, rolled out in the trials' batch shape so the
         # engine compiles once for the whole run.
         batch0 = jnp.broadcast_to(theta0, (n_runs, self.learner_rollouts(), self.n_params))
-        r0 = float(np.asarray(self.engine.rollout(batch0).ret).reshape(-1)[0])
-        states = self._init(_init_keys(keys), theta0, hypers, jnp.float32(r0))
+        r0 = np.asarray(self.batch_engine.rollout(batch0).ret, np.float32)
+        r0 = r0.reshape(n_runs, -1)[:, 0]
+        states = self._init(_init_keys(keys), theta0, hypers, jnp.asarray(r0))
         if restored is not None:
             start_trial, states, keys, history, physics_steps = restored
         best = np.full(n_runs, -np.inf)
@@ -415,12 +529,13 @@ class Trainer:
             hypers=runs,
             theta0=np.asarray(theta0),
             thetas=np.asarray(L.current_theta(states)),
-            initial_return=r0,
+            initial_return=float(r0[0]),
             history=hist,
             accepted_updates=np.asarray(states.n_accepted),
             n_trials_run=trial,
             wall_s=wall,
             physics_steps=physics_steps,
+            initial_returns=r0,
         )
 
 
