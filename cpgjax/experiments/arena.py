@@ -251,7 +251,7 @@ def _hyper_dict(h) -> dict:
     for k, v in h._asdict().items():
         if hasattr(v, "_asdict"):
             out[k] = _hyper_dict(v)
-        else:
+        elif v is not None:  # None: a learner's unused optional hyperparameter
             out[k] = float(np.asarray(v))
     return out
 
