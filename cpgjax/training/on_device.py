@@ -38,6 +38,19 @@ CHUNK_METRICS = ("mean_return", "accepted", "delta", "value", "stopped", "n_acce
 PHYSICS_TAG = 0x9D15
 
 
+def per_run(fn):
+    """``fn`` applied to each run in turn (``lax.map`` over the leading run axis), not
+    vmapped: a vmapped ``tell`` batches its matrix products and solves over the runs, and
+    their float32 rounding then depends on how many runs the batch holds (3.8e-6 in theta
+    after one gallop tell, which 100 trials of contact-rich episodes grow into another run).
+    Run by run, a run's update is the same bits in a batch of any size."""
+
+    def mapped(*args):
+        return jax.lax.map(lambda a: fn(*a), args)
+
+    return mapped
+
+
 def split_keys(keys: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(next run keys, this trial's ask keys), one pair per run."""
     both = jax.vmap(jax.random.split)(keys)
@@ -99,7 +112,7 @@ def make_chunk(
     reruns the chunk with larger buffers, as :class:`~cpgjax.training.trainer.Trainer`
     does). ``physics``: the randomised physics of every rollout (:func:`trial_physics`)."""
     ask = jax.vmap(learner.ask)
-    tell = jax.vmap(learner.tell)
+    tell = per_run(learner.tell)
     n_body = engine.model.nbody
     max_delay = 0 if physics is None else physics.max_delay_steps(engine.spec.dt)
 

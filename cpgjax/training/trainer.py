@@ -8,9 +8,11 @@ tells each run its returns. A run whose Cacla gate has stopped is masked by the 
 state no longer changes), not recompiled; the loop ends when every run has stopped or the
 trial budget is spent.
 
-Each trial's randomness comes from the run's key, split once per trial, so a run's results
-depend only on its seed and settings, never on the batch it ran in (up to float32 rounding
-of batched kernels) or on being resumed from a checkpoint. That includes randomised physics
+Each trial's randomness comes from the run's key, split once per trial, and ``tell`` runs
+run by run (:func:`cpgjax.training.on_device.per_run`), so on the native backend a run's
+results depend only on its seed and settings, bit for bit, never on the batch it ran in or
+on being resumed from a checkpoint (on MJX the batched physics rounds differently per batch
+size). That includes randomised physics
 (``config.randomize``, docs/design.md §8): a trial's physics factors are drawn from the
 run's ask key of that trial (:func:`cpgjax.training.on_device.trial_physics`). The Cacla
 critic starts at the return of theta0 on the nominal model in either case.
@@ -404,7 +406,7 @@ class Trainer:
     def _set_learner(self, learner: L.Learner) -> None:
         self.learner = learner
         self._ask = jax.jit(jax.vmap(learner.ask))
-        self._tell = jax.jit(jax.vmap(learner.tell))
+        self._tell = jax.jit(on_device.per_run(learner.tell))  # batch-size-independent bits
         self._init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, 0, 0)))
         self._chunks = {}  # compiled on-device chunks by length
 
