@@ -185,11 +185,10 @@ def job_runs(job: Job) -> list[dict]:
     cfg = job.config
     runs = cross_runs(cfg, job.seeds, list(job.grid) if job.grid else None)
     extra = {}
-    if robot_for_task(cfg.task).reward_kind == "crawl":
+    robot = robot_for_task(cfg.task)
+    if robot.reward_kind == "crawl":
         x0 = cfg.target_spine_angle
-        extra["target_spine_angle"] = float(
-            robot_for_task(cfg.task).target_spine_angle if x0 is None else x0
-        )
+        extra["target_spine_angle"] = float(robot.target_spine_angle if x0 is None else x0)
     if cfg.learner == "enac":
         extra["feature"] = learner_kwargs(cfg)["feature"]
     return [{**r, **extra} for r in runs]
