@@ -113,9 +113,7 @@ def make_learner(
     feature each (``per_run_feature``)."""
     config.validate()
     kw = learner_kwargs(config)
-    if per_run_feature:
-        kw["gram"] = None
-    if "gram" in kw:
+    if "gram" in kw or per_run_feature:
         if engine is None:
             raise ValueError("eNAC feature='paper' needs the engine's basis Gram matrix")
         kw["gram"] = engine.basis_gram()
@@ -237,8 +235,7 @@ class TrainResult(NamedTuple):
     n_trials_run: int
     wall_s: float
     physics_steps: int
-    # (R,) each run's return of theta0: they differ where the runs' rewards do
-    initial_returns: np.ndarray | None = None
+    initial_returns: np.ndarray  # (R,) each run's: they differ where the runs' rewards do
 
 
 def select_runs(result: TrainResult, index, config: TrainConfig | None = None) -> TrainResult:
@@ -247,8 +244,7 @@ def select_runs(result: TrainResult, index, config: TrainConfig | None = None) -
     batch's (the runs trained together); ``physics_steps`` is their share."""
     index = [int(i) for i in index]
     n_runs = len(result.hypers)
-    r0 = result.initial_returns
-    r0 = np.full(n_runs, result.initial_return) if r0 is None else np.asarray(r0)
+    r0 = np.asarray(result.initial_returns)
     return result._replace(
         config=result.config if config is None else config,
         hypers=[result.hypers[i] for i in index],
