@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from cpgjax.physics.engine import import_mjx
+from cpgjax.physics.engine import import_mjx, random_thetas  # noqa: F401  (re-exported)
 
 ROW_FIELDS = (
     "robot",
@@ -169,12 +169,6 @@ def raw_mjx(engine, ctrl: np.ndarray):
 
 
 # --- one row ----------------------------------------------------------------------------
-
-
-def random_thetas(n_params: int, batch: int, seed: int = 0, scale: float = 0.1) -> np.ndarray:
-    """Random policy parameters (batch, P) ~ N(0, scale^2)."""
-    rng = np.random.default_rng(seed)
-    return (scale * rng.standard_normal((batch, n_params))).astype(np.float32)
 
 
 def _timed(fn) -> float:

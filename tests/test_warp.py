@@ -30,8 +30,14 @@ def native(thetas):
 
 def test_warp_episodes_equal_c_mujoco(thetas, native):
     eng = Engine("ghostdog", "mjx", seconds=SECONDS, mjx_impl="warp")
-    res = eng.rollout(thetas)
-    assert eng.warp_capacity() == 16  # the default held: no overflow, no rerun
+    ncon, nefc = eng.warp_sizing()  # C MuJoCo's own peak: 3-4 feet on the floor
+    assert 3 <= ncon <= 8 and nefc >= 4 * 3
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = eng.rollout(thetas)
+    # buffers sized from C MuJoCo with headroom held for 32 worlds: no overflow, no rerun
+    assert not [w for w in caught if "overflowed" in str(w.message)]
+    assert eng.warp_capacity() == max(8, 2 * ncon) and eng.warp_rows() >= 2 * nefc
     np.testing.assert_allclose(res.distance, native.distance, atol=1e-5)
     np.testing.assert_allclose(res.ret, native.ret, atol=1e-5)
     assert not np.any(res.diverged)
@@ -56,3 +62,48 @@ def test_warp_refusals():
         Engine("ghostdog", "mjx", seconds=SECONDS, mjx_impl="warp", shard=True)
     with pytest.raises(ValueError, match="warp_contacts"):
         Engine("ghostdog", "mjx", seconds=SECONDS, mjx_impl="warp", warp_contacts=0)
+
+
+def test_solver_iteration_limits_are_not_buffer_overflows():
+    """MuJoCo Warp flags a Newton solve that used all its iterations (bit 9) or line-search
+    steps (bit 10) in the same mask as a dropped contact; only the buffer bits mean wrong
+    physics, so only they make the engine rerun with larger buffers."""
+    import types
+
+    import jax.numpy as jnp
+
+    from cpgjax.physics.episode import buffer_overflow
+
+    def data(bits):
+        return types.SimpleNamespace(_impl=types.SimpleNamespace(overflow=jnp.asarray(bits)))
+
+    assert int(buffer_overflow(data((1 << 9) | (1 << 10)))) == 0
+    assert int(buffer_overflow(data((1 << 10) | (1 << 3)))) == 1 << 3  # narrowphase: contacts
+    assert int(buffer_overflow(data(1))) == 1  # constraint rows (nefc > njmax)
+    assert buffer_overflow(types.SimpleNamespace()) is None  # MJX-JAX: no buffers
+
+
+def test_warp_model_warns_only_of_buffer_overflows():
+    from cpgjax.physics.episode import WARP_BUFFER_OVERFLOW_BITS, import_mjx
+
+    eng = Engine("ghostdog", "mjx", seconds=SECONDS, mjx_impl="warp")
+    _, m, _ = eng.episode_parts(2)
+    assert m.opt._impl.warn_overflow == WARP_BUFFER_OVERFLOW_BITS
+    assert not m.opt._impl.warn_overflow & (1 << 10)
+    assert import_mjx() is not None
+
+
+def test_mjx_defaults_to_warp_on_an_nvidia_gpu(monkeypatch):
+    from cpgjax.physics import engine
+
+    monkeypatch.setattr(engine, "nvidia_gpu_available", lambda: True)
+    assert engine.default_mjx_impl() == "warp"
+    monkeypatch.setattr(engine, "warp_importable", lambda: False)
+    assert engine.default_mjx_impl() == "jax"
+    monkeypatch.setattr(engine, "nvidia_gpu_available", lambda: False)
+    monkeypatch.setattr(engine, "warp_importable", lambda: True)
+    assert engine.default_mjx_impl() == "jax"
+    assert Engine("ghostdog", "mjx", seconds=SECONDS).mjx_impl == "jax"  # this CPU
+    assert Engine("ghostdog", "native", seconds=SECONDS).mjx_impl is None
+    with pytest.raises(ValueError, match="graph mode"):
+        engine.warp_graph_mode("cuda-graph")

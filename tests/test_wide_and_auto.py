@@ -9,7 +9,7 @@ from scipy import stats
 
 from cpgjax.experiments import paper
 from cpgjax.experiments.stats import format_ci, mean_ci
-from cpgjax.physics import calibrate, engine
+from cpgjax.physics import engine
 from cpgjax.physics.calibrate import choose_backend, fit_step_model
 
 
@@ -64,8 +64,11 @@ def test_step_model_fit_and_choice():
     assert fit_step_model([(10, 1e-4), (20, 2e-4)]).seconds(15, steps=2500) == pytest.approx(
         2500 * 1.5e-4
     )
+    assert fit_step_model([(10, 1e-3)]).seconds(5000) == 1e-3  # one point: flat
     with pytest.raises(ValueError):
-        fit_step_model([(10, 1.0)])
+        fit_step_model([])
+    with pytest.raises(ValueError, match="repeated"):
+        fit_step_model([(10, 1.0), (10, 2.0)])
 
 
 def test_choice_follows_a_measured_curve_not_a_line():
@@ -81,7 +84,7 @@ def test_choice_follows_a_measured_curve_not_a_line():
 
 def test_auto_without_accelerator_never_measures(monkeypatch):
     monkeypatch.setattr(engine, "accelerator_available", lambda: False)
-    monkeypatch.setattr(calibrate, "measure", lambda *a, **k: pytest.fail("measured"))
+    monkeypatch.setattr(engine, "measure_candidate", lambda *a, **k: pytest.fail("measured"))
     d = engine.resolve_auto("auto", object(), 560)
     assert d["chosen"] == "native" and "no accelerator" in d["reason"]
     assert engine.resolve_backend("native") == "native"
@@ -89,27 +92,68 @@ def test_auto_without_accelerator_never_measures(monkeypatch):
         engine.resolve_backend("cuda")
 
 
-def test_auto_with_accelerator_uses_cached_measurements(monkeypatch, tmp_path):
+#: Seconds per physics step of three candidates, shaped as measured on an H200 host: MuJoCo
+#: Warp ~0.33 ms flat to a thousand worlds, MJX-JAX ~0.75 ms rising, native ~0.5 us a world.
+FAKE_STEP = {
+    "native": lambda b: 2e-5 + b * 5e-7,
+    "mjx-jax": lambda b: 7.5e-4 + b * 1e-7,
+    "mjx-warp": lambda b: 3.3e-4 + b * 5e-8,
+}
+
+
+class _Robot:
+    name = "ghostdog"
+
+
+def _fake_three_way(monkeypatch, tmp_path):
     monkeypatch.setenv("CPGJAX_CACHE", str(tmp_path))
     monkeypatch.setattr(engine, "accelerator_available", lambda: True)
+    monkeypatch.setattr(engine, "auto_candidates", lambda: list(FAKE_STEP))
     calls = []
 
-    def fake_measure(robot, backend, *a, **k):
-        calls.append(backend)
-        if backend == "mjx":
-            return [(16, 1e-3 + 16 / 5e6), (512, 1e-3 + 512 / 5e6)]
-        return [(16, 16 / 4e5), (512, 512 / 4e5)]  # two points are enough for a model
+    def fake_measure(robot, name, batch, *a, **k):
+        calls.append((name, batch))
+        return FAKE_STEP[name](batch)
 
-    monkeypatch.setattr(calibrate, "measure", fake_measure)
+    monkeypatch.setattr(engine, "measure_candidate", fake_measure)
+    return calls
 
-    class Robot:
-        name = "ghostdog"
 
-    assert engine.resolve_auto("auto", Robot(), 10)["chosen"] == "native"
-    d = engine.resolve_auto("auto", Robot(), 4096)
-    assert d["chosen"] == "mjx" and set(d["predicted_s_per_step"]) == {"native", "mjx"}
-    assert sorted(calls) == ["mjx", "native"]  # measured once, then read from the cache
+def test_auto_chooses_among_three_by_measured_models(monkeypatch, tmp_path):
+    calls = _fake_three_way(monkeypatch, tmp_path)
+    # native wins below the crossover 2e-5 + 5e-7 B = 3.3e-4 + 5e-8 B (B ~ 690), Warp above
+    d = engine.resolve_auto("auto", _Robot(), 70)
+    assert (d["chosen"], d["mjx_impl"], d["candidate"]) == ("native", None, "native")
+    assert set(d["predicted_s_per_step"]) == set(FAKE_STEP)
+    assert "70 rollouts" in d["reason"]
+    d = engine.resolve_auto("auto", _Robot(), 4096)
+    assert (d["chosen"], d["mjx_impl"], d["candidate"]) == ("mjx", "warp", "mjx-warp")
+    assert d["predicted_s_per_step"]["mjx-warp"] < d["predicted_s_per_step"]["mjx-jax"]
+    # each candidate measured once per batch, lazily: 70 and 4096 only, none of a fixed grid
+    assert sorted(calls) == sorted((n, b) for n in FAKE_STEP for b in (70, 4096))
     assert (tmp_path / "backend_calibration.json").is_file()
+
+
+def test_auto_measures_a_batch_near_a_measured_one_never(monkeypatch, tmp_path):
+    calls = _fake_three_way(monkeypatch, tmp_path)
+    engine.resolve_auto("auto", _Robot(), 500)
+    n = len(calls)
+    for batch in (250, 400, 1000):  # within a factor 2 of 500: predicted, not measured
+        engine.resolve_auto("auto", _Robot(), batch)
+    assert len(calls) == n
+    engine.resolve_auto("auto", _Robot(), 1001)
+    assert len(calls) == n + 3
+    # a second process on this machine reads the cache: nothing is measured
+    calls.clear()
+    models = engine.auto_models(_Robot(), [500, 1001, 30])
+    assert [c[1] for c in calls] == [30, 30, 30]
+    assert models["native"].batches == (30.0, 500.0, 1001.0)
+
+
+def test_feedback_needs_mjx_in_jax(monkeypatch):
+    monkeypatch.setattr(engine, "measure_candidate", lambda *a, **k: pytest.fail("measured"))
+    d = engine.resolve_auto("auto", _Robot(), 10, needs_mjx="a feedback controller")
+    assert (d["chosen"], d["mjx_impl"]) == ("mjx", "jax")
 
 
 def test_compilation_cache_is_written_and_reused(tmp_path):

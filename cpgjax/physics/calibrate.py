@@ -1,18 +1,24 @@
-"""``backend="auto"``: pick native MuJoCo or MJX by measured speed on this machine.
+"""``backend="auto"``: pick native MuJoCo, MJX in JAX or MJX on MuJoCo Warp by measured speed.
 
-Whether a GPU pays depends on the batch: MJX's time per batched physics step has a large fixed
-part (kernel launches and the solver's iterations; about 0.3-1.6 ms on an H100 for the GhostDog,
-whatever the batch up to a few hundred worlds), while native MuJoCo's time grows with the batch
-over the host's threads, and MJX's cost per world falls again at large batches (measured on an
-H100: 0.93 M rollout-steps/s between 16 and 512 worlds, 2.9 M at 16 k). So each backend's
-seconds per batched physics step is measured at a few batches spanning that range
-(:func:`measure`, a fraction of a second of simulated time each) and interpolated piecewise
-linearly in the batch, extrapolated from the last two points beyond them. ``auto`` then picks
-the backend whose predicted time for the actual batch is smaller (:func:`choose_backend`).
-Without an accelerator the answer is native without measuring: MJX on a CPU is about 70 times
-slower (BENCHMARKS.md). Measurements are cached per machine, robot and library versions in
-``$CPGJAX_CACHE`` (default ``~/.cache/cpgjax``), so only the first ``auto`` run on a machine
-pays for them (MJX's compilation included, about 20 s).
+Which physics pays depends on the batch: a GPU's time per batched physics step has a large
+fixed part (kernel launches and the solver's iterations: about 0.75 ms per step for MJX in
+JAX and 0.33 ms for MuJoCo Warp on an H200 at 10 GhostDog worlds, nearly flat up to a
+thousand), while native MuJoCo's time grows with the batch over the host's threads. So each
+candidate's seconds per batched physics step is measured on this machine at the batch a job
+actually runs (:func:`calibrated_models`, lazily: a batch within a factor
+:data:`NEAR` of one already measured is predicted from that measurement), and the candidate
+with the smallest predicted time is chosen (:func:`choose_backend`).
+
+A candidate is a backend and, for MJX, its implementation (:data:`CANDIDATES`): ``native``,
+``mjx-jax`` and ``mjx-warp``. Without an accelerator the answer is native without measuring:
+MJX on a CPU is about 70 times slower (BENCHMARKS.md). Measurements are kept per machine,
+robot, episode settings and library versions in ``$CPGJAX_CACHE`` (default
+``~/.cache/cpgjax``), so only the first ``auto`` job of a kind on a machine pays for them;
+with JAX's persistent compilation cache (:func:`cpgjax.enable_compilation_cache`, on in the
+``cpgjax`` command) a later run compiles nothing either.
+
+This module holds the models, the choice and the cache; the measuring itself is the
+caller's (:func:`cpgjax.physics.engine.measure_candidate`), so calibration needs no engine.
 """
 
 from __future__ import annotations
@@ -20,21 +26,25 @@ from __future__ import annotations
 import json
 import os
 import platform
-import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
 
-#: Batches timed per backend (rollouts): the paper's jobs run 10-600 rollouts per trial,
-#: wide studies thousands.
-CALIBRATION_BATCHES = (16, 512, 8192)
-#: Simulated seconds per timed run.
+from cpgjax.io import atomic_write_text
+
+#: The physics ``auto`` chooses among: name -> (backend, MJX implementation).
+CANDIDATES = {"native": ("native", None), "mjx-jax": ("mjx", "jax"), "mjx-warp": ("mjx", "warp")}
+#: Simulated seconds per timed calibration run.
 CALIBRATION_SECONDS = 0.5
+#: A batch within this factor of a measured one is predicted from the measurements, not
+#: measured again.
+NEAR = 2.0
 
 
 class StepModel(NamedTuple):
     """Seconds per batched physics step against the batch: measured (batch, seconds) points,
     interpolated piecewise linearly (the first point's time below it, the last segment's
-    line beyond the last point)."""
+    line beyond the last point; one point: its time at any batch)."""
 
     batches: tuple[float, ...]
     seconds_per_step: tuple[float, ...]
@@ -48,10 +58,10 @@ class StepModel(NamedTuple):
         return steps * max(ts[i - 1] + slope * (batch - bs[i - 1]), ts[0])
 
 
-def fit_step_model(points: list[tuple[int, float]]) -> StepModel:
-    """The model of measured (batch, seconds per physics step) points (two or more)."""
-    if len(points) < 2:
-        raise ValueError("a step model needs timings at two or more batch sizes")
+def fit_step_model(points) -> StepModel:
+    """The model of measured (batch, seconds per physics step) points (one or more)."""
+    if len(points) < 1:
+        raise ValueError("a step model needs a timing at one batch size at least")
     pts = sorted((float(b), float(t)) for b, t in points)
     if len({b for b, _ in pts}) != len(pts):
         raise ValueError(f"timings at repeated batch sizes: {points}")
@@ -59,7 +69,7 @@ def fit_step_model(points: list[tuple[int, float]]) -> StepModel:
 
 
 def choose_backend(models: dict[str, StepModel], batch: int) -> tuple[str, dict[str, float]]:
-    """The backend with the smallest predicted time per physics step at ``batch`` rollouts,
+    """The candidate with the smallest predicted time per physics step at ``batch`` rollouts,
     and the predictions (s per step) it was chosen from."""
     if not models:
         raise ValueError("no backend timings to choose from")
@@ -67,8 +77,9 @@ def choose_backend(models: dict[str, StepModel], batch: int) -> tuple[str, dict[
     return min(predicted, key=predicted.__getitem__), predicted
 
 
-def machine_key(robot_name: str) -> str:
-    """What the timings depend on: host, accelerator, thread count, library versions."""
+def machine_key(robot_name: str, detail: str = "") -> str:
+    """What the timings depend on: robot (and ``detail``: its episode settings), host,
+    accelerator, thread count, library versions."""
     import jax
     import mujoco
 
@@ -76,7 +87,7 @@ def machine_key(robot_name: str) -> str:
     accel = f"{devices[0].platform}:{getattr(devices[0], 'device_kind', '')}"
     return "|".join(
         [
-            robot_name,
+            robot_name + (f"({detail})" if detail else ""),
             platform.node(),
             platform.machine(),
             f"cpus={os.cpu_count()}",
@@ -92,61 +103,69 @@ def cache_path() -> Path:
     return Path(root) / "backend_calibration.json"
 
 
-def measure(robot, backend: str, batches=CALIBRATION_BATCHES, seconds=CALIBRATION_SECONDS):
-    """Time the engine's rollout of ``robot`` on ``backend`` at each batch (after one warm-up
-    call that compiles): ``[(batch, seconds per physics step), ...]``."""
-    import numpy as np
-
-    from cpgjax.physics.engine import Engine
-
-    engine = Engine(robot, backend, seconds=seconds)
-    steps = engine.n_steps * engine.robot.n_substeps
-    points = []
+def _read_cache(path: Path) -> dict:
     try:
-        for b in batches:
-            thetas = np.zeros((b, engine.n_params), np.float32)
-            engine.rollout(thetas)  # compile / warm the pool
-            t0 = time.perf_counter()
-            engine.rollout(thetas)
-            points.append((int(b), (time.perf_counter() - t0) / steps))
-    finally:
-        engine.close()
-    return points
+        return json.loads(path.read_text()) if path.is_file() else {}
+    except (OSError, json.JSONDecodeError):
+        return {}
 
 
-def calibrated_models(robot, *, refresh: bool = False, measure_fn=None) -> dict:
-    """``{"native": StepModel, "mjx": StepModel}`` for ``robot`` on this machine, measured once
-    and cached (``refresh=True`` measures again)."""
-    measure_fn = measure if measure_fn is None else measure_fn
-    key = machine_key(robot.name)
+def is_near(batch: int, measured) -> bool:
+    """Whether ``batch`` lies within a factor :data:`NEAR` of a measured batch."""
+    return any(b / NEAR <= batch <= b * NEAR for b in measured)
+
+
+def calibrated_models(
+    key: str,
+    candidates,
+    batches,
+    measure: Callable[[str, int], float],
+    *,
+    refresh: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, StepModel]:
+    """``{candidate: StepModel}`` under the cache entry ``key`` (:func:`machine_key`).
+    ``measure(candidate, batch)`` (seconds per physics step) runs only for a batch of
+    ``batches`` with no measurement near it (:func:`is_near`) or with ``refresh``; new
+    points are added to the cache. ``progress(text)`` hears of each measurement."""
     path = cache_path()
-    cache = {}
-    if path.is_file():
-        try:
-            cache = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError):
-            cache = {}
-    if refresh or key not in cache:
-        cache[key] = {name: measure_fn(robot, name) for name in ("native", "mjx")}
-        from cpgjax.io import atomic_write_text
-
+    cache = _read_cache(path)
+    entry = {} if refresh else dict(cache.get(key) or {})
+    changed = False
+    for name in candidates:
+        points = [tuple(p) for p in entry.get(name, [])]
+        for batch in sorted({int(b) for b in batches}):
+            if is_near(batch, [b for b, _ in points]):
+                continue
+            if progress is not None:
+                progress(f"calibrating {name} at {batch} rollouts per batch")
+            points.append((batch, float(measure(name, batch))))
+            changed = True
+        entry[name] = sorted(points)
+    if changed:
+        cache = _read_cache(path)  # another process may have added entries meanwhile
+        cache[key] = {**(cache.get(key) or {}), **entry}
         try:
             atomic_write_text(path, json.dumps(cache, indent=1))
         except OSError:  # a read-only home still gets a decision, just not a cached one
             pass
-    return {name: fit_step_model(pts) for name, pts in cache[key].items()}
+    return {name: fit_step_model(entry[name]) for name in candidates}
 
 
-def auto_backend(robot, batch: int, *, accelerator: bool, models: dict | None = None) -> dict:
-    """The decision ``auto`` takes for ``batch`` rollouts of ``robot``: a dict with
-    ``chosen``, ``reason`` and, where measured, ``predicted_s_per_step`` and the models."""
-    if not accelerator:
-        return {"chosen": "native", "reason": "no accelerator: MJX on a CPU is ~70x slower"}
-    models = calibrated_models(robot) if models is None else models
-    chosen, predicted = choose_backend(models, batch)
+def auto_backend(models: dict[str, StepModel], batch: int) -> dict:
+    """The decision ``auto`` takes for ``batch`` rollouts from measured ``models``: a dict
+    with ``chosen`` (backend), ``mjx_impl``, ``candidate``, ``reason``, the predictions
+    (s per physics step) and the models."""
+    name, predicted = choose_backend(models, batch)
+    backend, impl = CANDIDATES[name]
+    others = ", ".join(
+        f"{k} {1e6 * v:.0f} us" for k, v in sorted(predicted.items(), key=lambda kv: kv[1])
+    )
     return {
-        "chosen": chosen,
-        "reason": f"measured on this machine: faster at {batch} rollouts per batch",
+        "chosen": backend,
+        "mjx_impl": impl,
+        "candidate": name,
+        "reason": f"measured on this machine at {batch} rollouts per batch (per step: {others})",
         "predicted_s_per_step": predicted,
         "models": {k: m._asdict() for k, m in models.items()},
     }

@@ -63,6 +63,7 @@ from __future__ import annotations
 import copy
 import math
 import os
+import sys
 from collections.abc import Callable
 from functools import partial
 
@@ -72,9 +73,9 @@ import numpy as np
 
 from cpgjax.control import controller
 from cpgjax.control import frequency as freq
+from cpgjax.physics import calibrate, native, perturb, rewards
 from cpgjax.physics import episode as ep
 from cpgjax.physics import feedback as fbm
-from cpgjax.physics import native, perturb, rewards
 from cpgjax.physics.episode import (  # noqa: F401  (re-exported: the engine's public names)
     DEFAULT_MAX_SPEED,
     MAX_CTRL,
@@ -92,11 +93,39 @@ BACKENDS = ("auto", "mjx", "native")
 #: MJX's implementations (``Engine(mjx_impl=...)``; ``None`` is ``"jax"``).
 MJX_IMPLS = ("jax", "warp")
 
-#: Contacts per world the engine's MuJoCo Warp buffer starts with (MJX's own default is 48
-#: for the whole buffer, one world's worth); doubled on overflow up to
-#: :data:`WARP_MAX_CONTACTS`.
-WARP_CONTACTS = 16
+#: MuJoCo Warp's buffers per world are sized from C MuJoCo's own peak count of contacts and
+#: constraint rows in a few of the engine's episodes (:meth:`Engine.warp_capacity`), times
+#: this headroom, and at least the minima below; doubled on a real overflow up to
+#: :data:`WARP_MAX_CONTACTS` contacts per world.
+WARP_HEADROOM = 2
+WARP_MIN_CONTACTS = 8
+WARP_MIN_ROWS = 16
 WARP_MAX_CONTACTS = 4096
+#: Simulated seconds of the C MuJoCo episodes that size MuJoCo Warp's buffers.
+WARP_SIZING_SECONDS = 4.0
+#: How MuJoCo Warp's kernels are captured as CUDA graphs inside the JAX program
+#: (``warp.JaxCallableGraphMode`` names; None = MJX's default, WARP on a GPU); the
+#: ``CPGJAX_WARP_GRAPH_MODE`` environment variable sets it for a whole process.
+WARP_GRAPH_MODES = ("none", "jax", "warp", "warp_staged", "warp_staged_ex")
+
+
+def warp_importable() -> bool:
+    """Whether MuJoCo Warp (``mujoco_warp`` and ``warp``) can be imported."""
+    import importlib.util
+
+    return all(importlib.util.find_spec(m) is not None for m in ("mujoco_warp", "warp"))
+
+
+def nvidia_gpu_available() -> bool:
+    """Whether JAX's default device is an NVIDIA GPU (MuJoCo Warp's kernels need CUDA)."""
+    return jax.devices()[0].platform in ("gpu", "cuda")
+
+
+def default_mjx_impl() -> str:
+    """MJX's implementation when none is named: MuJoCo Warp on an NVIDIA GPU where it is
+    installed (measured 2.3x MJX-JAX's per-step speed at 10 worlds and 4.3x at 16 k on an
+    H200, and equal to C MuJoCo to 1e-6 m: BENCHMARKS.md), else MJX in JAX."""
+    return "warp" if nvidia_gpu_available() and warp_importable() else "jax"
 
 
 def check_mjx_impl(impl: str | None) -> str | None:
@@ -114,6 +143,21 @@ def check_mjx_impl(impl: str | None) -> str | None:
             "pip install 'cpgjax[warp]'"
         ) from None
     return impl
+
+
+def warp_graph_mode(name: str | None = None):
+    """``warp.JaxCallableGraphMode`` for ``name`` (or ``$CPGJAX_WARP_GRAPH_MODE``); None for
+    MJX's default."""
+    name = name if name is not None else os.environ.get("CPGJAX_WARP_GRAPH_MODE") or None
+    if name is None:
+        return None
+    if name.lower() not in WARP_GRAPH_MODES:
+        raise ValueError(
+            f"unknown MuJoCo Warp graph mode {name!r}; use one of {', '.join(WARP_GRAPH_MODES)}"
+        )
+    import warp
+
+    return getattr(warp.JaxCallableGraphMode, name.upper())
 
 
 def accelerator_available() -> bool:
@@ -151,14 +195,65 @@ def resolve_auto(
     if backend != "auto":
         return {"chosen": backend, "reason": "asked for"}
     if needs_mjx:
-        return {"chosen": "mjx", "reason": f"{needs_mjx} runs only on the MJX backend"}
-    from cpgjax.physics import calibrate
-
+        # MJX in JAX: the feedback and push paths are tested there (not on MuJoCo Warp)
+        return {
+            "chosen": "mjx",
+            "mjx_impl": "jax",
+            "reason": f"{needs_mjx} runs only on the MJX backend",
+        }
     query = accelerator_available if has_accelerator is None else has_accelerator
-    accelerator = bool(query())
-    if accelerator and robot is None:
+    if not query():
+        return {"chosen": "native", "reason": "no accelerator: MJX on a CPU is ~70x slower"}
+    if robot is None:
         return {"chosen": "mjx", "reason": "accelerator present; no robot to calibrate"}
-    return calibrate.auto_backend(robot, int(batch or 10), accelerator=accelerator)
+    batch = int(batch or 10)
+    return calibrate.auto_backend(auto_models(robot, [batch]), batch)
+
+
+def auto_candidates() -> list[str]:
+    """The physics ``auto`` measures on this machine (:data:`calibrate.CANDIDATES`): native
+    and MJX in JAX; MuJoCo Warp too on an NVIDIA GPU where it is installed."""
+    names = ["native", "mjx-jax"]
+    if nvidia_gpu_available() and warp_importable():
+        names.append("mjx-warp")
+    return names
+
+
+def auto_models(robot, batches, *, refresh: bool = False) -> dict:
+    """Measured step models of every :func:`auto_candidates` for ``robot`` on this machine,
+    measured (lazily, cached) at ``batches`` rollouts (:func:`calibrate.calibrated_models`)."""
+    return calibrate.calibrated_models(
+        calibrate.machine_key(robot.name),
+        auto_candidates(),
+        batches,
+        lambda name, batch: measure_candidate(robot, name, batch),
+        refresh=refresh,
+        progress=lambda text: print(f"auto: {text} ({robot.name})", file=sys.stderr, flush=True),
+    )
+
+
+def measure_candidate(
+    robot, candidate: str, batch: int, seconds: float = calibrate.CALIBRATION_SECONDS
+) -> float:
+    """Seconds per batched physics step of ``candidate`` (:data:`calibrate.CANDIDATES`) for
+    ``batch`` rollouts of ``robot``: the best of two steady rollouts of ``seconds`` after one
+    that compiles (MJX) or warms the thread pool (native)."""
+    import time
+
+    backend, impl = calibrate.CANDIDATES[candidate]
+    engine = Engine(robot, backend, seconds=seconds, mjx_impl=impl)
+    try:
+        steps = engine.n_steps * engine.robot.n_substeps
+        thetas = np.zeros((int(batch), engine.n_params), np.float32)
+        engine.rollout(thetas)
+        best = math.inf
+        for _ in range(2):
+            t0 = time.perf_counter()
+            engine.rollout(thetas)
+            best = min(best, time.perf_counter() - t0)
+        return best / steps
+    finally:
+        engine.close()
 
 
 class Engine:
@@ -182,13 +277,15 @@ class Engine:
         perturbation: a :class:`cpgjax.physics.perturb.Perturbation` (a lateral push, MJX
             only; an incline, both backends); None = none.
         model: optional MjModel replacing the robot's (e.g. a perturbed simulator).
-        mjx_impl: MJX's implementation: ``None`` or ``"jax"`` (MJX in JAX) or ``"warp"``
-            (MuJoCo Warp, ``pip install cpgjax[warp]``). MuJoCo Warp keeps contacts and
-            constraint rows in buffers sized when the data is put on the device; the engine
-            sizes them per batch (``warp_contacts`` per world) and, should a rollout overflow
-            them (the physics would then drop contacts), doubles them and runs the batch again.
-        warp_contacts: contacts per world MuJoCo Warp's buffer holds at first (default
-            :data:`WARP_CONTACTS`, or 4x the keyframe's if more).
+        mjx_impl: MJX's implementation: ``"jax"`` (MJX in JAX) or ``"warp"`` (MuJoCo Warp,
+            ``pip install cpgjax[warp]``); ``None``: :func:`default_mjx_impl` (Warp on an
+            NVIDIA GPU where installed); ``auto`` may choose it (:func:`resolve_auto`).
+            MuJoCo Warp keeps contacts and constraint rows in buffers sized when the data is
+            put on the device; the engine sizes them per batch (:meth:`warp_capacity` per
+            world) and, should a rollout overflow them (the physics would then drop
+            contacts), doubles them and runs the batch again.
+        warp_contacts: contacts per world MuJoCo Warp's buffer holds at first (default:
+            sized from C MuJoCo's own count, :meth:`warp_capacity`).
         shard: MJX backend only: split the batch over every device (:mod:`cpgjax.physics.sharding`);
             ignored by the native backend, which is parallel over C threads.
         batch_hint: rollouts per call the caller will make; ``backend="auto"`` picks the
@@ -274,8 +371,9 @@ class Engine:
         self.segment_steps = max(
             1, min(self.n_steps, int(round(segment_seconds / robot.control_dt)))
         )
-        self.mjx_impl = check_mjx_impl(mjx_impl)
         self.shard = bool(shard)
+        self.mjx_impl = self._resolve_impl(self.auto_decision.get("mjx_impl", mjx_impl))
+        self.warp_graph_mode = warp_graph_mode() if self.mjx_impl == "warp" else None
         if self.mjx_impl == "warp" and self.shard:
             raise ValueError(
                 "mjx_impl='warp' is not sharded over devices; use shard=False (one device)"
@@ -332,6 +430,14 @@ class Engine:
         if self.perturbation is not None and self.perturbation.has_push:
             return "a push"
         return None
+
+    def _resolve_impl(self, impl: str | None) -> str | None:
+        """MJX's implementation for this engine's backend: None on native; the named one, or
+        :func:`default_mjx_impl` (MJX-JAX when sharded: Warp is not)."""
+        impl = check_mjx_impl(impl)
+        if self.backend != "mjx":
+            return None
+        return impl or ("jax" if self.shard else default_mjx_impl())
 
     def _check_backend(self) -> None:
         if self.backend != "native":
@@ -433,8 +539,7 @@ class Engine:
         ignores it)."""
         mjx = import_mjx()
         if "model" not in self._cache:
-            kw = {} if self.mjx_impl is None else {"impl": self.mjx_impl}
-            self._cache["model"] = mjx.put_model(self.model, **kw)
+            self._cache["model"] = self._put_model(mjx)
         mjx_model = self._cache["model"]
         if self.mjx_impl != "warp":
             if "data0" not in self._cache:
@@ -443,13 +548,9 @@ class Engine:
         batch = int(batch)
         if batch < 1:
             raise ValueError(f"batch must be >= 1, got {batch}")
-        per_world = self.warp_capacity()
-        key = ("warp-data0", batch, per_world)
+        per_world, rows = self.warp_capacity(), self.warp_rows()
+        key = ("warp-data0", batch, per_world, rows)
         if key not in self._cache:
-            # constraint rows per world: 4 per contact (a pyramidal friction cone of condim
-            # 3) plus every joint limit and equality, so both buffers grow together; at
-            # least the keyframe's rows, which MuJoCo Warp requires
-            rows = max(4 * per_world + self.model.njnt + self.model.neq, self._cache["nefc0"])
             self._cache[key] = mjx.put_data(
                 self.model,
                 self.initial_data(),
@@ -459,21 +560,70 @@ class Engine:
             )
         return self.spec, mjx_model, self._cache[key]
 
+    def _put_model(self, mjx):
+        """The MJX model; under MuJoCo Warp with this engine's graph mode and with warnings
+        only for buffer overflows: the robots' few solver iterations reach their limit by
+        design (as in C MuJoCo, which stops there silently), and a warning per step would
+        bury the output (docs/design.md §5)."""
+        if self.mjx_impl != "warp":
+            return mjx.put_model(self.model, impl=self.mjx_impl)
+        m = mjx.put_model(self.model, impl="warp", graph_mode=self.warp_graph_mode)
+        impl = m.opt._impl.replace(warn_overflow=int(ep.WARP_BUFFER_OVERFLOW_BITS))
+        return m.replace(opt=m.opt.replace(_impl=impl))
+
     def warp_capacity(self) -> int:
-        """Contacts per world MuJoCo Warp's buffer holds now (see ``warp_contacts``)."""
+        """Contacts per world MuJoCo Warp's buffer holds now: ``warp_contacts`` if given, else
+        :data:`WARP_HEADROOM` x the most that C MuJoCo meets in the engine's own episodes
+        (:meth:`warp_sizing`), at least :data:`WARP_MIN_CONTACTS`; doubled by
+        :meth:`grow_warp_capacity`."""
         if "warp_capacity" not in self._cache:
+            if self.warp_contacts is not None:
+                cap = int(self.warp_contacts)
+            else:
+                ncon, _ = self.warp_sizing()
+                cap = max(WARP_MIN_CONTACTS, WARP_HEADROOM * ncon)
+            self._cache["warp_capacity"] = cap
+        return self._cache["warp_capacity"]
+
+    def warp_rows(self) -> int:
+        """Constraint rows per world of MuJoCo Warp's buffer now: with ``warp_contacts`` given,
+        4 per contact (a pyramidal friction cone of condim 3) plus every joint limit and
+        equality; else :data:`WARP_HEADROOM` x C MuJoCo's peak (at least
+        :data:`WARP_MIN_ROWS`). Never below the keyframe's rows, which MuJoCo Warp requires;
+        grows with the contacts."""
+        if "warp_rows" not in self._cache:
             import mujoco
 
             d = self.initial_data()
             mujoco.mj_forward(self.model, d)
-            start = self.warp_contacts or max(WARP_CONTACTS, 4 * int(d.ncon))
-            self._cache["warp_capacity"] = int(start)
-            self._cache["nefc0"] = int(d.nefc)
-        return self._cache["warp_capacity"]
+            cap = self.warp_capacity()
+            if self.warp_contacts is not None:
+                rows = 4 * cap + self.model.njnt + self.model.neq
+            else:
+                rows = max(WARP_MIN_ROWS, WARP_HEADROOM * self.warp_sizing()[1])
+            self._cache["warp_rows"] = max(int(rows), int(d.nefc))
+        return self._cache["warp_rows"]
+
+    def warp_sizing(self) -> tuple[int, int]:
+        """The most contacts and constraint rows per world that C MuJoCo meets in this
+        engine's episodes of the gait's own controls (theta = 0) and of 7 small random
+        policies (sigma 0.1), :data:`WARP_SIZING_SECONDS` long at most (computed once)."""
+
+        def build():
+            thetas = np.concatenate(
+                [np.zeros((1, self.n_params), np.float32), random_thetas(self.n_params, 7)]
+            )
+            n = max(1, min(self.n_steps, int(math.ceil(WARP_SIZING_SECONDS / self.spec.dt))))
+            ctrl, _ = self.controls(thetas)
+            return native.peak_contacts(
+                self.model, self.initial_data(), ctrl[:, :n], self.spec.n_substeps
+            )
+
+        return self.cached("warp_sizing", build)
 
     def grow_warp_capacity(self) -> int:
-        """Double MuJoCo Warp's per-world contact capacity (and with it the constraint rows,
-        :meth:`episode_parts`) after an overflow; the new one."""
+        """Double MuJoCo Warp's per-world contact capacity and constraint rows
+        (:meth:`episode_parts`) after an overflow; the new contact capacity."""
         cap = 2 * self.warp_capacity()
         if cap > WARP_MAX_CONTACTS:
             raise RuntimeError(
@@ -486,6 +636,7 @@ class Engine:
             k: v for k, v in self._cache.items() if not (isinstance(k, tuple) and k[0] in sized)
         }
         self._cache["warp_capacity"] = cap
+        self._cache["warp_rows"] = 2 * self.warp_rows()
         import warnings
 
         warnings.warn(
@@ -619,6 +770,10 @@ class Engine:
         twin.auto_decision = resolve_auto(backend, self.robot, None, needs_mjx=self._needs_mjx())
         twin.backend = twin.auto_decision["chosen"]
         twin._check_backend()
+        twin.mjx_impl = twin._resolve_impl(
+            twin.auto_decision.get("mjx_impl", self.mjx_impl if backend == "mjx" else None)
+        )
+        twin.warp_graph_mode = warp_graph_mode() if twin.mjx_impl == "warp" else None
         twin._cache = {}
         twin._new_pool()
         return twin
@@ -726,6 +881,12 @@ class Engine:
             randomize.apply_native(self.model, randomize.take(physics, i), copies[i], info)
             for i in range(n)
         ]
+
+
+def random_thetas(n_params: int, batch: int, seed: int = 0, scale: float = 0.1) -> np.ndarray:
+    """Random policy parameters (batch, P) ~ N(0, scale^2), the exploration noise's size."""
+    rng = np.random.default_rng(seed)
+    return (scale * rng.standard_normal((batch, n_params))).astype(np.float32)
 
 
 def _reshape(res: RolloutResult, lead: tuple) -> RolloutResult:

@@ -105,12 +105,23 @@ class RawEpisode(NamedTuple):
     overflow: Array | None = None  # MuJoCo Warp only: its buffer-overflow bits (0 = none)
 
 
+#: MuJoCo Warp's overflow bits that mean dropped physics (``mujoco_warp.OverflowType``): a
+#: constraint or contact buffer ran out (NEFC, NJMAX_NNZ, BROADPHASE, NARROWPHASE, CCD, HFIELD,
+#: CONTACT_MATCH, NVMAX, EPA_HORIZON, TACTILE). The solver's ITERATIONS (bit 9) and
+#: LS_ITERATIONS (bit 10) bits only say an iteration limit was reached, as it is by design with
+#: the robots' few Newton iterations (C MuJoCo stops there too, silently); a rerun with larger
+#: buffers cannot clear them, so they are not overflows here.
+WARP_BUFFER_OVERFLOW_BITS = 0b1111_1111_1111 & ~((1 << 9) | (1 << 10))
+
+
 def buffer_overflow(data) -> Array | None:
-    """The overflow bitmask of MuJoCo Warp data (contacts or constraint rows beyond the
-    buffers sized by ``mjx.put_data``; the physics then dropped some and is wrong), or None
-    for MJX's JAX implementation, which has no such buffers. Bits accumulate over steps."""
+    """MuJoCo Warp data's buffer-overflow bits (contacts or constraint rows beyond the buffers
+    sized by ``mjx.put_data``: the physics then dropped some and is wrong;
+    :data:`WARP_BUFFER_OVERFLOW_BITS`), or None for MJX's JAX implementation, which has no
+    such buffers. Bits accumulate over steps."""
     impl = getattr(data, "_impl", None)
-    return getattr(impl, "overflow", None)
+    bits = getattr(impl, "overflow", None)
+    return None if bits is None else bits & WARP_BUFFER_OVERFLOW_BITS
 
 
 def drop_final(raw: RawEpisode) -> RawEpisode:

@@ -272,3 +272,21 @@ def native_rollout(
     if record:
         traj = {k: np.concatenate([np.asarray(r[k]) for r in recs], axis=1) for k in recs[0]}
     return RawEpisode(distance, angle_sum, diverged, traj)
+
+
+def peak_contacts(model, data0, ctrl: np.ndarray, n_substeps: int) -> tuple[int, int]:
+    """The most contacts (``ncon``) and constraint rows (``nefc``) C MuJoCo meets in episodes
+    from ``data0`` under ``ctrl`` (B, T, nu), each control row held for ``n_substeps`` steps:
+    what MuJoCo Warp's per-world buffers must hold (a Python loop: for a few short episodes)."""
+    import mujoco
+
+    ncon, nefc = int(data0.ncon), int(data0.nefc)
+    d = mujoco.MjData(model)
+    for episode in np.asarray(ctrl, np.float64):
+        mujoco.mj_copyData(d, model, data0)
+        for u in episode:
+            d.ctrl[:] = u
+            for _ in range(n_substeps):
+                mujoco.mj_step(model, d)
+                ncon, nefc = max(ncon, d.ncon), max(nefc, d.nefc)
+    return ncon, nefc
