@@ -81,7 +81,11 @@ def machine_info() -> dict:
         load = [round(x, 2) for x in os.getloadavg()]
     except OSError:
         load = None
+    accel = [d for d in jax.devices() if d.platform != "cpu"]
+    gpu = getattr(accel[0], "device_kind", accel[0].platform) if accel else None
     return {
+        "machine": f"{gpu or _cpu_name()}, {os.cpu_count()} CPU cores",
+        "gpu": gpu,
         "cpu": _cpu_name(),
         "cores": os.cpu_count(),
         "loadavg_at_start": load,
@@ -256,7 +260,9 @@ def bench_row(
         "raw_first_s": None if raw_first is None else round(raw_first, 3),
         "nthread": engine.nthread if backend == "native" else None,
         "devices": len(jax.devices()) if shard and backend == "mjx" else 1,
-        "mjx_impl": mjx_impl,
+        "mjx_impl": engine.mjx_impl,
+        "warp_graph_mode": None if engine.warp_graph_mode is None else engine.warp_graph_mode.name,
+        "warp_contacts": engine.warp_capacity() if engine.mjx_impl == "warp" else None,
     }
 
 
@@ -303,17 +309,25 @@ def run_bench(
 
 
 def auto_choices(robots, batches) -> list[dict]:
-    """What ``backend="auto"`` picks for each robot and batch on this machine, and from which
-    figures (:mod:`cpgjax.physics.calibrate`: measured step models where an accelerator is
-    present, cached per machine)."""
-    from cpgjax.physics.engine import resolve_auto
-    from cpgjax.physics.robot import load_robot
+    """What ``backend="auto"`` would pick for each robot and batch on this machine from the
+    calibration on record (:mod:`cpgjax.physics.calibrate`); nothing is measured here, so a
+    robot with no calibration yet on an accelerated machine is listed without a choice."""
+    from cpgjax.physics import calibrate
+    from cpgjax.physics.engine import accelerator_available, auto_candidates
 
     out = []
     for name in robots:
-        robot = load_robot(name)
         for batch in batches:
-            out.append({"robot": name, "batch": int(batch), **resolve_auto("auto", robot, batch)})
+            row = {"robot": name, "batch": int(batch)}
+            if not accelerator_available():
+                row.update(chosen="native", reason="no accelerator")
+            else:
+                models = calibrate.recorded_models(calibrate.machine_key(name), auto_candidates())
+                if models:
+                    row.update(calibrate.auto_backend(models, int(batch)))
+                else:
+                    row.update(chosen=None, reason="not calibrated on this machine yet")
+            out.append(row)
     return out
 
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import time
 from pathlib import Path
 
@@ -210,10 +211,14 @@ def train_batches(settings: Settings, out: Path, names: list[str]) -> list[dict]
     (:func:`batch_key`), identical runs once, and write each job's directory as a separate
     run would (``results.json`` and figures, or ``sweep.json``), with a ``batch`` entry
     naming its batch. Checkpoints are in ``out/batches/<name>/checkpoints``, so an
-    interrupted paper run resumes. Returns one record per batch (its runs, jobs, wall)."""
+    interrupted paper run resumes. The batches are placed on the host's devices by their
+    predicted times and train concurrently (:mod:`cpgjax.training.placement`: with
+    ``backend="auto"`` on an accelerated machine, GPU and native batches at once, a batch
+    split between both where that is faster). Returns one record per batch (its runs, jobs,
+    wall, placement)."""
     import hashlib
 
-    from cpgjax.experiments.runs import train_batch, write_results
+    from cpgjax.experiments.runs import write_results
     from cpgjax.experiments.sweeps import write_sweep
     from cpgjax.training.trainer import select_runs
 
@@ -221,7 +226,7 @@ def train_batches(settings: Settings, out: Path, names: list[str]) -> list[dict]
     for name in names:
         for job in jobs(settings, name):
             groups.setdefault(batch_key(job.config), []).append(job)
-    records = []
+    batches = []
     for group in groups.values():
         runs, index = [], {}
         for job in group:
@@ -232,33 +237,37 @@ def train_batches(settings: Settings, out: Path, names: list[str]) -> list[dict]
                 index[job.dir].append(runs.index(r))
         cfg = group[0].config.replace(target_spine_angle=None)
         digest = hashlib.sha1(json.dumps(runs, sort_keys=True).encode()).hexdigest()[:8]
-        name = f"{cfg.task}_{cfg.learner}_{digest}"
-        bdir = out / "batches" / name
-        engine = engine_for(cfg, len(runs) * cfg.n_rollouts)
-        t0 = time.perf_counter()
-        result = train_batch(
-            cfg,
-            runs,
-            bdir,
-            engine,
-            resume=(bdir / "checkpoints" / "run.json").exists(),
-            progress=settings.progress,
-            checkpoints=settings.checkpoints,
+        batches.append(
+            {
+                "name": f"{cfg.task}_{cfg.learner}_{digest}",
+                "cfg": cfg,
+                "runs": runs,
+                "index": index,
+                "group": group,
+            }
         )
+    t0 = time.perf_counter()
+    trained = train_placed(settings, out, batches)
+    records = []
+    for b, (result, rows) in zip(batches, trained, strict=True):
+        cfg, group, name = b["cfg"], b["group"], b["name"]
+        n_rollouts = len(b["runs"]) * int(cfg.n_rollouts)
+        physics = sorted({r["physics"] for r in rows})
         record = {
             "name": name,
             "task": cfg.task,
             "learner": cfg.learner,
-            "backend": engine.backend,
-            "runs": len(runs),
-            "rollouts_per_trial": len(runs) * int(cfg.n_rollouts),
+            "backend": "+".join(physics),
+            "runs": len(b["runs"]),
+            "rollouts_per_trial": n_rollouts,
             "jobs": [j.dir for j in group],
             "trials_run": int(result.n_trials_run),
             "train_wall_s": float(result.wall_s),
+            "placement": rows,
         }
         for job in group:
-            sub = select_runs(result, index[job.dir], job.config.resolved())
-            job_engine = engine_for(job.config, len(runs) * cfg.n_rollouts)
+            sub = select_runs(result, b["index"][job.dir], job.config.resolved())
+            job_engine = engine_for(job.config.replace(backend="native", mjx_impl=None))
             if job.grid is None:
                 settings.trained[job.dir] = write_results(
                     sub,
@@ -271,14 +280,105 @@ def train_batches(settings: Settings, out: Path, names: list[str]) -> list[dict]
                 settings.trained[job.dir] = write_sweep(
                     job.config,
                     list(job.grid),
-                    [(int(cfg.n_rollouts), sub, len(runs))],
-                    engine.backend,
+                    [(int(cfg.n_rollouts), sub, len(b["runs"]))],
+                    record["backend"],
                     out / job.dir,
                     batch={k: record[k] for k in ("name", "runs", "jobs")},
                 )
-        record["wall_s"] = time.perf_counter() - t0
+        record["wall_s"] = max(r["measured_s"] for r in rows) if rows else 0.0
         records.append(record)
+    if records:  # the batches overlapped: the shared wall time goes to the first record
+        records[0]["job_wall_s"] = time.perf_counter() - t0
     return records
+
+
+def placement_candidates(settings: Settings) -> list[str]:
+    """The physics the paper's batches may be placed on: with ``auto``, every candidate
+    measured on this machine (:func:`cpgjax.physics.engine.auto_candidates`, native alone
+    without an accelerator); else the one asked for."""
+    from cpgjax.physics.engine import accelerator_available, auto_candidates, default_mjx_impl
+
+    if settings.backend == "auto":
+        return auto_candidates() if accelerator_available() else ["native"]
+    if settings.backend == "native":
+        return ["native"]
+    return [f"mjx-{settings.mjx_impl or default_mjx_impl()}"]
+
+
+def train_placed(settings: Settings, out: Path, batches: list[dict]) -> list[tuple]:
+    """Train ``batches`` (dicts of ``name``, ``cfg``, ``runs``) placed on the host's devices
+    (:func:`cpgjax.training.placement.plan`), concurrently; per batch ``(TrainResult, plan
+    rows)``, its parts joined where it was split."""
+    from cpgjax.experiments.runs import BatchProgress, SignalFlag, train_batch
+    from cpgjax.physics import calibrate
+    from cpgjax.physics.engine import auto_models
+    from cpgjax.training import placement as pl
+    from cpgjax.training.trainer import robot_for_task
+
+    candidates = placement_candidates(settings)
+    models = {}
+    if len(candidates) > 1:
+        by_robot: dict[str, list[int]] = {}
+        for b in batches:
+            by_robot.setdefault(b["cfg"].task, []).append(len(b["runs"]) * b["cfg"].n_rollouts)
+        models = {t: auto_models(robot_for_task(t), sizes) for t, sizes in by_robot.items()}
+
+    def work(b):
+        cfg = b["cfg"]
+        robot = robot_for_task(cfg.task)
+        steps = robot.n_steps(cfg.seconds or robot.episode_seconds) * robot.n_substeps
+        trials = int(cfg.n_trials)
+
+        def seconds(candidate, n):
+            if not models:  # one candidate: the plan's order alone matters
+                return float(n * cfg.n_rollouts)
+            model = models[cfg.task][candidate]
+            return model.seconds(n * int(cfg.n_rollouts), steps * trials)
+
+        return pl.Work(b["name"], len(b["runs"]), seconds)
+
+    works = [work(b) for b in batches]
+    placements = pl.plan(works, candidates)
+    engines = {}
+    for p in placements:  # built here, before the threads, so no two threads build one
+        backend, impl = calibrate.CANDIDATES[p.candidate]
+        cfg = batches[p.work]["cfg"].replace(backend=backend, mjx_impl=impl)
+        engines[p] = engine_for(cfg, p.n_runs * int(cfg.n_rollouts))
+    concurrent = len({p.device for p in placements}) > 1
+    for p in placements:
+        print(
+            f"paper: batch {works[p.work].name} runs {p.start}-{p.stop - 1} on {p.device} "
+            f"({p.candidate}), predicted {p.predicted_s:.0f} s",
+            flush=True,
+        )
+
+    def run(p):
+        b = batches[p.work]
+        bdir = out / "batches" / b["name"]
+        if p.n_runs != len(b["runs"]):
+            bdir = bdir / f"runs{p.start}-{p.stop - 1}"
+        return train_batch(
+            b["cfg"].replace(backend=engines[p].backend, mjx_impl=engines[p].mjx_impl),
+            b["runs"][p.start : p.stop],
+            bdir,
+            engines[p],
+            resume=(bdir / "checkpoints" / "run.json").exists(),
+            progress=settings.progress and not concurrent,
+            bar=bars.bar(f"{b['name']} {p.start}-{p.stop - 1} {p.candidate}", b["cfg"].n_trials),
+            checkpoints=settings.checkpoints,
+            should_stop=flag,
+        )
+
+    with SignalFlag() as flag, BatchProgress(enabled=concurrent and settings.progress) as bars:
+        done = pl.run_plan(placements, run)
+    measured = [d["measured_s"] for d in done]
+    rows = pl.plan_record(works, placements, measured)
+    out_list = []
+    for i, _ in enumerate(batches):
+        parts = [d["result"] for d, p in zip(done, placements, strict=True) if p.work == i]
+        mine = [r for r, p in zip(rows, placements, strict=True) if p.work == i]
+        out_list.append((pl.join_results(parts), mine))
+    return out_list
 
 
 def _train(settings: Settings, out: Path, job: Job) -> dict:
@@ -620,6 +720,21 @@ RUNNERS = {
 }
 
 
+def process_wall_s() -> float:
+    """Seconds since this process started (Linux: from /proc; elsewhere since this module was
+    imported): a command's whole wall time, its start-up included."""
+    try:
+        ticks = os.sysconf("SC_CLK_TCK")
+        start = int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19]) / ticks
+        uptime = float(Path("/proc/uptime").read_text().split()[0])
+        return uptime - start
+    except (OSError, ValueError, IndexError):
+        return time.perf_counter() - _IMPORTED
+
+
+_IMPORTED = time.perf_counter()
+
+
 def run_paper(
     out: str | Path,
     *,
@@ -675,6 +790,7 @@ def run_paper(
         res = RUNNERS[name](settings, out)
         summary[name] = {"wall_s": time.perf_counter() - t0, "result": jsonable(res)}
         atomic_write_text(summary_path, dumps_json(summary))
+    summary["_wall_s"] = process_wall_s()
     summary["_settings"] = {
         f.name: getattr(settings, f.name)
         for f in dataclasses.fields(settings)

@@ -60,7 +60,11 @@ def _run_rows(label: str, res: dict) -> str:
 
 
 def total_wall_s(summary: dict) -> float:
-    """The paper run's wall time: every experiment's own time plus its shared batches'."""
+    """The paper run's wall time: the command's own (``_wall_s``: from the process's start,
+    start-up and calibration included), else every experiment's own time plus its shared
+    batches' (which may have overlapped)."""
+    if summary.get("_wall_s") is not None:
+        return float(summary["_wall_s"])
     own = sum(v["wall_s"] for k, v in summary.items() if not k.startswith("_"))
     return own + sum(b["wall_s"] for b in summary.get("_batches") or [])
 
@@ -80,6 +84,12 @@ def _batch_lines(batches: list[dict]) -> list[str]:
             f"{b['rollouts_per_trial']} rollouts per trial, {b['trials_run']} trials in "
             f"{b['train_wall_s']:.0f} s; parts: {', '.join(b['jobs'])}"
         )
+        for p in b.get("placement") or []:
+            measured = "" if p["measured_s"] is None else f", measured {p['measured_s']:.0f} s"
+            lines.append(
+                f"  - runs {p['runs'][0]}-{p['runs'][1] - 1} on {p['device']} "
+                f"({p['physics']}): predicted {p['predicted_s']:.0f} s{measured}"
+            )
     return [*lines, ""]
 
 

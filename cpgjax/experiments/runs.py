@@ -22,8 +22,10 @@ Every file is written atomically. A directory that holds another run is refused.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
+import threading
 import time
 from pathlib import Path
 
@@ -88,7 +90,7 @@ def check_out_dir(out: Path, config: TrainConfig, seeds, resume: bool) -> None:
         )
 
 
-class _SignalFlag:
+class SignalFlag:
     """Sets a flag on SIGINT/SIGTERM so the loop can checkpoint and stop between trials."""
 
     def __init__(self):
@@ -158,13 +160,19 @@ def train_batch(
     resume: bool = False,
     progress: bool = True,
     checkpoints: bool = True,
+    bar=None,
+    should_stop=None,
 ) -> TrainResult:
     """Train ``runs`` (:meth:`cpgjax.training.trainer.Trainer.run`) as one batch with a
     progress bar, checkpoints in ``out/checkpoints`` and SIGINT/SIGTERM turned into a
-    checkpoint and :class:`Interrupted`; no other artefacts."""
+    checkpoint and :class:`Interrupted`; no other artefacts. ``bar`` (``update(report)``,
+    ``close()``) replaces the progress bar and ``should_stop`` (a :class:`SignalFlag`
+    entered by the caller) the signal handling, for batches trained in threads."""
     trainer = Trainer(config, engine)
-    bar = _Progress(config.n_trials, len(runs)) if progress else None
-    with _SignalFlag() as flag:
+    if bar is None and progress:
+        bar = _Progress(config.n_trials, len(runs))
+    flags = contextlib.nullcontext(should_stop) if should_stop is not None else SignalFlag()
+    with flags as flag:
         try:
             result = trainer.run(
                 runs=runs,
@@ -412,6 +420,55 @@ class _Progress:
 
     def close(self) -> None:
         self.progress.stop()
+
+
+class BatchProgress:
+    """One rich display of several batches training at once (one bar each, fed from their
+    threads); ``enabled=False`` hands out no bars."""
+
+    def __init__(self, enabled: bool = True):
+        self.enabled = enabled
+        self.progress = None
+        self._lock = threading.Lock()
+
+    def __enter__(self):
+        if self.enabled:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self.progress = Progress(
+                TextColumn("{task.description}"),
+                TextColumn("[bold]{task.completed}/{task.total}"),
+                BarColumn(),
+                TextColumn("{task.fields[info]}"),
+                TimeElapsedColumn(),
+            )
+            self.progress.start()
+        return self
+
+    def bar(self, label: str, n_trials: int):
+        """A bar for one batch (None when disabled)."""
+        if self.progress is None:
+            return None
+        with self._lock:
+            task = self.progress.add_task(label, total=int(n_trials), info="")
+        return _TaskBar(self.progress, task)
+
+    def __exit__(self, *exc):
+        if self.progress is not None:
+            self.progress.stop()
+        return False
+
+
+class _TaskBar:
+    def __init__(self, progress, task):
+        self.progress, self.task = progress, task
+
+    def update(self, rep) -> None:
+        info = f"mean R {np.mean(rep.mean_return):.3f}  {rep.steps_per_s / 1e3:.0f}k steps/s"
+        self.progress.update(self.task, completed=rep.trial, info=info)
+
+    def close(self) -> None:
+        pass
 
 
 def load_run(out: str | Path) -> tuple[dict, dict]:

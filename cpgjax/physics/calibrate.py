@@ -152,6 +152,15 @@ def calibrated_models(
     return {name: fit_step_model(entry[name]) for name in candidates}
 
 
+def recorded_models(key: str, candidates) -> dict[str, StepModel]:
+    """The cached models under ``key`` if every candidate has one, else ``{}``; measures
+    nothing."""
+    entry = _read_cache(cache_path()).get(key) or {}
+    if not all(entry.get(name) for name in candidates):
+        return {}
+    return {name: fit_step_model(entry[name]) for name in candidates}
+
+
 def auto_backend(models: dict[str, StepModel], batch: int) -> dict:
     """The decision ``auto`` takes for ``batch`` rollouts from measured ``models``: a dict
     with ``chosen`` (backend), ``mjx_impl``, ``candidate``, ``reason``, the predictions
