@@ -1,41 +1,130 @@
 #!/usr/bin/env bash
-# Every GPU figure of BENCHMARKS.md in one bounded run (about 9 min on one H100), from the
-# repository root on a machine with mujoco + mujoco-mjx 3.17.0 wheels in .whl/ (see
-# BENCHMARKS.md "Running on a GPU machine"). Each step writes its own files under $OUT, is
-# cut at its own time limit, and a failing step does not stop the others:
-#   1. probe.json      where an MJX step's time goes (stages, solver iterations, unroll,
-#                      CUDA-graph command buffers)                       [PROBE=1 to run]
-#   2. bench.json      engine vs raw MJX and native at the paper's batches and at 16 k
-#                      worlds, and what `auto` picks (the calibration it measures)
-#   3. on_device.json  the on-device training program vs the host loop (lr-sweep size)
-#   4. paper.json      `cpgjax paper --quick --backend auto` wall time, and what it chose
-# Knobs: OUT (default ./gpu_out), PYTHON (default python3), PROBE=1, T_BENCH, T_TRAIN, T_PAPER.
+# Every GPU figure of BENCHMARKS.md's target table in one bounded run (10 min at most with the
+# default STEPS), from the repository root on an NVIDIA machine with Python 3.12 and JAX but no
+# package index. What it needs (BENCHMARKS.md "Running on a GPU machine"):
+#   .whl/     the cp312 wheels (mujoco, mujoco-mjx, evosax, typer, ...), installed into $SITE;
+#   $PARTS    warp-lang 1.20.1 in parts (warp_py.tar.xz, warpso.xz.part00.., mujoco_warp wheel),
+#             reassembled into $SITE; default .wparts/, or /tmp/wparts where parts were staged.
+# Steps (STEPS, space-separated; each cut at its own limit; a failing step does not stop the
+# others; every JSON lands in $OUT with a "machine" field naming the GPU and cores):
+#   warp     which MuJoCo Warp graph mode runs (default, then warp_staged, then none); the first
+#            that runs is used by every later step (CPGJAX_WARP_GRAPH_MODE)
+#   bench    bench_<gpu>_warp.json: engine vs raw on MuJoCo Warp, GhostDog 10/1024/16384 and NAO
+#            10/1024 worlds; bench_<gpu>_native.json and bench_<gpu>_jax.json beside it
+#   paper    paper_<gpu>.json: `cpgjax paper --backend auto` at full size (placement plan, wall),
+#            then paper_<gpu>_second.json: the same machine again (calibration cached)
+#   arena    arena_<gpu>_es16384.json: OpenES + CMA-ES + SNES at H = 16384 ($ARENA_TRIALS trials)
+#   gait     arena_<gpu>_openes_gait.json: OpenES at H = 16384 until the trial budget, for the
+#            time to reach the 2-core arena's best mean distance (benchmarks/time_to_gait.py)
+#   wide     paper_<gpu>_wide30.json: `cpgjax paper --seeds-per-condition 30`
+# Knobs: OUT (default ./gpu_out), PYTHON, SITE (/tmp/site), PARTS, STEPS (default
+# "warp bench paper arena"), ARENA_TRIALS (5), GAIT_TRIALS (40), T_* per-step limits (s).
 set -u
 PY=${PYTHON:-python3}
 OUT=${OUT:-./gpu_out}
-mkdir -p "$OUT"
-if ls .whl/*.whl >/dev/null 2>&1; then
+SITE=${SITE:-/tmp/site}
+PARTS=${PARTS:-.wparts}
+STEPS=${STEPS:-warp bench paper arena}
+mkdir -p "$OUT" "$SITE"
+if ls .whl/*.whl >/dev/null 2>&1 && [[ ! -d $SITE/mujoco ]]; then
   "$PY" -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
-    --target /tmp/site .whl/*.whl || exit 1
-  export PYTHONPATH=/tmp/site:$PWD
+    --target "$SITE" .whl/*.whl || exit 1
 fi
-export MUJOCO_GL=disabled PYTHONUNBUFFERED=1 CPGJAX_CACHE=/tmp/cpgjax_cache
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
-nproc >> "$OUT/gpu.txt"
+if [[ ! -f $SITE/warp/bin/warp.so && -f $PARTS/warpso.xz.part00 ]]; then
+  tar -xJf "$PARTS/warp_py.tar.xz" -C "$SITE" || exit 1
+  mkdir -p "$SITE/warp/bin"
+  cat "$PARTS"/warpso.xz.part0* | xz -d -T0 > "$SITE/warp/bin/warp.so" || exit 1
+  "$PY" -m zipfile -e "$PARTS"/mujoco_warp-3.17.0-py3-none-any.whl "$SITE" || exit 1
+fi
+export PYTHONPATH=$SITE:$PWD MUJOCO_GL=disabled PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/warp_cache
+export CPGJAX_CACHE=${CPGJAX_CACHE:-/tmp/cpgjax_cache}
+gpu=$(nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null | head -1)
+tag=$(echo "${gpu:-cpu}" | tr 'A-Z' 'a-z' | sed -E 's/nvidia //; s/[^a-z0-9]+/_/g; s/_+$//' | cut -d_ -f1)
+MACHINE="${gpu:-no GPU}, $(nproc) CPU cores"
 LOG=$OUT/gpu.txt
+{ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv; echo "$MACHINE"; } > "$LOG" 2>&1
 # shellcheck source=benchmarks/step.sh
 source benchmarks/step.sh
-if [[ "${PROBE:-0}" == 1 ]]; then
-  step probe "${T_PROBE:-540}" "$PY" benchmarks/gpu_probe.py --out "$OUT/probe.json"
+stamp() {  # stamp FILE [KEY=VALUE ...]: add "machine" (and the given fields) to a JSON file
+  "$PY" - "$MACHINE" "$@" <<'EOF'
+import json, sys
+machine, path, *kv = sys.argv[1:]
+try:
+    doc = json.load(open(path))
+except (OSError, ValueError):
+    sys.exit(0)
+doc = doc if isinstance(doc, dict) else {"rows": doc}
+doc["machine_name"] = machine
+if not isinstance(doc.get("machine"), str):
+    doc["machine_info"] = doc.get("machine")
+    doc["machine"] = machine
+for item in kv:
+    k, v = item.split("=", 1)
+    try:
+        doc[k] = json.loads(v)
+    except ValueError:
+        doc[k] = v
+json.dump(doc, open(path, "w"), indent=1)
+EOF
+}
+has() { [[ " $STEPS " == *" $1 "* ]]; }
+bench=("$PY" -m cpgjax bench --seconds 1 --repeats 2 --json)
+
+if has warp; then
+  for mode in "" warp_staged none; do
+    CPGJAX_WARP_GRAPH_MODE=$mode step "warp_${mode:-default}" "${T_WARP:-120}" "${bench[@]}" \
+      --backend mjx --impl warp --robot ghostdog --batch 16 --partial "$OUT/warp_${mode:-default}.json"
+    if grep -q '"engine_steps_per_s"' "$OUT/warp_${mode:-default}.json" 2>/dev/null \
+       && tail -n 1 "$LOG" | grep -q "exit 0"; then
+      export CPGJAX_WARP_GRAPH_MODE=$mode; break
+    fi
+  done
+  echo "${CPGJAX_WARP_GRAPH_MODE:-}" > /tmp/cpgjax_graph_mode
+elif [[ -f /tmp/cpgjax_graph_mode ]]; then  # chosen by an earlier run on this machine
+  export CPGJAX_WARP_GRAPH_MODE=$(cat /tmp/cpgjax_graph_mode)
 fi
-[[ -n "${SKIP_BENCH:-}" ]] || step bench "${T_BENCH:-200}" "$PY" -m cpgjax bench --backend mjx --backend native \
-  --robot ghostdog --batch 560 16384 --seconds 1 --repeats 2 --json --partial "$OUT/bench.json"
-step on_device "${T_TRAIN:-150}" "$PY" benchmarks/on_device.py --runs 56 --trials 4 \
-  --seconds 2 --out "$OUT/on_device.json"
-t0=$(date +%s)
-step paper "${T_PAPER:-150}" "$PY" -m cpgjax paper --quick --backend auto --no-video \
-  --no-checkpoints --out /tmp/paper_auto
-echo "{\"backend\": \"auto\", \"wall_s\": $(($(date +%s) - t0))}" > "$OUT/paper.json"
-cp /tmp/paper_auto/summary.json "$OUT/paper_summary.json" 2>/dev/null
-cat "$OUT/gpu.txt"
+echo "graph mode used: ${CPGJAX_WARP_GRAPH_MODE:-default}" | tee -a "$LOG"
+if has bench; then
+  f=$OUT/bench_${tag}_warp.json
+  step bench_warp "${T_BENCH:-200}" "${bench[@]}" --backend mjx --impl warp --robot ghostdog \
+    --batch 10 1024 16384 --partial "$f"
+  step bench_warp_nao "${T_BENCH_NAO:-90}" "${bench[@]}" --backend mjx --impl warp --robot nao \
+    --batch 10 1024 --partial "$OUT/bench_${tag}_warp_nao.json"
+  step bench_native "${T_NATIVE:-60}" "${bench[@]}" --backend native --robot ghostdog \
+    --batch 10 1024 16384 --partial "$OUT/bench_${tag}_native.json"
+  for g in "$f" "$OUT/bench_${tag}_warp_nao.json" "$OUT/bench_${tag}_native.json"; do stamp "$g"; done
+fi
+if has paper; then
+  for run in first second; do
+    rm -rf "/tmp/paper_$run"
+    t0=$(date +%s)
+    step "paper_$run" "$([[ $run == first ]] && echo "${T_PAPER:-260}" || echo "${T_PAPER2:-150}")" "$PY" -m cpgjax paper --backend auto --no-video \
+      --no-checkpoints --out "/tmp/paper_$run"
+    name=paper_${tag}$([[ $run == second ]] && echo _second)
+    cp "/tmp/paper_$run/summary.json" "$OUT/$name.json" 2>/dev/null \
+      && stamp "$OUT/$name.json" backend=auto "command_wall_s=$(($(date +%s) - t0))"
+    [[ -f /tmp/paper_$run/report.md ]] && cp "/tmp/paper_$run/report.md" "$OUT/${name}_report.md"
+  done
+fi
+if has arena; then
+  step arena "${T_ARENA:-150}" "$PY" -m cpgjax arena gallop --learners openes,cmaes,snes \
+    --rollouts 16384 --seeds 1 --trials "${ARENA_TRIALS:-5}" --backend mjx --out /tmp/arena_es
+  cp /tmp/arena_es/arena.json "$OUT/arena_${tag}_es16384.json" 2>/dev/null \
+    && stamp "$OUT/arena_${tag}_es16384.json" rollouts=16384
+fi
+if has gait; then
+  step gait "${T_GAIT:-300}" "$PY" -m cpgjax arena gallop --learners openes --rollouts 16384 \
+    --seeds 1 --trials "${GAIT_TRIALS:-40}" --backend mjx --out /tmp/arena_gait
+  cp /tmp/arena_gait/arena.json "$OUT/arena_${tag}_openes_gait.json" 2>/dev/null \
+    && stamp "$OUT/arena_${tag}_openes_gait.json" rollouts=16384
+fi
+if has wide; then
+  rm -rf /tmp/paper_wide
+  t0=$(date +%s)
+  step wide "${T_WIDE:-560}" "$PY" -m cpgjax paper --backend auto --seeds-per-condition 30 \
+    --no-video --no-checkpoints --out /tmp/paper_wide
+  cp /tmp/paper_wide/summary.json "$OUT/paper_${tag}_wide30.json" 2>/dev/null \
+    && stamp "$OUT/paper_${tag}_wide30.json" backend=auto "command_wall_s=$(($(date +%s) - t0))"
+fi
+cat "$LOG"
 exit 0
