@@ -16,6 +16,8 @@
 #   arena    arena_<gpu>_es16384.json: OpenES + CMA-ES + SNES at H = 16384 ($ARENA_TRIALS trials)
 #   gait     arena_<gpu>_openes_gait.json: OpenES at H = 16384 until the trial budget, for the
 #            time to reach the 2-core arena's best mean distance (benchmarks/time_to_gait.py)
+#   latency  latency_<gpu>_<mode>.json: engine-only µs per step at 10 and 1024 worlds, both
+#            robots, under each CUDA-graph capture mode (warp, warp_staged, warp_staged_ex, jax)
 #   wide     paper_<gpu>_wide30.json: `cpgjax paper --seeds-per-condition 30`
 # Knobs: OUT (default ./gpu_out), PYTHON, SITE (/tmp/site), PARTS, STEPS (default
 # "warp bench paper arena"), ARENA_TRIALS (5), GAIT_TRIALS (40), T_* per-step limits (s).
@@ -117,6 +119,14 @@ if has gait; then
     --seeds 1 --trials "${GAIT_TRIALS:-40}" --backend mjx --out /tmp/arena_gait
   cp /tmp/arena_gait/arena.json "$OUT/arena_${tag}_openes_gait.json" 2>/dev/null \
     && stamp "$OUT/arena_${tag}_openes_gait.json" rollouts=16384
+fi
+if has latency; then  # per-step latency at small batches under each CUDA-graph capture mode
+  for mode in warp warp_staged warp_staged_ex jax; do
+    CPGJAX_WARP_GRAPH_MODE=$mode step "latency_$mode" "${T_LATENCY:-90}" "${bench[@]}" \
+      --backend mjx --impl warp --robot ghostdog --robot nao --batch 10 1024 --no-raw \
+      --partial "$OUT/latency_${tag}_$mode.json"
+    stamp "$OUT/latency_${tag}_$mode.json" "graph_mode=\"$mode\""
+  done
 fi
 if has wide; then
   rm -rf /tmp/paper_wide
