@@ -28,16 +28,29 @@ def enable_compilation_cache(path: str | None = None, min_compile_seconds: float
     ``path`` defaults to ``$CPGJAX_CACHE/jax`` (``~/.cache/cpgjax/jax``); programs that
     compile faster than ``min_compile_seconds`` are not stored. The ``cpgjax`` command calls
     this at start-up unless ``CPGJAX_NO_COMPILATION_CACHE`` is set; library users opt in.
-    Returns the directory used."""
-    import jax
+    Before JAX is imported this only sets JAX's environment variables (``JAX_*``; values the
+    user already set are kept), so it costs no import. Returns the directory used."""
+    import sys
 
     if path is None:
         root = _os.environ.get("CPGJAX_CACHE") or _os.path.expanduser("~/.cache/cpgjax")
         path = _os.path.join(root, "jax")
     _os.makedirs(path, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_seconds))
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    settings = {
+        "jax_compilation_cache_dir": path,
+        "jax_persistent_cache_min_compile_time_secs": float(min_compile_seconds),
+        "jax_persistent_cache_min_entry_size_bytes": 0,
+    }
+    if "jax" not in sys.modules:
+        # JAX reads these variables when it is first imported; setting them instead of
+        # importing JAX keeps `cpgjax --help` and the light commands fast.
+        for name, value in settings.items():
+            _os.environ.setdefault(name.upper(), str(value))
+        return path
+    import jax
+
+    for name, value in settings.items():
+        jax.config.update(name, value)
     return path
 
 

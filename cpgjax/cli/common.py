@@ -6,8 +6,13 @@ import sys
 from functools import wraps
 
 import typer
+from typer.core import TyperGroup
 
-from cpgjax.io import dumps_json
+try:  # typer >= 0.20 carries its own copy of click
+    from typer._click.exceptions import ClickException, UsageError
+except ImportError:  # pragma: no cover - older typer on the real click
+    from click.exceptions import ClickException, UsageError
+
 
 USER_ERRORS = (ValueError, TypeError, FileNotFoundError, FileExistsError, KeyError)
 
@@ -35,6 +40,50 @@ def user_errors(fn):
     return wrapper
 
 
+def usage_error_line(exc: ClickException) -> str:
+    """The one line printed for a command-line usage error: what is wrong and where help is,
+    e.g. ``error: invalid value for '--trials': 'abc' is not a valid integer; see `cpgjax
+    train --help```."""
+    msg = " ".join(exc.format_message().split()).rstrip(".")
+    msg = msg[:1].lower() + msg[1:]
+    ctx = getattr(exc, "ctx", None)
+    if isinstance(exc, UsageError) and ctx is not None:
+        msg += f"; see `{ctx.command_path} --help`"
+    return f"error: {msg}"
+
+
+class OneLineErrors(TyperGroup):
+    """The root command group: the command-line framework's usage errors (a bad value, an
+    unknown flag or command, a missing argument) print one ``error: ...`` line and exit with
+    status 2, as the project's own errors do (:func:`user_errors`), not a boxed usage text."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        try:
+            rv = super().main(
+                args=args,
+                prog_name=prog_name,
+                complete_var=complete_var,
+                standalone_mode=False,
+                **extra,
+            )
+        except ClickException as exc:
+            if not standalone_mode:
+                raise
+            typer.echo(usage_error_line(exc), err=True)
+            sys.exit(2 if isinstance(exc, UsageError) else exc.exit_code)
+        except typer.Abort:
+            if not standalone_mode:
+                raise
+            typer.echo("aborted", err=True)
+            sys.exit(1)
+        if not standalone_mode:
+            return rv
+        # without standalone mode click returns an Exit's status, else the command's value
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
 def emit_json(obj) -> None:
     """Print one JSON document on stdout (NaN/inf become null)."""
+    from cpgjax.io import dumps_json  # NumPy: not needed by `--help`
+
     sys.stdout.write(dumps_json(obj) + "\n")

@@ -57,7 +57,7 @@ def verdict(result: dict) -> tuple[bool, list[str]]:
 def list_cmd(as_json: bool = typer.Option(False, "--json", help="print one JSON object")):
     """List the bundled robots (folders of robots/ with a robot.toml)."""
     from cpgjax.cli.common import emit_json
-    from cpgjax.physics.robot import ROBOTS_DIR, list_robots
+    from cpgjax.physics.bundled import ROBOTS_DIR, list_robots  # no MuJoCo: a fast listing
 
     names = list_robots()
     if as_json:

@@ -34,6 +34,7 @@ import numpy as np
 from cpgjax.control import controller, dmp
 from cpgjax.control.gaits import GAITS, Gait, get_gait
 from cpgjax.physics import geometry
+from cpgjax.physics.bundled import ROBOTS_DIR, SPEC_FILE, list_robots  # noqa: F401 (re-exported)
 from cpgjax.physics.episode import ctrl_from_targets
 from cpgjax.physics.geometry import (  # noqa: F401  (re-exported for tools and tests)
     quat_rotate,
@@ -42,12 +43,6 @@ from cpgjax.physics.geometry import (  # noqa: F401  (re-exported for tools and 
     torso_pose,
 )
 
-#: Folder of the bundled robots, ``robots/<name>/robot.toml``: an installed wheel's copy
-#: (package data ``cpgjax/robots/``) if there is one, else the checkout's top-level ``robots/``.
-_PACKAGED_ROBOTS = Path(__file__).resolve().parents[1] / "robots"
-_CHECKOUT_ROBOTS = Path(__file__).resolve().parents[2] / "robots"
-ROBOTS_DIR = _PACKAGED_ROBOTS if _PACKAGED_ROBOTS.is_dir() else _CHECKOUT_ROBOTS
-SPEC_FILE = "robot.toml"
 REWARD_KINDS = ("crawl", "gallop")
 
 _TOP_KEYS = {
@@ -78,13 +73,6 @@ TOUCHDOWN_MIN_AIR = 0.1
 
 
 # --- the robot -----------------------------------------------------------------------------
-
-
-def list_robots() -> list[str]:
-    """Names of the bundled robots (folders of ``robots/`` holding a ``robot.toml``)."""
-    if not ROBOTS_DIR.is_dir():
-        return []
-    return sorted(p.name for p in ROBOTS_DIR.iterdir() if (p / SPEC_FILE).is_file())
 
 
 def _readonly(a, dtype=None) -> np.ndarray:
