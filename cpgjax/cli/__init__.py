@@ -47,6 +47,9 @@ runs.register(app)
 def main() -> None:
     import os
 
+    from cpgjax import progress
+
+    progress.enable()  # the command's long stretches print a line on stderr
     if not os.environ.get("CPGJAX_NO_COMPILATION_CACHE"):
         from cpgjax import enable_compilation_cache
 

@@ -87,7 +87,10 @@ def check(
 
 
 def _check(robot, seconds, gait, compare_steps, mjx, mjx_budget, as_json):
+    from cpgjax import progress
     from cpgjax.cli.common import emit_json
+
+    progress.note(f"robot check: loading MuJoCo, JAX and robot {robot}")
     from cpgjax.physics.check import check_robot
 
     result = check_robot(

@@ -31,9 +31,11 @@ def _config(task, learner, trials, backend, **kw):
     return cfg
 
 
-def _summary_table(results: dict) -> None:
+def _summary_table(results: dict, timing: str | None = None) -> None:
     from rich.console import Console
     from rich.table import Table
+
+    from cpgjax.experiments.runs import timing_line
 
     t = Table(title=f"{results['robot']} / {results['learner']} on {results['backend']}")
     for col in ("seed", "accepted", "trials", "return before", "return after", "distance (m)"):
@@ -61,10 +63,7 @@ def _summary_table(results: dict) -> None:
         t.add_row(*row)
     c = Console(stderr=False)
     c.print(t)
-    c.print(
-        f"{results['physics_steps']:,} physics steps in {results['wall_s']:.1f} s "
-        f"({results['steps_per_s'] / 1e3:.0f}k steps/s)"
-    )
+    c.print(timing if timing is not None else timing_line(results), markup=False)
 
 
 # Options shared by train and sweep: the run settings beyond the paper (docs/design.md §7-9).
@@ -100,7 +99,7 @@ _FEEDBACK_OPT = typer.Option(
 _MJX_IMPL_OPT = typer.Option(
     None,
     help="with --backend mjx: MJX's implementation, jax (default) or warp (MuJoCo Warp, "
-    "pip install 'cpgjax[warp]')",
+    "pip install 'cpgjax\\[warp]')",  # \[ : a literal bracket in rich's help markup
 )
 _FEEDBACK_GAIN_OPT = typer.Option(
     None, help="phase-reset gain K in (0, 1]: phase += K wrap(target - phase) (default 1)"
@@ -181,8 +180,14 @@ def train(
     figures: bool = typer.Option(True, help="write the figures (returns, limit cycles, ...)"),
     as_json: bool = typer.Option(False, "--json", help="print results.json to stdout"),
 ):
-    """Learn a gait; write results.json, figures, video, params and checkpoints to --out."""
-    from cpgjax.experiments.runs import Interrupted, train_run
+    """Learn a gait; write results.json, figures, video, params, checkpoints, TensorBoard
+    scalars (tb/) and report.html to --out.
+
+    Physics steps/s, as printed: the physics steps simulated in the training trials divided
+    by the wall time of those trials (each trial's ask, rollouts and tell; the first trial
+    includes the learner's compilation; start-up, the episode's compilation and the figures
+    are not counted)."""
+    from cpgjax.experiments.runs import Interrupted, after_interrupt, train_run
 
     if not checkpoints and (resume or checkpoint_every is not None):
         flag = "--resume" if resume else "--checkpoint-every"
@@ -211,6 +216,7 @@ def train(
         **_beyond_paper(locals()),
     )
     out = out or Path("runs") / f"{Path(task).stem}-{cfg.learner}"
+    created = not out.exists()
     try:
         results = train_run(
             cfg,
@@ -225,35 +231,39 @@ def train(
     except Interrupted as exc:
         typer.echo(str(exc), err=True)
         raise typer.Exit(128 + exc.signum) from None
-    except KeyboardInterrupt:  # a second signal: stop at once, keep the last checkpoint
-        typer.echo(
-            f"interrupted; the last complete checkpoint in {out / 'checkpoints'} is kept; "
-            f"to continue, rerun the same command with --resume --out {out}",
-            err=True,
-        )
+    except KeyboardInterrupt:  # before training, after it, or a second signal: stop at once
+        typer.echo(after_interrupt(out, created=created), err=True)
         raise typer.Exit(130) from None
     if as_json:
         emit_json(results)
     else:
         _summary_table(results)
-        typer.echo(f"results in {out}/ (results.json, returns.png, limit_cycles.png, ...)")
+        typer.echo(f"results in {out}/ (results.json, returns.png, limit_cycles.png, tb/, ...)")
+        typer.echo(f"report: {out / 'report.html'}")
 
 
 @user_errors
 def eval_cmd(
     out: Path = typer.Argument(..., help="a finished run directory"),
-    video: bool = typer.Option(False, help="also render video.mp4"),
+    video: bool = typer.Option(
+        False, help="render video.mp4 again (without it, an existing video is kept)"
+    ),
     backend: str = typer.Option(None, help="replay on another backend"),
-    as_json: bool = typer.Option(False, "--json"),
+    as_json: bool = typer.Option(
+        False, "--json", help="print the updated results.json (with the replay's `eval` entry)"
+    ),
 ):
-    """Replay a run's learned parameters, print the gait's metrics, redo the figures."""
-    from cpgjax.experiments.runs import eval_run
+    """Replay a run's learned parameters, print the gait's metrics, redo the figures and
+    report.html. The timing printed is the replay's own (its physics steps over its wall
+    time)."""
+    from cpgjax.experiments.runs import eval_line, eval_run
 
     results = eval_run(out, video=video, backend=backend)
     if as_json:
         emit_json(results)
     else:
-        _summary_table(results)
+        _summary_table(results, timing=eval_line(results))
+        typer.echo(f"report: {out / 'report.html'}")
 
 
 @user_errors
@@ -310,17 +320,28 @@ def sweep(
         typer.echo((out / "sweep.md").read_text())
 
 
+@user_errors
 def demo(
     out: Path = typer.Option(Path("runs/demo"), help="output directory (replaced)"),
-    trials: int = typer.Option(100, help="trial budget"),
-    seeds: int = typer.Option(3),
-    learner: str = typer.Option("power"),
-    backend: str = typer.Option("auto"),
+    trials: int = typer.Option(100, help="trial budget (Cacla may stop earlier)"),
+    seeds: int = typer.Option(3, help="number of seeds (0..N-1), trained as one batch"),
+    learner: str = typer.Option(
+        "power", help="power (default), enac, cmaes, openes, snes or pibb (under Cacla)"
+    ),
+    backend: str = typer.Option(
+        "auto", help="auto (native MuJoCo on a CPU; measured choice on a GPU), mjx or native"
+    ),
 ):
-    """The main job: learn the GhostDog gallop in a few minutes; figures and video."""
+    """The main job: learn the GhostDog gallop in a few minutes; figures, video,
+    TensorBoard scalars (tb/) and report.html in --out.
+
+    Physics steps/s, as printed: the physics steps simulated in the training trials divided
+    by the wall time of those trials (each trial's ask, rollouts and tell; the first trial
+    includes the learner's compilation; start-up, the episode's compilation and the figures
+    are not counted)."""
     import shutil
 
-    from cpgjax.experiments.runs import train_run
+    from cpgjax.experiments.runs import Interrupted, train_run
 
     cfg = _config("gallop", learner, trials, backend)
     if out.exists():
@@ -331,7 +352,12 @@ def demo(
         f"learning the GhostDog gallop with {cfg.learner} under Cacla: {seeds} seeds x "
         f"{cfg.n_rollouts} rollouts x up to {trials} trials of {10:g} s episodes"
     )
-    results = train_run(cfg, _parse_seeds(seeds, 0), out)
+    try:
+        results = train_run(cfg, _parse_seeds(seeds, 0), out)
+    except (Interrupted, KeyboardInterrupt) as exc:
+        # the demo has no --resume: a rerun replaces its folder and starts again
+        typer.echo("interrupted; rerun the same command to start the demo again", err=True)
+        raise typer.Exit(128 + getattr(exc, "signum", 2)) from None
     _summary_table(results)
     best = max(range(len(results["seeds"])), key=lambda i: results["distance_after"][i])
     typer.echo(
@@ -344,6 +370,7 @@ def demo(
         typer.echo(f"video:   {out}/video.mp4")
     elif "render_error" in results["figures"]:
         typer.echo(f"no video: {results['figures']['render_error']}")
+    typer.echo(f"report:  {out / 'report.html'}")
 
 
 @user_errors

@@ -341,6 +341,8 @@ _CAPTIONS = {
 
 def write_run_html(out: Path, results: dict) -> Path:
     """``report.html`` of one training run: settings, the per-seed table, figures, video."""
+    from cpgjax.experiments.runs import timing_line  # runs imports this module
+
     out = Path(out)
     has_spine = any(a is not None for a in results.get("spine_angle_after") or [])
     header = ["seed", "accepted updates", "trials", "return before", "return after"]
@@ -376,9 +378,8 @@ def write_run_html(out: Path, results: dict) -> Path:
             f"Task {results['task']}, {len(results['seeds'])} seed(s), {results['n_params']} "
             f"learned parameters, episodes of {results['episode_seconds']:g} s, "
             f"{results['trials_run']} trials. Trained on the {results['backend']} backend, "
-            f"evaluated on {results.get('evaluated_on', 'native')} MuJoCo: "
-            f"{results['physics_steps']:,} physics steps in {results['wall_s']:.1f} s "
-            f"({results['steps_per_s'] / 1e3:.0f}k steps/s) on {platform.machine()}."
+            f"evaluated on {results.get('evaluated_on', 'native')} MuJoCo; "
+            f"{timing_line(results)} on {platform.machine()}."
         )
         + "</p>",
         _table(header, rows),

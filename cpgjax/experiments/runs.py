@@ -15,15 +15,23 @@ video.mp4          the learned gait of the best seed, offscreen MuJoCo render
 report.html        the table, the figures and the video on one page
 params.npz         theta0, the learned thetas (seeds x P), config JSON
 checkpoints/       orbax checkpoints of the learner states (resume with ``--resume``)
+tb/                TensorBoard scalars, one event file a seed (:mod:`cpgjax.experiments.tblog`)
 =================  ==========================================================================
 
 Every file is written atomically. A directory that holds another run is refused.
+
+Physics steps/s, wherever cpgjax prints it for training (the progress line, the summary,
+results.json ``steps_per_s``, report.html, TensorBoard): the physics steps simulated in the
+training trials divided by the wall time of those trials (each trial's ask, rollouts and
+tell; the first trial includes the learner's compilation; start-up, the episode's
+compilation, evaluation and figures are not counted).
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import shutil
 import signal
 import threading
 import time
@@ -31,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cpgjax import progress as notes
 from cpgjax.io import atomic_path, atomic_write_text, dumps_json
 from cpgjax.physics.engine import Engine
 from cpgjax.training.trainer import TrainConfig, Trainer, TrainResult, cross_runs, make_engine
@@ -56,6 +65,34 @@ class Interrupted(Exception):
             f"to continue, rerun the same command with --resume --out {out}"
         )
         self.signum = signum
+
+
+def saved_trials(out: str | Path) -> list[int]:
+    """The trials of the complete checkpoints in ``out/checkpoints`` (orbax renames a step's
+    folder to its trial number only once the step is written)."""
+    steps = Path(out) / "checkpoints" / "steps"
+    if not steps.is_dir():
+        return []
+    return sorted(int(p.name) for p in steps.iterdir() if p.is_dir() and p.name.isdigit())
+
+
+def after_interrupt(out: str | Path, *, created: bool) -> str:
+    """What to tell the user after an interrupt, and the clean-up it needs: with a complete
+    checkpoint, how to resume; before the first one, that nothing is saved, and the folder
+    this command ``created`` is removed so that rerunning the same command works."""
+    out = Path(out)
+    trials = saved_trials(out)
+    if trials:
+        return (
+            f"interrupted; the checkpoint of trial {trials[-1]} in {out / 'checkpoints'} is "
+            f"kept; to continue, rerun the same command with --resume --out {out}"
+        )
+    if created and out.exists() and not (out / RESULTS).exists():
+        shutil.rmtree(out, ignore_errors=True)
+    return (
+        "interrupted before the first checkpoint: nothing is saved; rerun the same command "
+        "(without --resume)"
+    )
 
 
 def check_out_dir(out: Path, config: TrainConfig, seeds, resume: bool) -> None:
@@ -169,14 +206,23 @@ def train_batch(
     ``close()``) replaces the progress bar and ``should_stop`` (a :class:`SignalFlag`
     entered by the caller) the signal handling, for batches trained in threads."""
     trainer = Trainer(config, engine)
+    start = max(saved_trials(out), default=0) if resume and checkpoints else 0
     if bar is None and progress:
-        bar = _Progress(config.n_trials, len(runs))
+        bar = _Progress(config.n_trials, len(runs), start=start)
+    steps_per_trial = len(runs) * trainer.learner_rollouts() * trainer.physics_steps_per_episode()
+    trial_s: dict[int, float] = {}
+
+    def on_trial(rep):
+        trial_s[int(rep.trial)] = steps_per_trial / max(float(rep.steps_per_s), 1e-9)
+        if bar:
+            bar.update(rep)
+
     flags = contextlib.nullcontext(should_stop) if should_stop is not None else SignalFlag()
     with flags as flag:
         try:
             result = trainer.run(
                 runs=runs,
-                callback=bar.update if bar else None,
+                callback=on_trial,
                 checkpoint_dir=out / "checkpoints" if checkpoints else None,
                 resume=resume,
                 should_stop=flag,
@@ -186,7 +232,10 @@ def train_batch(
                 bar.close()
     if flag.signum:
         raise Interrupted(result.n_trials_run, out, flag.signum)
-    return result
+    # each trial's wall time (the batch's), NaN for trials run before a resume
+    seconds = np.asarray([trial_s.get(t, np.nan) for t in range(1, result.n_trials_run + 1)])
+    history = dict(result.history, trial_s=np.repeat(seconds[:, None], len(runs), axis=1))
+    return result._replace(history=history)
 
 
 def evaluate(engine: Engine, thetas: np.ndarray, record: bool = True):
@@ -208,11 +257,18 @@ def write_results(
     (recorded as is) describes the larger batch these runs trained in, if any."""
     out.mkdir(parents=True, exist_ok=True)
     cfg = result.config
+    notes.note("evaluating the gait before and after learning")
     before = evaluate(engine, result.theta0[None])
     after = evaluate(engine, result.thetas)
     seeds = [r["seed"] for r in result.hypers]
     hist = result.history["mean_return"]
     has_spine = engine.robot.spine_axis is not None
+    n_batch = int(batch["runs"]) if batch is not None else len(seeds)
+    steps_per_episode = int(engine.n_steps * engine.robot.n_substeps)
+    trial_s = np.asarray(result.history.get("trial_s", np.zeros((0, 1))))[:, 0]
+    timed = np.isfinite(trial_s)
+    trials_s = float(trial_s[timed].sum())
+    trial_steps = int(timed.sum()) * n_batch * int(cfg.n_rollouts) * steps_per_episode
     results = {
         "task": cfg.task,
         "robot": engine.robot.name,
@@ -228,6 +284,10 @@ def write_results(
         "n_rollouts": int(cfg.n_rollouts),
         "returns": [[float(v) for v in hist[:, i]] for i in range(len(seeds))],
         "accepted_updates": [int(a) for a in result.accepted_updates],
+        "accepted_history": [
+            [int(v) for v in np.cumsum(np.asarray(result.history["accepted"])[:, i])]
+            for i in range(len(seeds))
+        ],
         "trials_run": int(result.n_trials_run),
         "stopped_at_trial": [
             _stop_trial(result.history["stopped"][:, i]) for i in range(len(seeds))
@@ -243,7 +303,12 @@ def write_results(
         "randomize": randomize_record(cfg.randomize),
         "wall_s": float(result.wall_s),
         "physics_steps": int(result.physics_steps),
-        "steps_per_s": float(result.physics_steps / max(result.wall_s, 1e-9)),
+        "physics_steps_per_episode": steps_per_episode,
+        "trial_seconds": [float(v) if np.isfinite(v) else None for v in trial_s],
+        "trials_physics_steps": trial_steps,
+        "trials_wall_s": trials_s,
+        "steps_per_s": trial_steps / trials_s if trials_s > 0 else None,
+        "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "figures": {},
     }
     if batch is not None:
@@ -263,7 +328,23 @@ def write_results(
         results["figures"] = write_figures(engine, results, before, after, out, video=video)
     atomic_write_text(out / RESULTS, dumps_json(results))
     _write_html(out, results)
+    from cpgjax.experiments import tblog
+
+    tblog.write_runs(out, tblog.train_histories(results))
     return results
+
+
+def timing_line(results: dict) -> str:
+    """How long training took and its physics steps/s (module docstring), in one sentence."""
+    rate = results.get("steps_per_s")
+    if "trials_wall_s" not in results:  # written before the steps/s definition above
+        return f"{results['physics_steps']:,} physics steps in {results['wall_s']:.1f} s"
+    if rate is None:
+        return f"trained {results['wall_s']:.1f} s; no trial ran (resumed after the last one)"
+    return (
+        f"trained {results['wall_s']:.1f} s: {results['trials_physics_steps']:,} physics steps "
+        f"in {results['trials_wall_s']:.1f} s of trials ({rate / 1e3:.0f}k steps/s)"
+    )
 
 
 def frequency_report(engine: Engine, thetas) -> dict:
@@ -333,6 +414,7 @@ def learned_joint_columns(engine: Engine) -> tuple[list[int], list[str]]:
 def write_figures(engine: Engine, results: dict, before, after, out: Path, *, video=True) -> dict:
     from cpgjax.experiments import plots
 
+    notes.note("writing the figures")
     figs = {}
     label = LABELS.get(results["learner"], results["learner"])
     figs["returns"] = str(
@@ -382,10 +464,12 @@ def write_figures(engine: Engine, results: dict, before, after, out: Path, *, vi
         best = int(np.argmax(results["distance_after"]))
         qb = np.asarray(before.trajectories["qpos"])[0]
         qa = np.asarray(after.trajectories["qpos"])[best]
+        notes.note("rendering snapshots.png")
         figs["snapshots"] = str(
             render.filmstrip(engine.robot, {"before": qb, "after": qa}, out / "snapshots.png").name
         )
         if video:
+            notes.note("rendering video.mp4")
             figs["video"] = str(render.video(engine.robot, qa, out / "video.mp4").name)
     except render.RenderUnavailable as exc:
         figs["render_error"] = str(exc)
@@ -395,7 +479,7 @@ def write_figures(engine: Engine, results: dict, before, after, out: Path, *, vi
 class _Progress:
     """A rich progress bar fed by the trainer's callback (outside the maths)."""
 
-    def __init__(self, n_trials: int, n_runs: int):
+    def __init__(self, n_trials: int, n_runs: int, start: int = 0):
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         self.progress = Progress(
@@ -405,16 +489,21 @@ class _Progress:
             TimeElapsedColumn(),
             transient=False,
         )
-        self.task = self.progress.add_task("train", total=n_trials, info="")
+        self.task = self.progress.add_task("train", total=n_trials, completed=start, info="")
         self.progress.start()
         self.t0 = time.perf_counter()
+        # steps/s over the trials so far; every trial simulates as many steps, so that is the
+        # harmonic mean of the trials' rates
+        self.n_timed, self.inv_rate = 0, 0.0
 
     def update(self, rep) -> None:
+        self.n_timed += 1
+        self.inv_rate += 1.0 / max(float(rep.steps_per_s), 1e-9)
         info = (
             f"mean R {np.mean(rep.mean_return):.3f}  best {np.max(rep.best_return):.3f}  "
             f"accepted {int(np.sum(rep.accepted_updates))}  "
             f"stopped {int(np.sum(rep.stopped))}/{len(rep.stopped)}  "
-            f"{rep.steps_per_s / 1e3:.0f}k steps/s"
+            f"{self.n_timed / self.inv_rate / 1e3:.0f}k steps/s"
         )
         self.progress.update(self.task, completed=rep.trial, info=info)
 
@@ -504,8 +593,14 @@ def eval_run(out: str | Path, *, video: bool = False, backend: str | None = None
             f"params.npz holds {thetas.shape[-1]} parameters per seed but robot "
             f"{engine.robot.name!r} needs {engine.n_params}; the robot spec changed since training"
         )
+    t0 = time.perf_counter()
+    notes.note("replaying the gait before and after learning")
     before = evaluate(engine, params["theta0"][None])
     after = evaluate(engine, thetas)
+    replay_s = time.perf_counter() - t0
+    episodes = 1 + len(thetas)
+    steps = episodes * int(engine.n_steps * engine.robot.n_substeps)
+    old_figures = results.get("figures") or {}
     results = dict(results)
     results.update(
         distance_before=[float(before.distance[0])] * len(thetas),
@@ -515,8 +610,27 @@ def eval_run(out: str | Path, *, video: bool = False, backend: str | None = None
             float(a) if engine.robot.spine_axis is not None else None for a in after.spine_angle
         ],
         frequency=frequency_report(engine, thetas),
+        eval={
+            "episodes": episodes,
+            "physics_steps": steps,
+            "wall_s": replay_s,
+            "steps_per_s": steps / max(replay_s, 1e-9),
+            "backend": "native" if engine.open_loop else engine.backend,
+        },
     )
-    results["figures"] = write_figures(engine, results, before, after, out, video=video)
+    figures = write_figures(engine, results, before, after, out, video=video)
+    if not video and "video" in old_figures and (out / old_figures["video"]).is_file():
+        figures["video"] = old_figures["video"]  # the same learned gait: keep its video
+    results["figures"] = figures
     atomic_write_text(out / RESULTS, dumps_json(results))
     _write_html(out, results)
     return results
+
+
+def eval_line(results: dict) -> str:
+    """What ``cpgjax eval`` itself simulated and how fast."""
+    e = results["eval"]
+    return (
+        f"replayed {e['episodes']} episodes on {e['backend']}: {e['physics_steps']:,} physics "
+        f"steps in {e['wall_s']:.1f} s ({e['steps_per_s'] / 1e3:.0f}k steps/s)"
+    )

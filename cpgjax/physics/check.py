@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cpgjax import progress
 from cpgjax.physics.engine import Engine, import_mjx  # noqa: F401  (import_mjx: re-exported)
 from cpgjax.physics.geometry import forward_distance, spine_angle, tilt_angle, torso_pose
 from cpgjax.physics.robot import Robot, load_robot
@@ -236,6 +237,7 @@ def check_robot(
     spine_of = (lambda q: None) if robot.spine_axis is None else robot.spine_angle
 
     # --- native MuJoCo, through the engine ---
+    progress.note(f"robot check: holding the keyframe {seconds:g} s in C MuJoCo")
     d0 = robot.make_data()
     h0 = float(d0.qpos[2])
     engine = Engine(robot, "native", seconds=seconds, nthread=1)
@@ -279,6 +281,8 @@ def check_robot(
         "nan_free_c": c_nan_free,
     }
 
+    if gait:
+        progress.note(f"robot check: the unlearned gait for {robot.episode_seconds:g} s")
     base = baseline_rollout(robot, seconds=robot.episode_seconds) if gait else None
     gait_ref = None
     if base is not None:
@@ -320,6 +324,7 @@ def _check_mjx(robot, n_hold, n_cmp, q_cmp, budget_s, spine_of, gait_ref=None) -
     from cpgjax.physics.episode import mjx_episode_from_controls
 
     m = robot.model
+    progress.note("robot check: building and compiling the MJX hold (10-60 s on a CPU)")
     engine = Engine(robot, "mjx", seconds=n_cmp * robot.control_dt)
     spec, mx, dx0 = engine.episode_parts()
 
@@ -336,6 +341,7 @@ def _check_mjx(robot, n_hold, n_cmp, q_cmp, budget_s, spine_of, gait_ref=None) -
     q_at_cmp, final_q = None, np.asarray(robot.qpos0)
     dx = dx0
     t0 = time.perf_counter()
+    progress.note(f"robot check: MJX hold, at most {budget_s:g} s of wall time")
     while done < max(n_hold, n_cmp):
         dx, qs = run(dx, hold)
         qs = np.asarray(jax.block_until_ready(qs), np.float64)

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cpgjax import progress
 from cpgjax.io import atomic_path
 
 
@@ -56,12 +57,15 @@ def frames(robot, qpos: np.ndarray, *, every: int = 1, height=360, width=480) ->
     renderer = _renderer(model, height, width)
     cam = _camera(model, robot)
     out = []
+    rows = np.asarray(qpos)[::every]
+    counter = progress.Counter("rendering frames", len(rows))
     try:
-        for q in np.asarray(qpos)[::every]:
+        for q in rows:
             data.qpos[:] = q
             mujoco.mj_forward(model, data)
             renderer.update_scene(data, camera=cam)
             out.append(renderer.render().copy())
+            counter.tick()
     finally:
         renderer.close()
     return np.stack(out)
@@ -176,6 +180,7 @@ def strobe(robot, qpos_rows, *, n_poses=6, height=320, width=1280, span=None) ->
             # The sun's shadow map covers the robot's last pose only: its edge would speckle.
             scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             out.append(renderer.render().copy())
+            progress.note(f"rendering snapshots: row {len(out)}/{len(qpos_rows)}")
     finally:
         renderer.close()
     return np.stack(out), (x_lo, x_hi)
