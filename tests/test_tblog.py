@@ -145,3 +145,23 @@ def test_eval_keeps_the_video_and_reports_its_own_timing(run, tmp_path, monkeypa
     assert e["steps_per_s"] == pytest.approx(e["physics_steps"] / e["wall_s"])
     assert again["physics_steps"] == res["physics_steps"]  # the training's, untouched
     assert eval_line(again).startswith(f"replayed 3 episodes on native: {e['physics_steps']:,}")
+
+
+def test_sweep_histories_name_h_hyperparameters_and_seed(tmp_path):
+    from types import SimpleNamespace
+
+    result = SimpleNamespace(
+        config=SimpleNamespace(learner="enac"),
+        hypers=[{"seed": 0, "sigma": 0.1, "beta": 0.5}, {"seed": 1, "sigma": 0.2, "beta": 0.5}],
+        history={
+            "mean_return": np.array([[1.0, 2.0], [3.0, 1.0]]),
+            "accepted": np.array([[True, False], [True, True]]),
+        },
+    )
+    hist = tblog.sweep_histories([(10, result, 2)])
+    assert sorted(hist) == ["H10_enac_sigma0.1_beta0.5_seed0", "H10_enac_sigma0.2_beta0.5_seed1"]
+    tblog.write_runs(tmp_path, hist)
+    back = tblog.read_scalars(tmp_path / "tb" / "H10_enac_sigma0.2_beta0.5_seed1")
+    assert back["return/best"] == [(1, 2.0), (2, 2.0)]
+    assert back["accepted_updates"] == [(1, 0.0), (2, 1.0)]
+    assert back["sigma"] == [(1, pytest.approx(0.2)), (2, pytest.approx(0.2))]

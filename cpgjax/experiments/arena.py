@@ -60,13 +60,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpgjax import learners as L
+from cpgjax.experiments import tblog
 from cpgjax.io import atomic_write_bytes, atomic_write_text, dumps_json
 from cpgjax.learners.base import check_n_rollouts, check_positive
 
 #: The arena's contestants, in the order of the legend and colours.
 ARENA_LEARNERS = tuple(L.LEARNERS)
 #: Output files of an arena directory.
-FILES = ("arena.json", "arena.png", "arena.md")
+FILES = ("arena.json", "arena.png", "arena.md", "tb")
 SCHEMA = "cpgjax.arena/1"
 
 #: Settings shared with :class:`cpgjax.training.trainer.TrainConfig` (its defaults) and the
@@ -680,6 +681,7 @@ def write_arena(result: dict, out: str | Path) -> list[Path]:
     atomic_write_bytes(out / "arena.png", png)
     atomic_write_text(out / "arena.md", md)
     atomic_write_text(out / "arena.json", js)
+    tblog.write_runs(out, tblog.arena_histories(result))
     return [out / f for f in FILES]
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cpgjax.experiments import tblog
 from cpgjax.io import atomic_write_text, dumps_json
 from cpgjax.training.config import (
     GRID_NAMES,
@@ -188,6 +189,7 @@ def write_sweep(
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "sweep.json", dumps_json(table))
     atomic_write_text(out / "sweep.md", sweep_markdown(table, keys))
+    tblog.write_runs(out, tblog.sweep_histories(parts))
     return table
 
 

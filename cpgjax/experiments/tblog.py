@@ -101,6 +101,11 @@ def result_histories(result, prefix: str = "") -> dict[str, dict]:
     return out
 
 
+def sweep_histories(parts) -> dict[str, dict]:
+    """The scalars of a sweep's batches ((H, TrainResult, runs) each), prefixed ``H<h>_``."""
+    return {k: v for h, r, _ in parts for k, v in result_histories(r, f"H{h}_").items()}
+
+
 def arena_histories(result: dict) -> dict[str, dict]:
     """The scalars of an arena (arena.json): one run a (learner, seed)."""
     out = {}
@@ -146,6 +151,7 @@ __all__ = [
     "arena_histories",
     "read_scalars",
     "result_histories",
+    "sweep_histories",
     "train_histories",
     "width_histories",
     "write_runs",

@@ -45,6 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cpgjax.experiments import tblog
 from cpgjax.experiments.arena import (
     _ci,
     _Contestant,
@@ -67,7 +68,7 @@ from cpgjax.learners.base import check_positive
 from cpgjax.learners.enac import enac_features, solve_regression
 
 SCHEMA = "cpgjax.width/1"
-FILES = ("width.json", "width.md", "width_trials.png", "width_time.png", "width_cosine.png")
+FILES = ("width.json", "width.md", "width_trials.png", "width_time.png", "width_cosine.png", "tb")
 DEFAULT_ROLLOUTS = "10,50,P+1,1000"
 #: Rollouts per engine call when estimating gradients (bounds the controls' memory).
 CHUNK = 1024
@@ -650,6 +651,7 @@ def write_width(result: dict, out: str | Path) -> list[Path]:
         atomic_write_bytes(out / name, data)
     atomic_write_text(out / "width.md", md)
     atomic_write_text(out / "width.json", js)
+    tblog.write_runs(out, tblog.width_histories(result))
     return [out / f for f in FILES]
 
 
