@@ -92,3 +92,18 @@ def test_paper_writes_report_html(tmp_path):
     assert page.videos == ["reshaping/video.mp4"]
     header, *rows = page.tables[0]
     assert header[0] == "experiment" and rows[0][0] == "reshaping, x0 = 1.05"
+
+
+def test_cell_labels_contrast_with_their_cell():
+    import matplotlib
+
+    from cpgjax.experiments.report import contrast_text
+
+    viridis = matplotlib.colormaps["viridis"]
+    rdylgn = matplotlib.colormaps["RdYlGn"]
+    assert contrast_text(viridis(0.0)) == "white"  # dark purple
+    assert contrast_text(viridis(1.0)) == "black"  # yellow
+    assert contrast_text(rdylgn(0.0)) == "white"  # dark red
+    assert contrast_text(rdylgn(0.5)) == "black"  # pale yellow
+    assert contrast_text((0.0, 0.0, 0.0, 1.0)) == "white"
+    assert contrast_text((1.0, 1.0, 1.0)) == "black"

@@ -339,6 +339,15 @@ _CAPTIONS = {
 }
 
 
+def contrast_text(rgba) -> str:
+    """``"black"`` or ``"white"``: the text colour that reads better on a cell of colour
+    ``rgba`` (sRGB in 0..1): white where the cell's relative luminance (WCAG 2) is below
+    0.179, the luminance at which both give the same contrast ratio."""
+    c = np.asarray(rgba, float)[:3]
+    linear = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    return "white" if float(linear @ (0.2126, 0.7152, 0.0722)) < 0.179 else "black"
+
+
 def write_run_html(out: Path, results: dict) -> Path:
     """``report.html`` of one training run: settings, the per-seed table, figures, video."""
     from cpgjax.experiments.runs import timing_line  # runs imports this module

@@ -217,6 +217,7 @@ def run_transfer(run_dir, grid=None, out=None, *, engine=None) -> dict:
 def _heatmap(doc: dict) -> bytes:
     """transfer.png: success rate and mean distance per cell (PNG bytes)."""
     from cpgjax.experiments.plots import _plt
+    from cpgjax.experiments.report import contrast_text
 
     plt = _plt()
     axes = doc["axes"]
@@ -245,7 +246,8 @@ def _heatmap(doc: dict) -> bytes:
     ):
         im = ax.imshow(data, cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto", origin="lower")
         for (i, j), v in np.ndenumerate(data):
-            ax.text(j, i, fmt.format(v), ha="center", va="center", fontsize=8, color="black")
+            colour = contrast_text(im.cmap(im.norm(v)))  # readable on dark cells too
+            ax.text(j, i, fmt.format(v), ha="center", va="center", fontsize=8, color=colour)
         ax.set_yticks(range(len(rows["values"])), [f"{v:g}" for v in rows["values"]])
         ax.set_ylabel(rows["factor"])
         ax.set_xticks(
