@@ -1,8 +1,13 @@
 # cpgjax developer entry points. `make setup` is idempotent and is the only install path.
+# A plain `make setup` (and `make demo`) installs what a CPU machine runs; `make test` adds the
+# `warp` extra (MuJoCo Warp and warp-lang, about 400 MB) so the suite tests that path too:
+# `make setup EXTRAS=dev,warp` does the same by hand.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
+EXTRAS ?= dev
+comma := ,
+STAMP = $(VENV)/.installed-$(subst $(comma),-,$(EXTRAS))
 
 .PHONY: setup test test-fast lint demo paper bench clean
 
@@ -11,21 +16,23 @@ $(BIN)/python:
 	$(BIN)/python -m pip install -q --upgrade pip
 
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e '.[dev,warp]'
+	$(BIN)/python -m pip install -q -e '.[$(EXTRAS)]'
 	@# Offscreen rendering (video, snapshots) on a headless CPU machine uses OSMesa.
 	-@if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then \
 	  if command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
 	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libosmesa6 >/dev/null) \
 	      || echo "note: could not install libosmesa6; videos and snapshots will be skipped"; \
 	  else echo "note: libOSMesa not found; install libosmesa6 for videos and snapshots"; fi; fi
-	touch $(STAMP)
+	touch $@
 
 setup: $(STAMP)
 
-test: setup
+test:
+	@$(MAKE) --no-print-directory setup EXTRAS=dev,warp
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=25 --max-worker-restart=2
 
-test-fast: setup
+test-fast:
+	@$(MAKE) --no-print-directory setup EXTRAS=dev,warp
 	$(BIN)/python -m pytest -q -m "not slow"
 
 lint: setup
