@@ -6,6 +6,9 @@ from __future__ import annotations
 import typer
 from typer.core import TyperCommand
 
+# The commands import the library (JAX, MuJoCo, matplotlib) inside their bodies: `cpgjax
+# --help` and the light commands must start without them (tests/test_cli_startup.py).
+
 #: Options that take several values after one flag: ``--batch 10 100`` = ``--batch 10
 #: --batch 100`` (Click options take one value each, so the command line is rewritten).
 MULTI_VALUE = ("--robot", "--backend", "--batch", "--memory-seconds")

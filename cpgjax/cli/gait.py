@@ -6,6 +6,9 @@ import typer
 
 from cpgjax.cli.common import emit_json, user_errors
 
+# The commands import the library (JAX, MuJoCo, matplotlib) inside their bodies: `cpgjax
+# --help` and the light commands must start without them (tests/test_cli_startup.py).
+
 
 @user_errors
 def gait(

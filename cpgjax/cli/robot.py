@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import typer
 
+# The commands import the library (JAX, MuJoCo, matplotlib) inside their bodies: `cpgjax
+# --help` and the light commands must start without them (tests/test_cli_startup.py).
+
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,

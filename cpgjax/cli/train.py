@@ -10,6 +10,9 @@ import typer
 
 from cpgjax.cli.common import UserError, emit_json, user_errors
 
+# The commands import the library (JAX, MuJoCo, matplotlib) inside their bodies: `cpgjax
+# --help` and the light commands must start without them (tests/test_cli_startup.py).
+
 
 def _parse_seeds(seeds: int, seed: int) -> list[int]:
     if seeds < 1:
