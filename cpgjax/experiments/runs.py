@@ -78,8 +78,9 @@ def saved_trials(out: str | Path) -> list[int]:
 
 def after_interrupt(out: str | Path, *, created: bool) -> str:
     """What to tell the user after an interrupt, and the clean-up it needs: with a complete
-    checkpoint, how to resume; before the first one, that nothing is saved, and the folder
-    this command ``created`` is removed so that rerunning the same command works."""
+    checkpoint, how to resume; before the first one, that nothing is saved, and what the
+    run had begun to write is removed (the checkpoint metadata, and the folder if this
+    command ``created`` it), so that rerunning the same command works."""
     out = Path(out)
     trials = saved_trials(out)
     if trials:
@@ -87,8 +88,10 @@ def after_interrupt(out: str | Path, *, created: bool) -> str:
             f"interrupted; the checkpoint of trial {trials[-1]} in {out / 'checkpoints'} is "
             f"kept; to continue, rerun the same command with --resume --out {out}"
         )
-    if created and out.exists() and not (out / RESULTS).exists():
-        shutil.rmtree(out, ignore_errors=True)
+    if not (out / RESULTS).exists():  # the checkpointer's metadata alone blocks a rerun
+        shutil.rmtree(out / "checkpoints", ignore_errors=True)
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
     return (
         "interrupted before the first checkpoint: nothing is saved; rerun the same command "
         "(without --resume)"
