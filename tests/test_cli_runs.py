@@ -159,3 +159,28 @@ def test_help_texts():
     ):
         assert re.search(re.escape(flag) + r".{0,40}" + re.escape(words), demo), flag
     assert re.search(r"--json .{0,30}print the updated results\.json", _help("eval"))
+
+
+def test_a_signal_during_start_up_is_not_lost():
+    import os
+    import signal
+    import sys
+
+    from cpgjax.experiments import interrupts
+
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    old_hook = sys.unraisablehook
+    try:
+        interrupts.catch_early_signals()
+        interrupts.raise_if_interrupted()  # nothing caught yet
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGTERM)
+            signal.pthread_sigmask(signal.SIG_BLOCK, [])  # let the handler run
+        # as if the KeyboardInterrupt had been dropped inside a gc callback:
+        with pytest.raises(KeyboardInterrupt):
+            interrupts.raise_if_interrupted()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        sys.unraisablehook = old_hook
+        interrupts._pending = 0

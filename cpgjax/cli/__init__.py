@@ -48,8 +48,10 @@ def main() -> None:
     import os
 
     from cpgjax import progress
+    from cpgjax.experiments.interrupts import catch_early_signals
 
     progress.enable()  # the command's long stretches print a line on stderr
+    catch_early_signals()  # a Ctrl-C while JAX loads must not be lost
     if not os.environ.get("CPGJAX_NO_COMPILATION_CACHE"):
         from cpgjax import enable_compilation_cache
 

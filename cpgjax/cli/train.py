@@ -190,37 +190,38 @@ def train(
     by the wall time of those trials (each trial's ask, rollouts and tell; the first trial
     includes the learner's compilation; start-up, the episode's compilation and the figures
     are not counted)."""
-    from cpgjax.experiments.runs import Interrupted, after_interrupt, train_run
+    from cpgjax.experiments.interrupts import Interrupted, after_interrupt
 
     if not checkpoints and (resume or checkpoint_every is not None):
         flag = "--resume" if resume else "--checkpoint-every"
         raise UserError(f"{flag} needs checkpoints; drop --no-checkpoints or {flag}")
-
-    cfg = _config(
-        task,
-        learner,
-        trials,
-        backend,
-        seconds=seconds,
-        n_rollouts=rollouts,
-        lr=lr,
-        sigma=sigma,
-        beta=beta,
-        stop_window=stop_window,
-        stop_tol=stop_tol,
-        feature=feature,
-        baseline=baseline,
-        ridge=ridge,
-        memory=memory,
-        transform=transform,
-        amp_mode=amp_mode,
-        target_spine_angle=target_spine_angle,
-        checkpoint_every=checkpoint_every,
-        **_beyond_paper(locals()),
-    )
-    out = out or Path("runs") / f"{Path(task).stem}-{cfg.learner}"
+    out = out or Path("runs") / f"{Path(task).stem}-{learner.lower()}"
     created = not out.exists()
-    try:
+    try:  # a Ctrl-C while JAX and MuJoCo are still loading gets its message too
+        from cpgjax.experiments.runs import train_run
+
+        cfg = _config(
+            task,
+            learner,
+            trials,
+            backend,
+            seconds=seconds,
+            n_rollouts=rollouts,
+            lr=lr,
+            sigma=sigma,
+            beta=beta,
+            stop_window=stop_window,
+            stop_tol=stop_tol,
+            feature=feature,
+            baseline=baseline,
+            ridge=ridge,
+            memory=memory,
+            transform=transform,
+            amp_mode=amp_mode,
+            target_spine_angle=target_spine_angle,
+            checkpoint_every=checkpoint_every,
+            **_beyond_paper(locals()),
+        )
         results = train_run(
             cfg,
             _parse_seeds(seeds, seed),
@@ -344,7 +345,8 @@ def demo(
     are not counted)."""
     import shutil
 
-    from cpgjax.experiments.runs import Interrupted, train_run
+    from cpgjax.experiments.interrupts import Interrupted
+    from cpgjax.experiments.runs import train_run
 
     cfg = _config("gallop", learner, trials, backend)
     if out.exists():

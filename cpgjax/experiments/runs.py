@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import shutil
 import signal
 import threading
 import time
@@ -40,11 +39,17 @@ from pathlib import Path
 import numpy as np
 
 from cpgjax import progress as notes
+from cpgjax.experiments.interrupts import (  # noqa: F401 (re-exported)
+    RESULTS,
+    Interrupted,
+    after_interrupt,
+    raise_if_interrupted,
+    saved_trials,
+)
 from cpgjax.io import atomic_path, atomic_write_text, dumps_json
 from cpgjax.physics.engine import Engine
 from cpgjax.training.trainer import TrainConfig, Trainer, TrainResult, cross_runs, make_engine
 
-RESULTS = "results.json"
 #: How the figures name the learners.
 LABELS = {
     "enac": "eNAC",
@@ -54,48 +59,6 @@ LABELS = {
     "snes": "SNES",
     "pibb": "PI^BB",
 }
-
-
-class Interrupted(Exception):
-    """Training stopped by SIGINT/SIGTERM after writing a checkpoint."""
-
-    def __init__(self, trial: int, out: Path, signum: int):
-        super().__init__(
-            f"interrupted at trial {trial}; checkpoint written to {out / 'checkpoints'}; "
-            f"to continue, rerun the same command with --resume --out {out}"
-        )
-        self.signum = signum
-
-
-def saved_trials(out: str | Path) -> list[int]:
-    """The trials of the complete checkpoints in ``out/checkpoints`` (orbax renames a step's
-    folder to its trial number only once the step is written)."""
-    steps = Path(out) / "checkpoints" / "steps"
-    if not steps.is_dir():
-        return []
-    return sorted(int(p.name) for p in steps.iterdir() if p.is_dir() and p.name.isdigit())
-
-
-def after_interrupt(out: str | Path, *, created: bool) -> str:
-    """What to tell the user after an interrupt, and the clean-up it needs: with a complete
-    checkpoint, how to resume; before the first one, that nothing is saved, and what the
-    run had begun to write is removed (the checkpoint metadata, and the folder if this
-    command ``created`` it), so that rerunning the same command works."""
-    out = Path(out)
-    trials = saved_trials(out)
-    if trials:
-        return (
-            f"interrupted; the checkpoint of trial {trials[-1]} in {out / 'checkpoints'} is "
-            f"kept; to continue, rerun the same command with --resume --out {out}"
-        )
-    if not (out / RESULTS).exists():  # the checkpointer's metadata alone blocks a rerun
-        shutil.rmtree(out / "checkpoints", ignore_errors=True)
-        if created and out.is_dir() and not any(out.iterdir()):
-            out.rmdir()
-    return (
-        "interrupted before the first checkpoint: nothing is saved; rerun the same command "
-        "(without --resume)"
-    )
 
 
 def check_out_dir(out: Path, config: TrainConfig, seeds, resume: bool) -> None:
@@ -209,6 +172,7 @@ def train_batch(
     ``close()``) replaces the progress bar and ``should_stop`` (a :class:`SignalFlag`
     entered by the caller) the signal handling, for batches trained in threads."""
     trainer = Trainer(config, engine)
+    raise_if_interrupted()  # a Ctrl-C during start-up that Python dropped
     start = max(saved_trials(out), default=0) if resume and checkpoints else 0
     if bar is None and progress:
         bar = _Progress(config.n_trials, len(runs), start=start)
