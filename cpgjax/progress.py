@@ -1,7 +1,7 @@
 """Progress lines for the stretches of a command that run for seconds without a progress bar
-(rendering a video or snapshots, ``cpgjax robot check``, the backend calibration): one line on
-stderr as each starts, and for counted work at most one line every few seconds, so no command
-is silent for long.
+(rendering a video or snapshots, ``cpgjax robot check``; the backend calibration of
+:mod:`cpgjax.physics.engine` prints its own): one line on stderr as each starts, and for
+counted work at most one line every few seconds, so no command is silent for long.
 
 Quiet unless turned on: the ``cpgjax`` command turns it on (:func:`enable`); a library caller
 may too. Lines go to stderr, so ``--json`` output on stdout stays one document.

@@ -37,23 +37,21 @@ def test_counter_prints_the_first_the_last_and_throttles_between(lines):
     assert lines()[2:] == ["n: 1/3", "n: 2/3", "n: 3/3"]
 
 
-def test_calibration_says_what_it_times(lines, tmp_path, monkeypatch):
+def test_calibration_says_what_it_times(tmp_path, monkeypatch):
     from cpgjax.physics import calibrate
 
     monkeypatch.setenv("CPGJAX_CACHE", str(tmp_path))
-
-    class Robot:
-        name = "ghostdog"
-
-    def fake_measure(robot, backend):
-        progress.note(f"  timing {backend}")  # what calibrate.measure prints per batch
-        return [(16, 1e-5), (512, 2e-5)]
-
-    calibrate.calibrated_models(Robot(), measure_fn=fake_measure)
-    assert lines()[0].startswith("calibrating backend auto for ghostdog")
-    assert lines()[1:] == ["  timing native", "  timing mjx"]
-    calibrate.calibrated_models(Robot(), measure_fn=fake_measure)  # cached: silent
-    assert len(lines()) == 3
+    heard = []
+    args = ("key", ["native", "mjx"], [16, 512], lambda name, batch: 1e-6 * batch)
+    calibrate.calibrated_models(*args, progress=heard.append)
+    assert heard == [
+        "calibrating native at 16 rollouts per batch",
+        "calibrating native at 512 rollouts per batch",
+        "calibrating mjx at 16 rollouts per batch",
+        "calibrating mjx at 512 rollouts per batch",
+    ]
+    calibrate.calibrated_models(*args, progress=heard.append)  # cached: nothing to say
+    assert len(heard) == 4
 
 
 def test_the_command_line_enables_progress(monkeypatch):

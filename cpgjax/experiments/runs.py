@@ -518,9 +518,15 @@ class BatchProgress:
 class _TaskBar:
     def __init__(self, progress, task):
         self.progress, self.task = progress, task
+        self.n_timed, self.inv_rate = 0, 0.0  # steps/s over the trials so far, as _Progress
 
     def update(self, rep) -> None:
-        info = f"mean R {np.mean(rep.mean_return):.3f}  {rep.steps_per_s / 1e3:.0f}k steps/s"
+        self.n_timed += 1
+        self.inv_rate += 1.0 / max(float(rep.steps_per_s), 1e-9)
+        info = (
+            f"mean R {np.mean(rep.mean_return):.3f}  "
+            f"{self.n_timed / self.inv_rate / 1e3:.0f}k steps/s"
+        )
         self.progress.update(self.task, completed=rep.trial, info=info)
 
     def close(self) -> None:
