@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import typer
 
+# The commands import the library (JAX, MuJoCo, matplotlib) inside their bodies: `cpgjax
+# --help` and the light commands must start without them (tests/test_cli_startup.py).
+
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
@@ -57,7 +60,7 @@ def verdict(result: dict) -> tuple[bool, list[str]]:
 def list_cmd(as_json: bool = typer.Option(False, "--json", help="print one JSON object")):
     """List the bundled robots (folders of robots/ with a robot.toml)."""
     from cpgjax.cli.common import emit_json
-    from cpgjax.physics.robot import ROBOTS_DIR, list_robots
+    from cpgjax.physics.bundled import ROBOTS_DIR, list_robots  # no MuJoCo: a fast listing
 
     names = list_robots()
     if as_json:
@@ -87,7 +90,10 @@ def check(
 
 
 def _check(robot, seconds, gait, compare_steps, mjx, mjx_budget, as_json):
+    from cpgjax import progress
     from cpgjax.cli.common import emit_json
+
+    progress.note(f"robot check: loading MuJoCo, JAX and robot {robot}")
     from cpgjax.physics.check import check_robot
 
     result = check_robot(

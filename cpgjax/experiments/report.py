@@ -339,8 +339,19 @@ _CAPTIONS = {
 }
 
 
+def contrast_text(rgba) -> str:
+    """``"black"`` or ``"white"``: the text colour that reads better on a cell of colour
+    ``rgba`` (sRGB in 0..1): white where the cell's relative luminance (WCAG 2) is below
+    0.179, the luminance at which both give the same contrast ratio."""
+    c = np.asarray(rgba, float)[:3]
+    linear = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    return "white" if float(linear @ (0.2126, 0.7152, 0.0722)) < 0.179 else "black"
+
+
 def write_run_html(out: Path, results: dict) -> Path:
     """``report.html`` of one training run: settings, the per-seed table, figures, video."""
+    from cpgjax.experiments.runs import timing_line  # runs imports this module
+
     out = Path(out)
     has_spine = any(a is not None for a in results.get("spine_angle_after") or [])
     header = ["seed", "accepted updates", "trials", "return before", "return after"]
@@ -376,9 +387,8 @@ def write_run_html(out: Path, results: dict) -> Path:
             f"Task {results['task']}, {len(results['seeds'])} seed(s), {results['n_params']} "
             f"learned parameters, episodes of {results['episode_seconds']:g} s, "
             f"{results['trials_run']} trials. Trained on the {results['backend']} backend, "
-            f"evaluated on {results.get('evaluated_on', 'native')} MuJoCo: "
-            f"{results['physics_steps']:,} physics steps in {results['wall_s']:.1f} s "
-            f"({results['steps_per_s'] / 1e3:.0f}k steps/s) on {platform.machine()}."
+            f"evaluated on {results.get('evaluated_on', 'native')} MuJoCo; "
+            f"{timing_line(results)} on {platform.machine()}."
         )
         + "</p>",
         _table(header, rows),
