@@ -660,6 +660,29 @@ def _config(**kw):
     return TrainConfig(**kw).validate()
 
 
+def _trainer_runs(*runs):
+    """``Trainer.run(runs=...)`` on a cheap native GhostDog config (refused before any
+    simulation)."""
+    from cpgjax.training.trainer import TrainConfig, Trainer
+
+    cfg = TrainConfig(task="gallop", backend="native", seconds=0.1, n_trials=1)
+    return Trainer(cfg).run(runs=list(runs))
+
+
+def _optimise_hyper(**fields):
+    """``optimise`` of Cacla + PoWER on a quadratic with the given traced values."""
+    import jax
+    import jax.numpy as jnp
+
+    L = _lib("cpgjax.learners")
+    learner = L.cacla(L.power())
+    hyper = learner.default_hyper
+    inner = {k: v for k, v in fields.items() if k in hyper.inner._fields}
+    gate = {k: v for k, v in fields.items() if k in hyper._fields}
+    hyper = hyper._replace(inner=hyper.inner._replace(**inner), **gate)
+    return L.optimise(learner, lambda t: -jnp.sum(t**2), jax.random.key(0), jnp.zeros(3), hyper, 2)
+
+
 def _feetless(tmp):
     """An MJX engine with feedback for a GhostDog spec cut before its [[feet]]."""
     from cpgjax.physics.engine import Engine
@@ -804,6 +827,27 @@ LIB_CASES: list[LibCase] = [
         lambda t: _config(sigma=math.nan),
         ValueError,
         r"sigma must be a finite number > 0, got nan",
+    ),
+    LibCase(
+        "sigma <= 0 in a batch's runs (Python API)",
+        "Trainer(cfg).run(runs=[{'seed': 0, 'sigma': -0.1}, {'seed': 1, 'sigma': 0}])",
+        lambda t: _trainer_runs({"seed": 0, "sigma": -0.1}, {"seed": 1, "sigma": 0}),
+        ValueError,
+        r"sigma must be a finite number > 0, got -0\.1",
+    ),
+    LibCase(
+        "beta > 1 in a batch's runs (Python API)",
+        "Trainer(cfg).run(runs=[{'seed': 0, 'beta': 1.5}])",
+        lambda t: _trainer_runs({"seed": 0, "beta": 1.5}),
+        ValueError,
+        r"beta must be in \(0, 1\], got 1\.5",
+    ),
+    LibCase(
+        "sigma = 0 through optimise's hyper",
+        "optimise(cacla(power()), f, key, theta0, hyper(sigma=0))",
+        lambda t: _optimise_hyper(sigma=0.0),
+        ValueError,
+        r"sigma must be a finite number > 0, got 0\.0",
     ),
     LibCase(
         "H < 2 (eNAC)",

@@ -8,6 +8,9 @@ returns where it matters. Numbers quoted in comments were measured on the 2-core
 
 from __future__ import annotations
 
+from functools import partial
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,16 +24,24 @@ from cpgjax.learners import (
     Learner,
     cacla,
     current_theta,
-    enac,
     make_learner,
     optimise,
     power,
 )
-from cpgjax.learners.cacla import window_trend
+from cpgjax.learners import enac as paper_default_enac
+from cpgjax.learners.cacla import CaclaHyper, window_trend
 from cpgjax.learners.enac import enac_features, solve_regression
 
 SIGMA = 0.1
 H = 10
+
+
+def enac(*args, feature="natural", **kw):
+    """eNAC on the test objectives, which have no basis (no Gram matrix): the natural
+    features unless a test names the paper's."""
+    return paper_default_enac(*args, feature=feature, **kw)
+
+
 KEY0 = jax.random.key(0)  # init key (eNAC, PoWER and the gate start deterministically)
 
 
@@ -132,6 +143,8 @@ def test_make_learner_takes_every_key_and_refuses_others():
             if v.default is not inspect.Parameter.empty
         }
         assert set(defaults) == set(learner_keys(name)), name
+        if base == "enac":  # the paper's feature needs a basis: these objectives have none
+            defaults["feature"] = "natural"
         assert make_learner(name, **defaults).name == name
     with pytest.raises(ValueError) as err:
         make_learner("cacla_power", lr=0.3)
@@ -152,13 +165,36 @@ def test_make_learner_takes_every_key_and_refuses_others():
 
 
 def test_make_learner_names_and_gate_keywords():
-    assert isinstance(make_learner("enac"), Learner)
+    assert isinstance(make_learner("enac", feature="natural"), Learner)
     assert make_learner("power", memory=3).name == "power"
-    gated = make_learner("cacla_enac", lr=0.2, beta=0.3, stop_window=4)
+    gated = make_learner("cacla_enac", lr=0.2, beta=0.3, stop_window=4, feature="natural")
     assert gated.name == "cacla_enac"
     assert float(gated.default_hyper.beta) == pytest.approx(0.3)
     assert float(gated.default_hyper.inner.lr) == pytest.approx(0.2)
-    assert make_learner(gated.name).name == gated.name
+    assert make_learner(gated.name, feature="natural").name == gated.name
+
+
+def test_enac_has_one_default_feature():
+    """Issue 23.6: the library's eNAC defaults to the paper's feature, as training and the
+    command line do (it was ``natural`` in the library, ``paper`` on the command line), so
+    without a basis it asks for one, naming the alternative; the training configuration
+    records the feature it used."""
+    import inspect
+
+    from cpgjax.training.config import TrainConfig
+
+    assert inspect.signature(paper_default_enac).parameters["feature"].default == "paper"
+    with pytest.raises(ValueError, match="feature='paper' \\(the default\\) needs gram.*natural"):
+        make_learner("cacla_enac")
+    assert TrainConfig().resolved().feature == "paper"
+    learner = paper_default_enac(gram=np.eye(3))
+    state = learner.init(KEY0, jnp.zeros(3), learner.default_hyper, 0.0)
+    pop, state = learner.ask(jax.random.key(0), state, learner.default_hyper)
+    returns = jnp.arange(H, dtype=jnp.float32)
+    new, _ = learner.tell(pop, returns, state, learner.default_hyper)
+    paper = enac(feature="paper", gram=np.eye(3))
+    same, _ = paper.tell(pop, returns, state, paper.default_hyper)
+    np.testing.assert_array_equal(new.theta, same.theta)
 
 
 # ----------------------------------------------------------------------------- eNAC
@@ -313,8 +349,9 @@ def test_enac_optimizer_swap_uses_optax():
 # ----------------------------------------------------------------------------- PoWER
 
 
-def _np_power(theta, params, returns, transform):
-    q = np.maximum(returns, 0.0) if transform == "clip" else returns - returns.min()
+def _np_power(theta, params, returns, transform, lowest=None):
+    lowest = returns.min() if lowest is None else lowest
+    q = np.maximum(returns, 0.0) if transform == "clip" else returns - lowest
     if q.sum() == 0:
         return theta
     return theta + ((params - theta) * q[:, None]).sum(0) / q.sum()
@@ -359,8 +396,9 @@ def test_power_default_transform_is_shift():
 
 
 def test_power_memory_importance_sampling():
-    """memory=K keeps the best K rollouts seen so far (absolute parameters) and averages
-    theta_k - theta over the best K of memory + current trial."""
+    """memory=K keeps the best K rollouts seen so far and averages theta_k - theta over the best
+    K of memory + current trial, each weighted by its return minus the worst return of all
+    K + H rollouts ranked (``shift``)."""
     rng = np.random.default_rng(3)
     p, k = 4, 6
     learner = power(memory=k, transform="shift")
@@ -371,14 +409,41 @@ def test_power_memory_importance_sampling():
     for _ in range(3):
         pop = theta + SIGMA * rng.standard_normal((H, p))
         returns = rng.standard_normal(H)
+        kept = np.argsort(-seen_returns)[:k]  # the memory before this trial
+        lowest = np.r_[seen_returns[kept], returns].min()
         seen_params = np.r_[seen_params, pop]
         seen_returns = np.r_[seen_returns, returns]
         best = np.argsort(-seen_returns)[:k]
-        theta = _np_power(theta, seen_params[best], seen_returns[best], "shift")
+        theta = _np_power(theta, seen_params[best], seen_returns[best], "shift", lowest)
         state, _ = learner.tell(jnp.asarray(pop, jnp.float32), jnp.asarray(returns), state, hyper)
         np.testing.assert_allclose(state.theta, theta, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(np.sort(state.mem_returns), np.sort(seen_returns[best]), 1e-6)
         assert bool(state.mem_valid.all())
+
+
+def test_power_memory_weights_every_one_of_the_k_best():
+    """Issue 23.3: with memory and ``shift`` the weights were the K best returns minus the
+    K-th best, so the K-th best had weight 0: with K = 2 only one rollout was weighted
+    (``n_weighted`` 1) and theta landed exactly on the best remembered rollout (distance 0
+    on every trial here). Kober's PoWER weights each of the K best by its non-negative
+    return; now each of the K kept weighs ``R_k - R_worst`` of all K + H ranked, so both
+    pull: ``n_weighted`` = 2 and theta stays off the best (0.76-1.47 sigma from it here)."""
+    p, k = 6, 2
+    learner = power(memory=k)
+    hyper = learner.default_hyper
+    state = learner.init(KEY0, jnp.zeros(p), hyper, 0.0)
+    rng = np.random.default_rng(7)
+    distances = []
+    for i in range(6):
+        pop, state = learner.ask(jax.random.key(i), state, hyper)
+        returns = jnp.asarray(rng.standard_normal(H), jnp.float32)
+        state, m = learner.tell(pop, returns, state, hyper)
+        assert int(m["n_weighted"]) == k  # the K-th best has a positive weight too
+        top = int(np.argmax(np.asarray(state.mem_returns)))
+        best = np.asarray(state.mem_centre[top] + state.mem_eps[top])
+        distances.append(np.linalg.norm(np.asarray(state.theta) - best) / SIGMA)
+    print("distance of theta from the best remembered rollout / sigma:", np.round(distances, 3))
+    assert min(distances) > 1e-3
 
 
 # ----------------------------------------------------------------------------- Cacla
@@ -459,65 +524,121 @@ def _stop_trials(metrics):
     return np.where(stopped[:, -1], np.argmax(stopped, axis=1) + 1, -1)
 
 
-def test_stop_does_not_fire_on_a_slow_climb():
-    """Issue 15.1, the 20-seed reproducer: Cacla + eNAC at the paper's lr = 0.1 on
-    R = -|theta - 1|^2, P = 20, theta0 = 0, 300 trials, keys split(key(0), 20). eNAC climbs
-    slowly here (~0.02 rollout spreads per trial). Before (|delta| < 1e-4 on one trial, patience
-    10): 2 runs stopped, at trials 209 and 241 with progress 0.21 and 0.18 against a median of
-    0.253 (min / median 0.71); with keys split(key(1), 20) 4 runs stopped (trials 158-299,
-    progress 0.14-0.24, median 0.249); with key(0..19) 2 (trials 119, 124, progress 0.11,
-    median 0.252). After (trend over 60 trials <= 0.3 spreads): no run stops, final progress
-    0.234-0.280, median 0.253 (min / median 0.92; 0.91 and 0.95 with the other two key sets);
-    the smallest trend seen is 0.49 spreads. (Offline, 100 seeds: 0 runs stop.)"""
-    p, n = 20, 300
+C_EXP = float(np.sqrt(2.5 / 20))
 
-    def objective(t):
-        return -jnp.sum((t - 1.0) ** 2)
 
-    keys = jax.random.split(jax.random.key(0), 20)
-    _, m = jax.vmap(lambda k: optimise(cacla(enac()), objective, k, jnp.zeros(p), None, n))(keys)
-    prog = (np.asarray(m["theta_return"]) + p) / p
-    stop_at = _stop_trials(m)
-    final = prog[np.arange(20), np.where(stop_at > 0, stop_at, n) - 1]
-    median = np.median(final)
-    print(
-        f"stops {stop_at[stop_at > 0]}, progress {final.min():.3f}-{final.max():.3f}, "
-        f"median {median:.3f}, min trend {np.nanmin(np.asarray(m['trend'])):.3f}"
-    )
-    assert np.all(final[stop_at > 0] >= 0.9 * median)  # the issue's criterion
-    assert np.all(stop_at < 0)  # here: no run stops at all
-    assert 0.2 < median < 0.3
+def exp_objective(t):
+    """Issue 23.1's objective: exp((3 - |theta - c|^2) / 2) - 1, c_i = sqrt(2.5 / 20); at
+    theta = 0 its gradient is small and grows as the learner climbs, so slow learners
+    accelerate. Far away (theta_i = 10) it is exactly -1 in float32: a flat objective."""
+    return jnp.exp((3 - jnp.sum((t - C_EXP) ** 2)) / 2) - 1
+
+
+def quad_objective(t):
+    return -jnp.sum((t - 1.0) ** 2)
+
+
+STOP_OBJECTIVES = {"exp": (exp_objective, C_EXP), "quad": (quad_objective, 1.0)}
+STOP_LEARNERS = {
+    "enac_lr0.1": lambda: enac(lr=0.1),
+    "enac_lr10": lambda: enac(lr=10.0),
+    "power": power,
+    "cmaes": lambda: make_learner("cmaes"),
+    "openes": lambda: make_learner("openes"),
+    "snes": lambda: make_learner("snes"),
+}
+
+
+@pytest.mark.parametrize("name", list(STOP_LEARNERS))
+def test_stop_spares_runs_still_improving_and_ends_flat_ones(name):
+    """Issue 23.1. The former rule (the window's fitted rise <= 0.3 rollout spreads) stopped
+    every slow but steady run: Cacla + eNAC at lr = 0.1 on the exp objective (P = 20, keys
+    split(key(2), 20), 300 trials) stopped all 20 runs at trials 60-96 with median progress
+    0.017, against 0.093 (min 0.085) with the stop off. With the rule of cpgjax.learners.cacla
+    (the window's interval holds 0 *and* the window is significantly slower than the run
+    has been, or the run never rose over 2 windows) none of them stops: median 0.093. Over
+    both objectives and all six learners (20 seeds, 300 trials; tools/stop_rule_figures.py)
+    every stopped run keeps >= 0.94 of its progress with the stop off (the converged
+    learners stop where they did before). A flat objective stops at trial 120 = 2 windows.
+
+    Here 10 of those seeds and 200 trials, which separate the rules as clearly (the former
+    one stops the eNAC lr 0.1 exp runs at 60-96 with under 0.5 of their stop-off progress),
+    plus 2 runs started where the exp objective is flat."""
+    p, n, n_seeds, window = 20, 200, 10, 60
+    keys = jax.random.split(jax.random.key(2), 20)[: n_seeds + 2]
+    theta0 = jnp.zeros((n_seeds + 2, p)).at[n_seeds:].set(10.0)
+    for oname, (objective, optimum) in STOP_OBJECTIVES.items():
+        r0, r_star = float(objective(jnp.zeros(p))), float(objective(jnp.full(p, optimum)))
+        final, stop_at = {}, {}
+        for w in (window, 0):
+            learner = cacla(STOP_LEARNERS[name](), stop_window=w)
+            run = partial(optimise, learner, objective, n_trials=n)
+            _, m = jax.vmap(lambda k, t, run=run: run(k, t, None))(keys, theta0)
+            final[w] = (np.asarray(m["theta_return"])[:, -1] - r0) / (r_star - r0)
+            stop_at[w] = _stop_trials(m)
+        on, off, at = final[window][:n_seeds], final[0][:n_seeds], stop_at[window]
+        print(
+            f"{name} {oname}: stops {at[:n_seeds]}, progress stop on {np.round(on, 3)}, "
+            f"off {np.round(off, 3)}; flat runs stop at {at[n_seeds:]}"
+        )
+        stopped = at[:n_seeds] > 0
+        assert np.all(on[stopped] >= 0.9 * off[stopped]), (oname, on, off)
+        assert np.all(stop_at[0] < 0)
+        if oname == "exp":  # the flat runs
+            assert np.all((at[n_seeds:] > 0) & (at[n_seeds:] <= 2 * window)), at
 
 
 def test_stop_fires_on_converged_runs():
-    """A run started at the optimum (eNAC and PoWER; its mean return only fluctuates) stops once
-    the window is full: measured at trial 60 for all 20 seeds. So does a run whose gate never
-    opens (V out of reach: the old patience case) and a flat noise-free return (rise 0 <= 0).
-    ``stop_window=0`` switches the stop off."""
-    p, n = 20, 150
+    """A run started at the optimum (eNAC and PoWER; its mean return only fluctuates) never
+    rose, so it stops once it has run two windows with no significant rise: measured at trial
+    120-1xx for the 20 seeds (the former rule stopped them at 60, when the first window was
+    full, which is what also stopped slow climbers). So does a run whose gate never opens
+    (V out of reach) and a flat noise-free return. ``stop_window=0`` switches the stop off."""
+    p, n = 20, 200
     objective, target = shifted_quadratic(p)
     keys = jax.random.split(jax.random.key(2), 20)
     for learner in (cacla(enac()), cacla(power(memory=10))):
         _, m = jax.vmap(lambda k, lrn=learner: optimise(lrn, objective, k, target, None, n))(keys)
         stop_at = _stop_trials(m)
         print(learner.name, "stops at", stop_at)
-        assert np.all((stop_at >= 60) & (stop_at <= 70)), learner.name
+        assert np.all((stop_at >= 120) & (stop_at <= 160)), learner.name
         assert np.all(np.asarray(m["trial"])[:, -1] == stop_at)  # frozen after the stop
-    # gate never open: V0 far above every return
+    # gate never open: V0 far above every return; theta never moves, R_bar is noise
     learner = cacla(enac(), stop_window=10)
     state = learner.init(KEY0, jnp.zeros(p), learner.default_hyper, 1e6)
-    for i in range(12):
+    for i in range(40):
         pop, state = learner.ask(jax.random.key(i), state, learner.default_hyper)
         state, m = learner.tell(pop, jax.vmap(objective)(pop), state, learner.default_hyper)
-        assert bool(state.stopped) == (i >= 9) and int(state.n_accepted) == 0
-    # flat return, and the switch
+        assert int(state.n_accepted) == 0
+        if i < 19:
+            assert not bool(state.stopped)
+    assert bool(state.stopped)
+    # flat return: stops after exactly two windows; and the switch
     for window, stops in [(5, True), (0, False)]:
         learner = cacla(power(), stop_window=window)
         _, m = optimise(
-            learner, lambda t: jnp.float32(1.0), jax.random.key(0), jnp.zeros(p), None, 8
+            learner, lambda t: jnp.float32(1.0), jax.random.key(0), jnp.zeros(p), None, 12
         )
         assert bool(np.asarray(m["stopped"])[-1]) == stops
+        if stops:
+            assert _stop_trials(jax.tree.map(lambda x: x[None], m))[0] == 2 * window
         assert int(np.asarray(m["n_accepted"])[-1]) == 0
+
+
+def test_trend_of_returns_without_spread_is_finite():
+    """Issue 23.6: ``trend`` (the window's rise in rollout spreads) divided by the mean
+    spread, which is 0 for noise-free equal returns: NaN before (0 / 0), now 0 for no rise
+    and +inf for a rise (the returns rise while every rollout of a trial returns the same)."""
+    p = 4
+    learner = cacla(power(), stop_window=5)
+    _, m = optimise(learner, lambda t: jnp.float32(1.0), jax.random.key(0), jnp.zeros(p), None, 8)
+    trend = np.asarray(m["trend"])
+    assert np.all(np.isnan(trend[:4])) and np.all(trend[4:] == 0.0)
+    state = learner.init(KEY0, jnp.zeros(p), learner.default_hyper, 0.0)
+    for i in range(5):
+        pop, state = learner.ask(jax.random.key(i), state, learner.default_hyper)
+        state, m = learner.tell(pop, jnp.full(H, float(i)), state, learner.default_hyper)
+    assert float(m["trend"]) == np.inf
 
 
 def test_accepted_counts_only_parameter_changes():
@@ -564,7 +685,10 @@ def test_power_memory_under_the_gate_sees_every_trial():
         assert not bool(m["gate_open"])
         bare, _ = inner.tell(pop, returns, bare, hyper.inner)  # memory does not depend on theta
         np.testing.assert_array_equal(gated.inner.theta, np.zeros(p))
-        leaves_equal(gated.inner._replace(theta=bare.theta), bare)
+        for s in (gated.inner, bare):  # the rollouts remembered, as parameters
+            s_rollouts = np.asarray(s.mem_centre + s.mem_eps)
+            np.testing.assert_allclose(s_rollouts, bare.mem_centre + bare.mem_eps, atol=1e-7)
+        np.testing.assert_array_equal(gated.inner.mem_returns, bare.mem_returns)
     assert bool(gated.inner.mem_valid.all())
     # eNAC has no such memory: a refused trial leaves its whole state as it was
     learner = cacla(enac(optimizer=optax.adam), stop_window=0)
@@ -581,9 +705,9 @@ def test_stopped_run_stays_frozen():
         learner = cacla(inner, stop_window=3)
         hyper = learner.default_hyper
         state = learner.init(KEY0, jnp.zeros(p), hyper, 1e6)  # unreachable V: always rejected
-        for i in range(3):
+        for i in range(6):  # flat: no trend; stops after two windows
             pop, state = learner.ask(jax.random.key(i), state, hyper)
-            state, _ = learner.tell(pop, jnp.full(H, 1.0), state, hyper)  # flat: no trend
+            state, _ = learner.tell(pop, jnp.full(H, 1.0), state, hyper)
         assert bool(state.stopped)
         frozen = state
         for i in range(3):
@@ -829,3 +953,148 @@ def test_non_finite_regression_is_nan_and_the_update_skipped():
     new, metrics = jax.jit(learner.tell)(pop, returns, state, hyper)
     assert not bool(metrics["finite"])
     np.testing.assert_array_equal(np.asarray(new.theta), np.asarray(theta))
+
+
+# ----------------------------------------------------------------------------- exact noise
+
+
+def _drawn_noise(key, sigma, shape):
+    """The exploration ``ask`` draws (sigma * N(0, 1) in float32), in float64."""
+    eps = jnp.float32(sigma) * jax.random.normal(key, shape, jnp.float32)
+    return np.asarray(eps, np.float64)
+
+
+def test_tell_uses_the_exact_exploration_at_large_theta():
+    """Issue 23.5: tell recovered the exploration as population - theta in float32, which
+    loses the low bits of eps to |theta| (relative error ~ ulp(theta) / (2 sigma): 9.7e-3 at
+    |theta_i| = 1e4, sigma = 0.1). Now ask keeps eps in the state and tell reads it. Compared
+    with a float64 reference built from the same draw at |theta_i| = 1e4: eNAC's step (the
+    regression amplifies the error), before 1.1e-2 relative, now 1.1e-4 (the float32 rounding
+    of theta' itself, ulp(1e4) / |step|); PI^BB's covariance, before 1.3e-2, now 3e-7."""
+    p, h, sigma = 8, 12, 0.1  # H >= P + 1: a unique regression
+    rng = np.random.default_rng(11)
+    theta = (1e4 * (1.0 + 0.1 * rng.random(p))).astype(np.float32)
+    theta64 = theta.astype(np.float64)
+    g = rng.standard_normal(p)
+    key = jax.random.key(3)
+    eps = _drawn_noise(key, sigma, (h, p))
+    returns = (eps @ g).astype(np.float32)  # the returns of the explorations actually drawn
+    errors = {}
+
+    learner = enac(feature="natural", lr=1e3, sigma=sigma, n_rollouts=h)
+    hyper = learner.default_hyper
+    state = learner.init(KEY0, jnp.asarray(theta), hyper, 0.0)
+    pop, state = learner.ask(key, state, hyper)
+    new, _ = learner.tell(pop, jnp.asarray(returns), state, hyper)
+    psi = eps / sigma**2
+    psi_c, r_c = psi - psi.mean(0), returns - returns.mean()
+    step = 1e3 * np.linalg.lstsq(psi_c, r_c, rcond=None)[0]
+    got = np.asarray(new.theta, np.float64) - theta64
+    errors["enac step"] = np.linalg.norm(got - step) / np.linalg.norm(step)
+
+    learner = make_learner("pibb", sigma=sigma, n_rollouts=h, covariance="diag")
+    hyper = learner.default_hyper
+    state = learner.init(KEY0, jnp.asarray(theta), hyper, 0.0)
+    pop, state = learner.ask(key, state, hyper)
+    new, _ = learner.tell(pop, jnp.asarray(returns), state, hyper)
+    costs = -returns.astype(np.float64)
+    w = np.exp(-float(hyper.h) * (costs - costs.min()) / (costs.max() - costs.min()))
+    w /= w.sum()
+    cov = np.maximum(w @ eps**2, (0.1 * sigma) ** 2)  # covar_lr = 1
+    errors["pibb covariance"] = np.abs(np.asarray(new.cov, np.float64) - cov).max() / cov.max()
+
+    print({k: f"{v:.2e}" for k, v in errors.items()})
+    assert errors["enac step"] < 1e-3
+    assert errors["pibb covariance"] < 1e-5
+
+
+def test_a_population_changed_by_the_caller_is_read_as_given():
+    """Entries of the population that ask did not return (a caller's own rows, a diverged
+    rollout replaced) are read as population - theta; the rest keep the stored noise."""
+    from cpgjax.learners.base import exploration
+
+    theta = jnp.asarray([1e4, -3.0, 0.5], jnp.float32)
+    eps = jnp.asarray([[1e-3, 0.1, -0.2], [0.05, 0.0, 0.3]], jnp.float32)
+    pop = theta[None, :] + eps
+    np.testing.assert_array_equal(exploration(pop, theta, eps), eps)
+    changed = pop.at[1, 0].set(2e4)
+    got = np.asarray(exploration(changed, theta, eps))
+    np.testing.assert_array_equal(got[1, 0], np.float32(2e4) - np.float32(1e4))
+    np.testing.assert_array_equal(np.delete(got.reshape(-1), 3), np.delete(eps.reshape(-1), 3))
+
+
+# ----------------------------------------------------------------------------- the contract
+
+
+class ProbeState(NamedTuple):
+    theta: jax.Array
+    rejected: jax.Array  # how often a gate applied this learner's reject hook
+    told: jax.Array  # trials told
+    done: jax.Array  # this learner's own stop
+
+
+def probe_learner(stop_after: int = 10**6) -> Learner:
+    """A learner that records which hooks its wrapper calls: tell moves theta by +1 and
+    counts; reject keeps the proposal's count but the old theta and marks the rejection;
+    stopped is its own flag, set after ``stop_after`` trials."""
+
+    def init(key, theta, hyper, initial_return):
+        del key, hyper, initial_return
+        zero = jnp.zeros((), jnp.int32)
+        return ProbeState(jnp.asarray(theta, jnp.float32), zero, zero, jnp.zeros((), bool))
+
+    def ask(key, state, hyper):
+        del hyper
+        return state.theta[None, :] + jax.random.normal(key, (H, state.theta.shape[0])), state
+
+    def tell(population, returns, state, hyper):
+        del population, returns, hyper
+        told = state.told + 1
+        return state._replace(theta=state.theta + 1.0, told=told, done=told >= stop_after), {}
+
+    def reject(old, proposed):
+        return proposed._replace(theta=old.theta, rejected=old.rejected + 1)
+
+    def stopped(state):
+        return state.done
+
+    return Learner("probe", init, ask, tell, (), reject=reject, stopped=stopped)
+
+
+def test_every_wrapper_passes_on_every_hook():
+    """Issue 23.4: ``cacla()`` used its inner learner's ``reject`` but did not offer one
+    itself (nor a ``stopped``), so a gate around a gate lost PoWER's memory on rejection.
+    Every wrapper of :data:`cpgjax.learners.WRAPPERS`, alone and around itself, must pass on
+    init, ask, tell, reject and stopped (the contract of cpgjax.learners.base)."""
+    from cpgjax.learners import WRAPPERS
+    from cpgjax.learners.base import stopped_hook
+
+    def innermost(state):
+        while not isinstance(state, ProbeState):
+            state = state.inner
+        return state
+
+    hyper_of = {"cacla": lambda inner_hyper: CaclaHyper(inner=inner_hyper, beta=jnp.float32(0.5))}
+    assert set(WRAPPERS) == set(hyper_of), "a new wrapper needs its hyper here"
+    p = 3
+    for name, wrap in WRAPPERS.items():
+        for depth in (1, 2):
+            for refused in (True, False):
+                learner, hyper = probe_learner(stop_after=3), ()
+                for _ in range(depth):
+                    learner, hyper = wrap(learner, stop_window=0), hyper_of[name](hyper)
+                label = f"{name} x{depth} refused={refused}"
+                assert learner.reject is not None and learner.stopped is not None, label
+                # V0 above every return: each gate refuses; below: each accepts
+                r0 = 1e6 if refused else -1e6
+                state = learner.init(jax.random.key(0), jnp.zeros(p), hyper, r0)
+                for i in range(5):
+                    pop, state = learner.ask(jax.random.key(i), state, hyper)
+                    np.testing.assert_allclose(pop.mean(), innermost(state).theta.mean(), atol=1.5)
+                    state, _ = learner.tell(pop, jnp.zeros(H), state, hyper)
+                probe = innermost(state)
+                assert int(probe.told) == 3, label  # init, ask and tell reach it; frozen at 3
+                assert bool(stopped_hook(learner)(state)), label  # its stop reaches the top
+                # refused: every gate applied the reject hook down to the probe
+                assert int(probe.rejected) == (3 if refused else 0), label
+                assert float(probe.theta[0]) == (0.0 if refused else 3.0), label

@@ -91,7 +91,9 @@ class Background:
 
     def _case(self, i: int, case: RT.CliCase) -> RT.CliOutcome:
         base = self.ref.result() if case.needs_base else None
-        return RT.run_cli_case(case, self.work / f"case{i:02d}", base, env=self.env)
+        # the directory name of the script's run (messages show it), not the index here
+        at = RT.CLI_CASES.index(case)
+        return RT.run_cli_case(case, self.work / f"case{at:02d}", base, env=self.env)
 
     def _interrupt(self, sig: signal.Signals) -> Interrupted:
         """Train, wait until the first checkpoint step exists, send ``sig``, then resume."""
@@ -261,7 +263,7 @@ def test_native_physics_blow_up_is_flagged(native_wild):
 
 #: Cacla-gated learners over the GhostDog's P = 100, jit-compiled once for this module.
 GATES = {
-    "eNAC": learners.cacla(learners.enac(n_rollouts=H)),
+    "eNAC": learners.cacla(learners.enac(n_rollouts=H, feature="natural")),
     "PoWER": learners.cacla(learners.power(n_rollouts=H, transform="shift")),
 }
 JITTED = {k: tuple(jax.jit(f) for f in (g.init, g.ask, g.tell)) for k, g in GATES.items()}
@@ -303,6 +305,46 @@ def test_cli_bad_input_is_one_line_exit_2_and_writes_nothing(bg, case):
     for word in case.words:
         assert word in line.lower(), (word, line)
     assert not o.changed, f"{case.name}: the failed command wrote into its directory"
+
+
+def _table_tool():
+    import importlib.util
+
+    path = RT.REPO / "tools" / "reliability_table.py"
+    spec = importlib.util.spec_from_file_location("reliability_table", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_reliability_doc_is_the_generated_one(bg, tmp_path):
+    """docs/reliability.md is what tools/reliability_table.py writes from the cases: every
+    row of a case this module runs equals the row of its outcome here, every library row
+    likewise; a variant only the script runs must still be listed with its name and
+    command, in the cases' order. (After changing a case or a message, rerun the script.)"""
+    tool = _table_tool()
+    committed = RT.DOC.read_text()
+    rows = [line for line in committed.splitlines() if line.startswith("| ")]
+    clean = tool.cleaner(bg.work)
+    cli_rows = []
+    for case in RT.CLI_CASES:
+        if case.in_tests:
+            cli_rows.append(tool.cli_row(bg.cli[case.name].result(), clean))
+            continue
+        head = f"| {case.name} | `{tool._cell(' '.join(case.argv))}` | "
+        found = [r for r in rows if r.startswith(head)]
+        assert found, f"docs/reliability.md lacks the case {case.name!r}; rerun the script"
+        cli_rows.append(found[0])
+    generated = tool.markdown(cli_rows, tool.lib_outcomes(tmp_path), tmp_path)
+    if generated != committed:
+        want, got = generated.splitlines(), committed.splitlines()
+        diff = [f"- {a}\n+ {b}" for a, b in zip(want, got, strict=False) if a != b]
+        raise AssertionError(
+            "docs/reliability.md is not the generated table; rerun tools/reliability_table.py. "
+            "First differences (- generated, + committed):\n"
+            + "\n".join(diff[:5])
+            + (f"\n({len(want)} vs {len(got)} lines)" if len(want) != len(got) else "")
+        )
 
 
 # ------------------------------------------------------------------ 3. interruption
@@ -433,7 +475,9 @@ def test_learner_settings_are_valid_or_refused(lr, sigma, beta, h):
 
     valid = positive32(lr) and positive32(sigma) and h >= 2
     try:
-        learners.cacla(learners.enac(lr=lr, sigma=sigma, n_rollouts=h), beta=beta)
+        learners.cacla(
+            learners.enac(lr=lr, sigma=sigma, n_rollouts=h, feature="natural"), beta=beta
+        )
         learners.cacla(learners.power(sigma=sigma, n_rollouts=h), beta=beta)
     except ValueError:
         assert not (valid and 0 < beta <= 1)

@@ -29,10 +29,37 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
 
 
-def markdown(cli: list[CliOutcome], lib: list[tuple[LibCase, str, str]], workdir: Path) -> str:
+def cli_row(o: CliOutcome, clean) -> str:
+    """The table row of one command's outcome (``clean`` shortens the paths in a message)."""
+    msg = " / ".join(o.lines) if o.lines else "(nothing)"
+    return (
+        f"| {o.case.name} | `{_cell(' '.join(o.case.argv))}` | {o.returncode} | "
+        f"`{_cell(clean(msg))}` | {'yes' if o.changed else 'no'} | "
+        f"{'tested' if o.case.in_tests else ''} |"
+    )
+
+
+def cleaner(workdir: Path):
+    """Paths of the scratch directory and of the repository as ``<tmp>`` and ``<repo>``."""
+
     def clean(s: str) -> str:
         return s.replace(str(workdir), "<tmp>").replace(str(REPO), "<repo>")
 
+    return clean
+
+
+def lib_outcomes(workdir: Path) -> list[tuple[LibCase, str, str]]:
+    """Every library case run in ``workdir/libNN``: (case, exception type, message)."""
+    out = []
+    for i, c in enumerate(LIB_CASES):
+        (workdir / f"lib{i:02d}").mkdir()
+        out.append((c, *run_lib_case(c, workdir / f"lib{i:02d}")))
+    return out
+
+
+def markdown(cli_rows: list[str], lib: list[tuple[LibCase, str, str]], workdir: Path) -> str:
+    """The document from the command rows (:func:`cli_row`) and the library outcomes."""
+    clean = cleaner(workdir)
     lines = [
         "# Reliability: bad inputs and what the user sees",
         "",
@@ -42,20 +69,14 @@ def markdown(cli: list[CliOutcome], lib: list[tuple[LibCase, str, str]], workdir
         "must exit with status 2, print exactly one line on stderr, no traceback, and leave its",
         "directory untouched (nothing written half-way); a library call must raise `ValueError`",
         "with the message shown. Commands run in a scratch directory of their own (`<tmp>`).",
+        "The suite also checks that this file is what the script writes (for the variants it",
+        "does not run: their names and commands).",
         "",
         "## Command line",
         "",
         "| bad input | command (`cpgjax ...`) | exit | stderr (one line) | wrote files | tested |",
         "|---|---|---|---|---|---|",
-    ]
-    for o in cli:
-        msg = " / ".join(o.lines) if o.lines else "(nothing)"
-        cmd = " ".join(o.case.argv)
-        lines.append(
-            f"| {o.case.name} | `{_cell(cmd)}` | {o.returncode} | `{_cell(clean(msg))}` | "
-            f"{'yes' if o.changed else 'no'} | {'tested' if o.case.in_tests else ''} |"
-        )
-    lines += [
+        *cli_rows,
         "",
         "## Library",
         "",
@@ -70,9 +91,10 @@ def markdown(cli: list[CliOutcome], lib: list[tuple[LibCase, str, str]], workdir
         "",
         "- A rollout whose physics blows up, whose controller emits NaN/inf or |target| > 1e10, or",
         "  whose return overflows is flagged `diverged` and gets the reward's floor (-1 gallop,",
-        "  -2 crawl; `cpgjax/rewards.py`); non-finite targets are held at the keyframe ctrl so",
-        "  MuJoCo never sees them, and a rollout MuJoCo stops (its 'simulation is unstable'",
-        "  warning) is detected by its clock no longer advancing. Learners keep theta finite.",
+        "  -2 crawl; `cpgjax/physics/rewards.py`); non-finite targets are held at the keyframe",
+        "  ctrl so MuJoCo never sees them, and a rollout MuJoCo stops (its 'simulation is",
+        "  unstable' warning) is detected by its clock no longer advancing. Learners keep theta",
+        "  finite.",
         "- SIGINT/SIGTERM during `cpgjax train`: the current trial ends, a checkpoint is written,",
         "  the process prints `interrupted at trial N; checkpoint written to OUT/checkpoints; to",
         "  continue, rerun the same command with --resume --out OUT` and exits with 130/143.",
@@ -93,11 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="cpgjax-reliability-") as tmp:
         workdir = Path(tmp).resolve()
         cli = run_cli_cases(workdir, jobs=args.jobs)
-        lib = []
-        for i, c in enumerate(LIB_CASES):
-            (workdir / f"lib{i:02d}").mkdir()
-            lib.append((c, *run_lib_case(c, workdir / f"lib{i:02d}")))
-        text = markdown(cli, lib, workdir)
+        lib = lib_outcomes(workdir)
+        text = markdown([cli_row(o, cleaner(workdir)) for o in cli], lib, workdir)
     from cpgjax.io import atomic_write_text
 
     atomic_write_text(args.out, text)

@@ -17,9 +17,13 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-#: Hold-check pass marks used by the human-readable verdict (the JSON has the raw figures).
-MAX_HEIGHT_DRIFT_M = 0.01
-MAX_SPINE_DRIFT_RAD = 0.02
+
+def verdict(result: dict) -> tuple[bool, list[str]]:
+    """(ok, reasons) for a check result: :func:`cpgjax.physics.check.verdict` (imported here,
+    not at module import, see the module docstring)."""
+    from cpgjax.physics.check import verdict as check_verdict
+
+    return check_verdict(result)
 
 
 def _fmt(v) -> str:
@@ -32,25 +36,6 @@ def _fmt(v) -> str:
     if isinstance(v, list):
         return ", ".join(map(str, v))
     return str(v)
-
-
-def verdict(result: dict) -> tuple[bool, list[str]]:
-    """(ok, reasons) for a :func:`cpgjax.physics.check.check_robot` result."""
-    bad = []
-    if not result.get("nan_free", False):
-        bad.append("NaN in the hold")
-    if result.get("torso_height_drift_m", 0.0) > MAX_HEIGHT_DRIFT_M:
-        bad.append(f"torso height drifts {result['torso_height_drift_m']:.3g} m in C")
-    if result.get("torso_height_drift_mjx_m", 0.0) > MAX_HEIGHT_DRIFT_M:
-        bad.append(f"torso height drifts {result['torso_height_drift_mjx_m']:.3g} m in MJX")
-    s0, s1 = result.get("spine_angle_rad"), result.get("spine_angle_end_rad")
-    if s0 is not None and s1 is not None and abs(s1 - s0) > MAX_SPINE_DRIFT_RAD:
-        bad.append(f"spine angle drifts from {s0:.4f} to {s1:.4f} rad")
-    if result.get("baseline_fell"):
-        bad.append("the unlearned gait falls")
-    if result.get("baseline_nan_free") is False:
-        bad.append("NaN in the unlearned gait")
-    return not bad, bad
 
 
 @app.command("list")

@@ -8,15 +8,23 @@
 - :func:`make_learner` / :func:`learner_keys` -- the factory by name and the keywords it takes.
 - :func:`optimise` -- a whole run on a JAX objective as one jit-compiled ``lax.scan``.
 
-Each learner is a :class:`Learner` ``(name, init, ask, tell, default_hyper)`` of pure
-functions; see :mod:`cpgjax.learners.base` for the contract.
+Each learner is a :class:`Learner` ``(name, init, ask, tell, default_hyper, reject,
+stopped)`` of pure functions and optional hooks; see :mod:`cpgjax.learners.base` for the
+contract, which every wrapper (:data:`WRAPPERS`) passes on.
 """
 
 from __future__ import annotations
 
 import inspect
 
-from cpgjax.learners.base import Learner, current_theta, optimise
+from cpgjax.learners.base import (
+    HYPER_RANGES,
+    Learner,
+    check_hyper,
+    check_hyperparameter,
+    current_theta,
+    optimise,
+)
 from cpgjax.learners.cacla import CaclaHyper, CaclaState, cacla
 from cpgjax.learners.enac import EnacHyper, EnacState, enac
 from cpgjax.learners.es import EsHyper, EsState, cmaes, openes, snes
@@ -32,6 +40,9 @@ LEARNERS = {
     "pibb": pibb,
 }
 GATE_PREFIX = "cacla_"
+#: Learners built around another learner; each passes on every hook of the contract
+#: (:mod:`cpgjax.learners.base`): init, ask, tell, reject, stopped.
+WRAPPERS = {"cacla": cacla}
 
 
 def _factory_keys(factory, skip: tuple[str, ...] = ()) -> tuple[str, ...]:
@@ -67,12 +78,12 @@ def learner_keys(name: str) -> tuple[str, ...]:
 
 
 def make_learner(name: str, **kw) -> Learner:
-    """Build a learner by name: ``enac``, ``power``, or ``cacla_enac`` / ``cacla_power``.
+    """Build a learner by name: ``enac``, ``power``, ..., or ``cacla_enac`` / ``cacla_power``.
 
     The single factory by name. It accepts every keyword of the learner's factory and, for the
     ``cacla_`` names, of :func:`cacla` (:func:`learner_keys` lists them); any other keyword
     raises ValueError naming it and the accepted ones. ``make_learner(l.name)`` rebuilds a
-    learner of the same kind.
+    learner of the same kind (eNAC's default ``paper`` feature needs ``gram``).
     """
     base_name, gate = _split_name(name)
     accepted = learner_keys(name)
@@ -87,6 +98,8 @@ def make_learner(name: str, **kw) -> Learner:
 
 
 __all__ = [
+    "HYPER_RANGES",
+    "WRAPPERS",
     "CaclaHyper",
     "CaclaState",
     "EnacHyper",
@@ -99,6 +112,8 @@ __all__ = [
     "PowerHyper",
     "PowerState",
     "cacla",
+    "check_hyper",
+    "check_hyperparameter",
     "cmaes",
     "current_theta",
     "enac",

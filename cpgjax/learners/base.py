@@ -1,25 +1,43 @@
-"""The learner interface shared by eNAC, PoWER and the Cacla gate (paper section 2.2).
+"""The learner interface shared by eNAC, PoWER, the evolution strategies and the Cacla gate
+(paper section 2.2).
 
 A learner is an evosax-style ``(init, ask, tell)`` triple of pure functions over an immutable
 state, shaped like an optax transformation (a NamedTuple of functions closing over its static
-settings):
+settings), plus two optional hooks. The contract, hook by hook:
 
-    state             = init(key, theta0 (P,), hyper, initial_return ())
-    population, state = ask(key, state, hyper)                  # population (H, P)
-    state, metrics    = tell(population, returns (H,), state, hyper)
+``init(key, theta0 (P,), hyper, initial_return ()) -> state``
+    Every learner has this signature, so wrappers compose without knowing what they wrap (as
+    optax's ``chain`` does): ``key`` seeds a learner whose initial state is random (evosax
+    strategies), ``initial_return`` is the return of the unperturbed ``theta0`` (the Cacla
+    critic starts from it). A learner ignores what it does not need.
 
-Every learner has the same ``init`` signature, so wrappers such as the Cacla gate compose
-without knowing what they wrap (as optax's ``chain`` does): ``key`` seeds a learner whose
-initial state is random (evosax strategies), ``initial_return`` is the return of the
-unperturbed ``theta0`` (the Cacla critic starts from it). A learner ignores what it does not
-need.
+``ask(key, state, hyper) -> (population (H, P), state)``
+    Draws the trial's H rollouts. The returned state is the one to pass to ``tell`` with that
+    population: a learner that explores around ``theta`` keeps the exploration noise it drew
+    in that state (``state.eps``), because recovering it as ``population - theta`` loses
+    precision when ``|theta|`` is large (float32: relative error ~1e-4 at |theta| = 100,
+    ~1e-2 at 1e4). ``tell`` uses the stored noise for every entry of ``population`` that is
+    the one ``ask`` returned, and ``population - theta`` for an entry the caller replaced (a
+    population built by hand), see :func:`exploration`.
 
-One optional hook serves gates: ``reject(old_state, proposed_state) -> state`` is the state a
-learner keeps when a gate refuses the update ``proposed_state = tell(..., old_state, ...)``.
-The default (``reject=None``) keeps ``old_state`` whole, so a refused trial leaves no trace;
-a learner whose state holds a record of the rollouts seen (PoWER's importance-sampling
-memory) returns ``proposed_state`` with the old ``theta`` instead, so that record still sees
-every trial. A gate never inspects a learner's name or fields beyond ``theta``/``inner``.
+``tell(population, returns (H,), state, hyper) -> (state, metrics)``
+    The update from the returns of ``population``; ``metrics`` is a dict of scalar arrays.
+
+``reject(old_state, proposed_state) -> state`` (optional; ``None`` = keep ``old_state``)
+    The state a learner keeps when a gate refuses ``proposed_state = tell(..., old_state,
+    ...)``. The default keeps ``old_state`` whole, so a refused trial leaves no trace; a
+    learner whose state records the rollouts seen (PoWER's importance-sampling memory)
+    returns ``proposed_state`` with the old ``theta``, so that record still sees every trial.
+
+``stopped(state) -> bool ()`` (optional; ``None`` = never stops)
+    Whether the run has ended: its state no longer changes, whatever is told (the Cacla
+    gate's convergence stop).
+
+A *wrapper* (a learner built around another, such as :func:`cpgjax.learners.cacla`) passes
+on every hook: its ``reject`` applies the inner learner's ``reject`` to the inner state, and
+its ``stopped`` is true when the inner learner's is (:func:`reject_hook` and
+:func:`stopped_hook` give a learner's hooks with the defaults filled in). A gate never
+inspects a learner's name or fields beyond ``theta``/``inner``.
 
 *Static* settings (number of rollouts H, feature mode, memory size, optimiser factory, ...)
 are arguments of the factory and are closed over; *traced* hyperparameters (learning rate,
@@ -27,6 +45,12 @@ sigma, beta) live in ``hyper``, a NamedTuple of arrays, so a grid of them can be
 together with a batch of keys while keeping one compiled step. Every state is a NamedTuple of
 arrays, every metric a scalar array, and no function branches in Python on a traced value, so
 everything is ``jit``/``vmap`` safe.
+
+Traced hyperparameters are validated in one place, :func:`check_hyperparameter` (the ranges
+of :data:`HYPER_RANGES`): the factories call it for their arguments, :func:`check_hyper` for a
+whole ``hyper`` NamedTuple (the trainer's per-run values, :func:`optimise`'s ``hyper``), so a
+configuration file, the command line and a library call refuse the same values with the same
+message.
 
 :func:`optimise` runs a whole learning run on a JAX objective ``R(theta)`` as one
 ``jit``-compiled ``lax.scan`` over trials (for tests, demos and cheap sweeps; the robot
@@ -36,7 +60,7 @@ training loop lives elsewhere).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from functools import lru_cache
 from typing import Any, NamedTuple
 
@@ -50,8 +74,9 @@ Hyper = Any
 
 
 class Learner(NamedTuple):
-    """A learner: a name, three pure functions, its default traced hyperparameters and an
-    optional ``reject`` hook for gates (see the module docstring; None = keep the old state)."""
+    """A learner: a name, three pure functions, its default traced hyperparameters and the
+    optional ``reject`` and ``stopped`` hooks (see the module docstring; None = the default:
+    keep the old state / never stop)."""
 
     name: str
     init: Callable[[Array, Array, Hyper, Array], State]  # (key, theta (P,), hyper, R0) -> state
@@ -59,21 +84,129 @@ class Learner(NamedTuple):
     tell: Callable[[Array, Array, State, Hyper], tuple[State, dict[str, Array]]]
     default_hyper: Any  # NamedTuple of scalar arrays (traced)
     reject: Callable[[State, State], State] | None = None  # (old, proposed) -> state kept
+    stopped: Callable[[State], Array] | None = None  # state -> bool (), the run has ended
+
+
+def keep_old(old: State, proposed: State) -> State:
+    """The default ``reject``: a refused trial leaves no trace."""
+    del proposed
+    return old
+
+
+def never_stopped(state: State) -> Array:
+    """The default ``stopped``: a learner without a stop rule runs to the trial budget."""
+    del state
+    return jnp.zeros((), bool)
+
+
+def reject_hook(learner: Learner) -> Callable[[State, State], State]:
+    """``learner.reject``, or the default (keep the old state)."""
+    return learner.reject if learner.reject is not None else keep_old
+
+
+def stopped_hook(learner: Learner) -> Callable[[State], Array]:
+    """``learner.stopped``, or the default (never stopped)."""
+    return learner.stopped if learner.stopped is not None else never_stopped
 
 
 # ---------------------------------------------------------------------------- validation
 
 
+class Range(NamedTuple):
+    """The allowed values of a traced hyperparameter: ``low < x`` (or ``low <= x`` with
+    ``closed_low``), and likewise below ``high``; always finite."""
+
+    low: float
+    high: float = math.inf
+    closed_low: bool = False
+    closed_high: bool = False
+    choices: tuple[float, ...] | None = None  # a discrete set instead of an interval
+
+    def __str__(self) -> str:
+        if self.choices is not None:
+            return "one of " + ", ".join(f"{c:g}" for c in self.choices)
+        if not math.isfinite(self.high):
+            return f"a finite number {'>=' if self.closed_low else '>'} {self.low:g}"
+        lo, hi = "[" if self.closed_low else "(", "]" if self.closed_high else ")"
+        return f"in {lo}{self.low:g}, {self.high:g}{hi}"
+
+    def contains(self, x: np.ndarray) -> np.ndarray:
+        if self.choices is not None:
+            return np.isin(x, self.choices)
+        ok = np.isfinite(x)
+        ok &= (x >= self.low) if self.closed_low else (x > self.low)
+        if math.isfinite(self.high):
+            ok &= (x <= self.high) if self.closed_high else (x < self.high)
+        return ok
+
+
+#: Every traced hyperparameter of the learners and the values it may take: the one table the
+#: factories, :func:`check_hyper` (library calls, the trainer's per-run values) and hence the
+#: command line check against.
+HYPER_RANGES = {
+    "lr": Range(0.0),  # eNAC alpha, the ES mean's learning rate
+    "sigma": Range(0.0),  # exploration std: 0 would never explore (and eNAC divides by it)
+    "beta": Range(0.0, 1.0, closed_high=True),  # Cacla critic rate
+    "h": Range(0.0, closed_low=True),  # PI^BB temperature
+    "covar_lr": Range(0.0, 1.0, closed_low=True, closed_high=True),  # PI^BB covariance rate
+    "paper_feature": Range(0.0, choices=(0.0, 1.0)),  # eNAC per-run feature: 1 = paper's
+}
+
+
+def check_hyperparameter(name: str, value) -> Any:
+    """Refuse a traced hyperparameter outside :data:`HYPER_RANGES` with one ValueError naming
+    the key, the value and the allowed range (also a value that overflows or underflows to 0
+    in float32, the dtype the traced hyperparameters get). ``value`` may be a scalar or an
+    array of per-run values (every entry is checked; the first bad one is named). Returns
+    ``value`` unchanged (a Python float for a Python number)."""
+    allowed = HYPER_RANGES[name]
+    try:
+        x = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {allowed}, got {value!r}") from None
+    if isinstance(value, bool) or x.dtype == bool:
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+    ok = allowed.contains(x)
+    if allowed.choices is None:
+        with np.errstate(over="ignore"):
+            x32 = np.abs(x.astype(np.float32))
+        ok &= np.isfinite(x32) & ((x32 >= np.finfo(np.float32).tiny) | (x == 0.0))
+    if not np.all(ok):
+        bad = x.reshape(-1)[np.argmin(ok.reshape(-1))]
+        shown = value if np.ndim(value) == 0 else float(bad)
+        if allowed.contains(np.asarray(bad)):
+            raise ValueError(
+                f"{name} = {shown!r} is out of float32 range (about 1.2e-38 to 3.4e38)"
+            )
+        raise ValueError(f"{name} must be {allowed}, got {shown!r}")
+    return float(value) if isinstance(value, int | float) else value
+
+
+def check_hyper(hyper: Hyper) -> Hyper:
+    """Check every traced hyperparameter of ``hyper`` with :func:`check_hyperparameter`:
+    a ``hyper`` NamedTuple (nested ones such as the Cacla gate's ``inner`` included) or a
+    mapping of values by name (keys without a :data:`HYPER_RANGES` entry are left to their
+    owner). Fields that are ``None`` or traced (inside ``jit``/``vmap``, where no value exists
+    yet) are left alone. Returns ``hyper``."""
+    items = hyper.items() if isinstance(hyper, Mapping) else zip(hyper._fields, hyper, strict=True)
+    for field, value in items:
+        if value is None or isinstance(value, jax.core.Tracer):
+            continue
+        if hasattr(value, "_fields"):
+            check_hyper(value)
+        elif field in HYPER_RANGES:
+            check_hyperparameter(field, value)
+    return hyper
+
+
 def check_positive(name: str, value: float) -> float:
-    """Refuse a non-positive or non-finite factory setting with a one-line message (also one
-    that overflows or underflows to 0 in float32, the dtype the traced hyperparameters get)."""
+    """A factory setting that must be a finite number > 0 (within float32's range): the
+    traced ones through their :data:`HYPER_RANGES` entry."""
+    if name in HYPER_RANGES:
+        return float(check_hyperparameter(name, value))
     v = float(value)
     if not math.isfinite(v) or v <= 0.0:
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    with np.errstate(over="ignore"):
-        v32 = np.float32(v)
-    if not (np.isfinite(v32) and v32 >= np.finfo(np.float32).tiny):
-        raise ValueError(f"{name} = {value!r} is out of float32 range (about 1.2e-38 to 3.4e38)")
     return v
 
 
@@ -112,14 +245,25 @@ def check_theta(theta: Array) -> Array:
 def gaussian_ask(n_rollouts: int):
     """The time-invariant exploration of paper section 2.2.3 shared by eNAC and PoWER:
     ``ask(key, state, hyper) -> (theta + eps, state)`` with eps ~ N(0, sigma^2 I), one row
-    per rollout; the state is unchanged (tell recovers eps as population - theta)."""
+    per rollout; the returned state holds eps (``state.eps``) for :func:`exploration`."""
 
     def ask(key: Array, state: State, hyper: Hyper) -> tuple[Array, State]:
         theta = state.theta
         eps = hyper.sigma * jax.random.normal(key, (n_rollouts, theta.shape[0]), theta.dtype)
-        return theta[None, :] + eps, state
+        eps = eps.astype(theta.dtype)
+        return theta[None, :] + eps, state._replace(eps=eps)
 
     return ask
+
+
+def exploration(population: Array, theta: Array, asked_eps: Array) -> Array:
+    """The exploration noise ``eps`` (H, P) of ``population`` around ``theta``: the noise
+    ``ask`` drew (``asked_eps``) for every entry that is the one ``ask`` returned
+    (``theta + asked_eps``, bit for bit), ``population - theta`` for any other entry (a
+    population the caller built or changed). The stored noise is exact where the difference
+    would lose the low bits of eps to the magnitude of theta."""
+    asked = theta[None, :] + asked_eps
+    return jnp.where(population == asked, asked_eps, population - theta[None, :])
 
 
 def finite_inputs(*arrays: Array) -> tuple[Array, tuple[Array, ...]]:
@@ -187,7 +331,7 @@ def optimise(
     """
     if int(n_trials) != n_trials or n_trials < 1:
         raise ValueError(f"n_trials must be an integer >= 1, got {n_trials!r}")
-    hyper = learner.default_hyper if hyper is None else hyper
+    hyper = check_hyper(learner.default_hyper if hyper is None else hyper)
     args = (
         learner.init,
         learner.ask,

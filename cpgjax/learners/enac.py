@@ -10,7 +10,7 @@ features ``phi_h = [psi_h, 1]``:
 
 Feature modes (``feature=``):
 
-- ``"natural"`` (default): ``psi_h = eps_h / sigma^2``. For a locally linear return
+- ``"natural"``: ``psi_h = eps_h / sigma^2``. For a locally linear return
   ``R_h ~ J + g^T eps_h`` (g = grad J) the least-squares fit is ``w = sigma^2 Pi g``, with
   ``Pi`` the orthogonal projection on the span of the centred explorations ``eps_h - mean eps``
   (``baseline="free"``, below). Only when that span is the whole space (H >= P + 1, full rank)
@@ -22,9 +22,12 @@ Feature modes (``feature=``):
   cosines 0.65 and 0.21). For a linear return the step still ascends (``w . g = sigma^2 |Pi
   g|^2 >= 0``) but is shorter than and rotated from ``alpha sigma^2 grad J``: its expected
   component along g is ``alpha sigma^2 |g| (H - 1) / P``.
-- ``"paper"``: the paper's ``Psi_h = sum_t sigma^2 (eps_h . psi_t) psi_t = sigma^2 G eps_h``,
-  with ``G = sum_t psi_t psi_t^T`` the (P, P) Gram matrix of the normalised basis activations
-  over an episode (supplied by the caller as ``gram``). When determined (H >= P + 1) its
+- ``"paper"`` (default): the paper's ``Psi_h = sum_t sigma^2 (eps_h . psi_t) psi_t = sigma^2
+  G eps_h``, with ``G = sum_t psi_t psi_t^T`` the (P, P) Gram matrix of the normalised basis
+  activations over an episode (supplied by the caller as ``gram``). The one default of the
+  library, the command line and the paper reproduction (the training configuration records
+  it in every result); an objective without a basis (a test function) has no ``gram`` and
+  takes ``feature="natural"``. When determined (H >= P + 1) its
   ``w = (sigma^2 G)^-1 g`` is larger by roughly ``1 / (sigma^4 |G|)``; when under-determined
   it is the minimum-norm w with ``Pi sigma^2 G w = Pi g`` (Pi as above).
 
@@ -77,6 +80,7 @@ from cpgjax.learners.base import (
     check_n_rollouts,
     check_positive,
     check_theta,
+    exploration,
     finite_inputs,
     gaussian_ask,
     scalar,
@@ -101,12 +105,13 @@ class EnacState(NamedTuple):
 
     theta: Array  # (P,) policy parameters (DMP weights)
     opt_state: Any  # optax InjectHyperparamsState (hyperparams['learning_rate'] ())
+    eps: Array  # (H, P) the exploration of the last ask (exact; see base.exploration)
 
 
 def enac_features(
     eps: Array,
     sigma: Array,
-    feature: str = "natural",
+    feature: str = "paper",
     gram: Array | None = None,
     paper_feature: Array | None = None,
 ) -> Array:
@@ -175,7 +180,7 @@ def enac(
     lr: float = 0.1,
     sigma: float = 0.1,
     n_rollouts: int = 10,
-    feature: str = "natural",
+    feature: str = "paper",
     ridge: float = 0.0,
     gram: Array | np.ndarray | None = None,
     optimizer: Callable[..., optax.GradientTransformation] = optax.sgd,
@@ -184,12 +189,12 @@ def enac(
 ) -> Learner:
     """Build the eNAC learner (see the module docstring).
 
-    Static: ``n_rollouts`` (H), ``feature`` ("natural" | "paper"), ``ridge`` (0 = minimum-norm
-    pseudo-inverse), ``gram`` ((P, P), required for ``feature="paper"``), ``optimizer`` (an optax
-    factory taking ``learning_rate``), ``baseline`` ("free" | "joint", how the minimum norm
-    treats J; see the module docstring). Traced (``default_hyper``): ``lr``, ``sigma``, and
-    ``paper_feature`` (None in the default: the static ``feature``; 0/1 chooses per run and
-    needs ``gram``).
+    Static: ``n_rollouts`` (H), ``feature`` ("paper", the default, | "natural"), ``ridge``
+    (0 = minimum-norm pseudo-inverse), ``gram`` ((P, P), required for ``feature="paper"``),
+    ``optimizer`` (an optax factory taking ``learning_rate``), ``baseline`` ("free" |
+    "joint", how the minimum norm treats J; see the module docstring). Traced
+    (``default_hyper``): ``lr``, ``sigma``, and ``paper_feature`` (None in the default: the
+    static ``feature``; 0/1 chooses per run and needs ``gram``).
     """
     lr = check_positive("lr", lr)
     sigma = check_positive("sigma", sigma)
@@ -201,7 +206,10 @@ def enac(
         raise ValueError(f"ridge must be a finite number >= 0, got {ridge!r}")
     if feature == "paper":
         if gram is None:
-            raise ValueError("feature='paper' needs gram, the (P, P) Gram matrix of the basis")
+            raise ValueError(
+                "feature='paper' (the default) needs gram, the (P, P) Gram matrix of the "
+                "basis; an objective without a basis takes feature='natural'"
+            )
         gram = jnp.asarray(gram)
         if gram.ndim != 2 or gram.shape[0] != gram.shape[1]:
             raise ValueError(f"gram must be a square (P, P) matrix, got shape {gram.shape}")
@@ -222,7 +230,11 @@ def enac(
             raise ValueError(
                 f"gram has shape {gram.shape}, expected ({theta.shape[0]}, {theta.shape[0]})"
             )
-        return EnacState(theta=theta, opt_state=with_lr(tx.init(theta), hyper.lr))
+        return EnacState(
+            theta=theta,
+            opt_state=with_lr(tx.init(theta), hyper.lr),
+            eps=jnp.zeros((n_rollouts, theta.shape[0]), theta.dtype),
+        )
 
     ask = gaussian_ask(n_rollouts)
 
@@ -231,7 +243,7 @@ def enac(
     ) -> tuple[EnacState, dict[str, Array]]:
         theta = state.theta
         returns = jnp.asarray(returns, theta.dtype)
-        eps = population - theta[None, :]
+        eps = exploration(population, theta, state.eps)
         sigma = jnp.asarray(hyper.sigma, theta.dtype)
         phi = enac_features(eps, sigma, feature, gram, hyper.paper_feature)
         sol = solve_regression(phi, returns, ridge, baseline)
@@ -242,8 +254,8 @@ def enac(
         finite = jnp.all(jnp.isfinite(sol)) & jnp.all(jnp.isfinite(new_theta))
         new_state = jax.tree.map(
             lambda new, old: jnp.where(finite, new, old),
-            EnacState(theta=new_theta, opt_state=new_opt_state),
-            EnacState(theta=theta, opt_state=opt_state),
+            EnacState(theta=new_theta, opt_state=new_opt_state, eps=state.eps),
+            EnacState(theta=theta, opt_state=opt_state, eps=state.eps),
         )
         step = new_state.theta - theta
         metrics = {

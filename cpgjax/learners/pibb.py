@@ -48,9 +48,11 @@ from cpgjax.learners.base import (
     Array,
     Learner,
     check_choice,
+    check_hyperparameter,
     check_n_rollouts,
     check_positive,
     check_theta,
+    exploration,
     finite_inputs,
     scalar,
 )
@@ -72,6 +74,7 @@ class PibbState(NamedTuple):
     theta: Array  # (P,) distribution mean = policy parameters
     cov: Array  # Sigma (full) or its diagonal
     scale: Array  # sampling factor: Cholesky factor L, L L^T = Sigma (full), sqrt(diag) otherwise
+    eps: Array  # (H, P) the exploration of the last ask (exact; see base.exploration)
 
 
 def pibb_weights(returns: Array, h: Array) -> Array:
@@ -106,12 +109,8 @@ def pibb(
     sigma = check_positive("sigma", sigma)
     n_rollouts = check_n_rollouts(n_rollouts)
     covariance = check_choice("covariance", covariance, COVARIANCES)
-    h = float(h)
-    if not (jnp.isfinite(h) and h >= 0.0):
-        raise ValueError(f"h (temperature) must be a finite number >= 0, got {h!r}")
-    covar_lr = float(covar_lr)
-    if not 0.0 <= covar_lr <= 1.0:
-        raise ValueError(f"covar_lr must be in [0, 1], got {covar_lr!r}")
+    h = float(check_hyperparameter("h", h))
+    covar_lr = float(check_hyperparameter("covar_lr", covar_lr))
     min_sigma_ratio = float(min_sigma_ratio)
     if not (jnp.isfinite(min_sigma_ratio) and min_sigma_ratio >= 0.0):
         raise ValueError(f"min_sigma_ratio must be a finite number >= 0, got {min_sigma_ratio!r}")
@@ -124,11 +123,12 @@ def pibb(
         theta = check_theta(theta)
         p = theta.shape[0]
         s = jnp.asarray(hyper.sigma, theta.dtype)
+        eps = jnp.zeros((n_rollouts, p), theta.dtype)
         if covariance == "full":
             eye = jnp.eye(p, dtype=theta.dtype)
-            return PibbState(theta=theta, cov=s**2 * eye, scale=s * eye)
+            return PibbState(theta=theta, cov=s**2 * eye, scale=s * eye, eps=eps)
         ones = jnp.ones((p,), theta.dtype)
-        return PibbState(theta=theta, cov=s**2 * ones, scale=s * ones)
+        return PibbState(theta=theta, cov=s**2 * ones, scale=s * ones, eps=eps)
 
     def ask(key: Array, state: PibbState, hyper: PibbHyper) -> tuple[Array, PibbState]:
         theta = state.theta
@@ -139,7 +139,7 @@ def pibb(
             eps = z * state.scale[None, :]
         else:  # fixed: read sigma from hyper, so a traced grid needs no re-init
             eps = jnp.asarray(hyper.sigma, theta.dtype) * z
-        return theta[None, :] + eps, state
+        return theta[None, :] + eps, state._replace(eps=eps)
 
     def tell(
         population: Array, returns: Array, state: PibbState, hyper: PibbHyper
@@ -149,7 +149,7 @@ def pibb(
         returns = jnp.asarray(returns, dtype)
         w = pibb_weights(returns, jnp.asarray(hyper.h, dtype))
         updated = jnp.sum(w) > 0.0
-        eps = population - theta[None, :]
+        eps = exploration(population, theta, state.eps)
         # zero-weight rows are left out (a diverged rollout's parameters may be non-finite)
         eps_w = jnp.where(w[:, None] > 0.0, eps, 0.0)
         new_theta = theta + w @ eps_w
@@ -178,7 +178,7 @@ def pibb(
         updated = updated & finite
         new_state = jax.tree.map(
             lambda new, old: jnp.where(updated, new, old),
-            PibbState(theta=new_theta, cov=cov, scale=scale),
+            PibbState(theta=new_theta, cov=cov, scale=scale, eps=state.eps),
             state,
         )
         if covariance == "full":

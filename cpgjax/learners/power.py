@@ -31,13 +31,19 @@ report a learner that is frozen rather than slow. Weights are normalised by thei
 before averaging, so huge returns cannot overflow the sums.
 
 Memory (``memory=K > 0``, Kober's importance sampling): a fixed-size buffer keeps the K best
-rollouts seen so far as (absolute parameters ``theta_k``, return ``R_k``). Each ``tell`` ranks
-the current H rollouts together with the buffer, keeps the best K and updates
+rollouts seen so far (each as the centre it explored around and its exploration, and its
+return ``R_k``). Each ``tell`` ranks the current H rollouts together with the buffer, keeps
+the best K and updates
 
     theta' = theta + sum_k (theta_k - theta) Q_k / sum_k Q_k     over those best K,
 
-so old good rollouts keep pulling theta towards themselves (``transform="shift"`` then shifts by
-the worst of those K). Empty slots have zero weight. ``memory=0`` (default) uses only the
+so old good rollouts keep pulling theta towards themselves. Kober & Peters weight the K best
+by their raw returns, assumed non-negative, so each of them has a positive weight;
+``transform="clip"`` is that rule literally. ``transform="shift"`` subtracts the worst return
+of *all* K + H rollouts ranked (not the worst of the K kept, which would give the K-th best
+zero weight, and with K = 2 would put the step exactly on the best remembered rollout), so
+the K kept all weigh ``R_k - R_worst > 0`` unless they tie with the worst. Empty slots have
+zero weight. ``memory=0`` (default) uses only the
 current trial, as the paper does. "Seen" means every trial's rollouts, also under the Cacla
 gate: PoWER's ``reject`` hook (see :mod:`cpgjax.learners.base`) keeps the updated memory with
 the old theta when the gate refuses a trial, since importance sampling reuses all rollouts
@@ -58,6 +64,7 @@ from cpgjax.learners.base import (
     check_n_rollouts,
     check_positive,
     check_theta,
+    exploration,
     gaussian_ask,
     scalar,
 )
@@ -72,20 +79,30 @@ class PowerHyper(NamedTuple):
 
 
 class PowerState(NamedTuple):
-    """PoWER state (the memory arrays have K = 0 rows when memory is off)."""
+    """PoWER state (the memory arrays have K = 0 rows when memory is off). A remembered
+    rollout is kept as the centre it explored around and its exploration, not as one
+    absolute parameter vector: its offset from the current theta, ``(centre - theta) + eps``,
+    is then exact for the current trial's rollouts (centre = theta) and loses no more than
+    one rounding for older ones, whatever the magnitude of theta."""
 
     theta: Array  # (P,) policy parameters
-    mem_params: Array  # (K, P) absolute parameters of the best rollouts so far
+    eps: Array  # (H, P) the exploration of the last ask (exact; see base.exploration)
+    mem_centre: Array  # (K, P) the theta each remembered rollout explored around
+    mem_eps: Array  # (K, P) its exploration: the rollout was mem_centre + mem_eps
     mem_returns: Array  # (K,) their returns
     mem_valid: Array  # (K,) bool, slot holds a rollout
 
 
-def power_weights(returns: Array, valid: Array, transform: str = "shift") -> Array:
-    """Non-negative weights Q (n,) of the valid rollouts (invalid ones get 0)."""
+def power_weights(
+    returns: Array, valid: Array, transform: str = "shift", lowest: Array | None = None
+) -> Array:
+    """Non-negative weights Q (n,) of the valid rollouts (invalid ones get 0). ``shift``
+    subtracts ``lowest`` (default: the lowest valid return among ``returns``)."""
     if transform == "clip":
         q = jnp.maximum(returns, 0.0)
     elif transform == "shift":
-        lowest = jnp.min(jnp.where(valid, returns, jnp.inf))
+        if lowest is None:
+            lowest = jnp.min(jnp.where(valid, returns, jnp.inf))
         q = returns - lowest
     else:
         raise ValueError(f"unknown transform {transform!r}; known: {', '.join(TRANSFORMS)}")
@@ -113,7 +130,9 @@ def power(
         theta = check_theta(theta)
         return PowerState(
             theta=theta,
-            mem_params=jnp.zeros((memory, theta.shape[0]), theta.dtype),
+            eps=jnp.zeros((n_rollouts, theta.shape[0]), theta.dtype),
+            mem_centre=jnp.zeros((memory, theta.shape[0]), theta.dtype),
+            mem_eps=jnp.zeros((memory, theta.shape[0]), theta.dtype),
             mem_returns=jnp.full((memory,), -jnp.inf, theta.dtype),
             mem_valid=jnp.zeros((memory,), bool),
         )
@@ -126,28 +145,44 @@ def power(
         theta = state.theta
         returns = jnp.asarray(returns, theta.dtype)
         valid_now = jnp.isfinite(returns)
+        eps_now = exploration(population, theta, state.eps)
         if memory > 0:
-            params = jnp.concatenate([state.mem_params, population], axis=0)
+            centres = jnp.concatenate(
+                [state.mem_centre, jnp.broadcast_to(theta, population.shape)], axis=0
+            )
+            eps = jnp.concatenate([state.mem_eps, eps_now], axis=0)
             rets = jnp.concatenate([state.mem_returns, returns], axis=0)
             valid = jnp.concatenate([state.mem_valid, valid_now], axis=0)
             rank_key = jnp.where(valid, rets, -jnp.inf)
+            # shift by the worst of all K + H rollouts ranked, so that each of the K kept has
+            # a positive weight, as Kober's non-negative returns give every one of the K best
+            lowest = jnp.min(jnp.where(valid, rets, jnp.inf))
             _, best = jax.lax.top_k(rank_key, memory)
-            params, rets, valid = params[best], rets[best], valid[best]
+            centres, eps, rets, valid = centres[best], eps[best], rets[best], valid[best]
+            # (centre - theta) is exact for nearby centres (Sterbenz), 0 for this trial's
+            offsets = (centres - theta[None, :]) + eps
         else:
-            params, rets, valid = population, returns, valid_now
-        q = power_weights(rets, valid, transform)
+            offsets, rets, valid, lowest = eps_now, returns, valid_now, None
+        q = power_weights(rets, valid, transform, lowest)
         q_max = jnp.max(q)
         updated = q_max > 0.0
         qn = q / jnp.where(updated, q_max, 1.0)  # in [0, 1], sum >= 1 when updated
         # Zero-weight rows are left out, not multiplied by 0: a diverged rollout's parameters
         # may be huge or non-finite and inf * 0 would poison the whole step.
-        contrib = jnp.where(qn[:, None] > 0.0, (params - theta[None, :]) * qn[:, None], 0.0)
+        contrib = jnp.where(qn[:, None] > 0.0, offsets * qn[:, None], 0.0)
         step = jnp.sum(contrib, axis=0) / jnp.maximum(jnp.sum(qn), 1.0)
         new_theta = theta + step
         updated = updated & jnp.all(jnp.isfinite(new_theta))
         new_theta = jnp.where(updated, new_theta, theta)
         if memory > 0:
-            new_state = PowerState(new_theta, params, jnp.where(valid, rets, -jnp.inf), valid)
+            new_state = PowerState(
+                theta=new_theta,
+                eps=state.eps,
+                mem_centre=centres,
+                mem_eps=eps,
+                mem_returns=jnp.where(valid, rets, -jnp.inf),
+                mem_valid=valid,
+            )
         else:
             new_state = state._replace(theta=new_theta)
         metrics = {

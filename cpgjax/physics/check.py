@@ -41,6 +41,50 @@ FALL_HEIGHT_FRACTION = 0.5
 #: ... or its keyframe "up" direction tilted by more than this (rad; pi = upside down).
 FALL_TILT_RAD = 1.0
 
+#: Hold-check pass marks of :func:`verdict`: the torso may settle by this fraction of its
+#: standing (keyframe) height while the keyframe ctrl is held -- passive joints and contact
+#: softness settle a robot in proportion to its size (GhostDog, 0.27 m: limit 2.7 cm, measured
+#: 6e-5 m in 5 s; NAO, 0.16 m: 1.6 cm, measured 1e-6 m) ...
+MAX_HEIGHT_DRIFT_FRACTION = 0.1
+#: ... and the spine-line angle may drift by this much (rad).
+MAX_SPINE_DRIFT_RAD = 0.02
+
+
+def height_drift_limit(torso_height_m: float) -> float:
+    """The torso-height drift a held keyframe may show: :data:`MAX_HEIGHT_DRIFT_FRACTION` of
+    the robot's standing torso height."""
+    return MAX_HEIGHT_DRIFT_FRACTION * abs(float(torso_height_m))
+
+
+def verdict(result: dict) -> tuple[bool, list[str]]:
+    """(ok, reasons) for a :func:`check_robot` result; each reason states the figure and the
+    limit it broke."""
+    bad = []
+    if not result.get("nan_free", False):
+        bad.append("NaN in the hold")
+    limit = result.get("torso_height_drift_limit_m")
+    if limit is None:
+        limit = height_drift_limit(result.get("torso_height_m", 0.0))
+    share = f"{MAX_HEIGHT_DRIFT_FRACTION:.0%} of the standing torso height"
+    for key, where in (("torso_height_drift_m", "C"), ("torso_height_drift_mjx_m", "MJX")):
+        drift = result.get(key, 0.0)
+        if drift > limit:
+            bad.append(
+                f"torso height drifts {drift:.3g} m in {where}, above the limit {limit:.3g} m "
+                f"({share} {result.get('torso_height_m', float('nan')):.3g} m)"
+            )
+    s0, s1 = result.get("spine_angle_rad"), result.get("spine_angle_end_rad")
+    if s0 is not None and s1 is not None and abs(s1 - s0) > MAX_SPINE_DRIFT_RAD:
+        bad.append(
+            f"spine angle drifts from {s0:.4f} to {s1:.4f} rad, more than the limit "
+            f"{MAX_SPINE_DRIFT_RAD:g} rad"
+        )
+    if result.get("baseline_fell"):
+        bad.append("the unlearned gait falls")
+    if result.get("baseline_nan_free") is False:
+        bad.append("NaN in the unlearned gait")
+    return not bad, bad
+
 
 def _as_robot(robot: Robot | str | Path) -> Robot:
     return robot if isinstance(robot, Robot) else load_robot(robot)
@@ -271,6 +315,7 @@ def check_robot(
         | _contacts_summary(robot),
         "torso_height_m": h0,
         "torso_height_drift_m": float(np.nanmax(np.abs(z - h0))),
+        "torso_height_drift_limit_m": height_drift_limit(h0),
         "spine_angle_rad": spine_of(d0.qpos),
         "spine_angle_end_rad": spine_of(d.qpos),
         "hold_max_actuator_force": float(np.abs(d.actuator_force).max()) if m.nu else 0.0,

@@ -122,7 +122,8 @@ def make_learner(
 
 def make_hyper(learner: L.Learner, values: dict[str, float]):
     """The Cacla hyper NamedTuple with the inner learner's traced fields and ``beta`` taken
-    from ``values``."""
+    from ``values``, each checked against its allowed range first."""
+    L.check_hyper(values)
     h = learner.default_hyper
     inner = h.inner
     fields = {
