@@ -562,8 +562,9 @@ def test_stop_spares_runs_still_improving_and_ends_flat_ones(name):
     learners stop where they did before). A flat objective stops at trial 120 = 2 windows.
 
     Here 10 of those seeds and 200 trials, which separate the rules as clearly (the former
-    one stops the eNAC lr 0.1 exp runs at 60-96 with under 0.5 of their stop-off progress),
-    plus 2 runs started where the exp objective is flat."""
+    one stops the eNAC lr 0.1 exp runs at trials 60-81 with progress 0.015-0.023 against
+    0.055-0.063 with the stop off; the new one none), plus 2 runs started where the exp
+    objective is flat (stopped at trial 120; by the former rule at 60)."""
     p, n, n_seeds, window = 20, 200, 10, 60
     keys = jax.random.split(jax.random.key(2), 20)[: n_seeds + 2]
     theta0 = jnp.zeros((n_seeds + 2, p)).at[n_seeds:].set(10.0)
@@ -969,8 +970,8 @@ def test_tell_uses_the_exact_exploration_at_large_theta():
     loses the low bits of eps to |theta| (relative error ~ ulp(theta) / (2 sigma): 9.7e-3 at
     |theta_i| = 1e4, sigma = 0.1). Now ask keeps eps in the state and tell reads it. Compared
     with a float64 reference built from the same draw at |theta_i| = 1e4: eNAC's step (the
-    regression amplifies the error), before 1.1e-2 relative, now 1.1e-4 (the float32 rounding
-    of theta' itself, ulp(1e4) / |step|); PI^BB's covariance, before 1.3e-2, now 3e-7."""
+    regression amplifies the error), before 6.4e-3 relative, now 3.4e-5 (the float32 rounding
+    of theta' itself); PI^BB's diagonal covariance, before 2.2e-3, now 1.1e-7."""
     p, h, sigma = 8, 12, 0.1  # H >= P + 1: a unique regression
     rng = np.random.default_rng(11)
     theta = (1e4 * (1.0 + 0.1 * rng.random(p))).astype(np.float32)

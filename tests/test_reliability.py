@@ -321,7 +321,8 @@ def test_reliability_doc_is_the_generated_one(bg, tmp_path):
     """docs/reliability.md is what tools/reliability_table.py writes from the cases: every
     row of a case this module runs equals the row of its outcome here, every library row
     likewise; a variant only the script runs must still be listed with its name and
-    command, in the cases' order. (After changing a case or a message, rerun the script.)"""
+    command, in the cases' order. Figures that depend on the machine (the memory available)
+    are masked. (After changing a case or a message, rerun the script.)"""
     tool = _table_tool()
     committed = RT.DOC.read_text()
     rows = [line for line in committed.splitlines() if line.startswith("| ")]
@@ -336,6 +337,7 @@ def test_reliability_doc_is_the_generated_one(bg, tmp_path):
         assert found, f"docs/reliability.md lacks the case {case.name!r}; rerun the script"
         cli_rows.append(found[0])
     generated = tool.markdown(cli_rows, tool.lib_outcomes(tmp_path), tmp_path)
+    generated, committed = tool.comparable(generated), tool.comparable(committed)
     if generated != committed:
         want, got = generated.splitlines(), committed.splitlines()
         diff = [f"- {a}\n+ {b}" for a, b in zip(want, got, strict=False) if a != b]

@@ -7,6 +7,7 @@ The cases live in ``tests/reliability_cases.py`` (the tests run the same ones):
 
 from __future__ import annotations
 
+import re
 import sys
 import tempfile
 from pathlib import Path
@@ -23,6 +24,15 @@ from reliability_cases import (  # noqa: E402
 )
 
 # --------------------------------------------------------------------------- the table
+
+#: Figures of a message that depend on the machine and the moment (the memory available for
+#: a batch), masked when the suite compares this file with its own outcomes.
+MACHINE_DEPENDENT = re.compile(r"(?<=maximum )\d+|[\d.]+(?= GiB available)")
+
+
+def comparable(text: str) -> str:
+    """``text`` with the :data:`MACHINE_DEPENDENT` figures replaced by ``N``."""
+    return MACHINE_DEPENDENT.sub("N", text)
 
 
 def _cell(text: str) -> str:

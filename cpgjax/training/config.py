@@ -74,9 +74,9 @@ TRACED_KEYS = ("lr", "sigma", "beta")
 #: target x0 (per rollout in the reward) and eNAC's feature (a traced 0/1 in its hyper).
 RUN_KEYS = ("target_spine_angle", "feature")
 
-#: Training defaults that differ from the learner factory's default, with the reason.
+#: Training defaults of learner settings, with the reason (also where the factory agrees).
 #: eNAC: the paper's own features (Algorithm 2.2.3, Psi_h = sigma^2 G eps_h, the ones the
-#: paper's experiments use; the factory's default is the textbook natural gradient). With
+#: paper's experiments use; also the factory's default, so library and CLI agree). With
 #: ``natural`` features the paper's alpha = sigma = 0.1 give a step of alpha sigma^2 grad J =
 #: 1e-3 grad J: after 30 gallop trials |theta| was 0.002, against an exploration radius
 #: sigma sqrt(P) = 1, and the last/first trial return was 0.88-1.10 (native, seeds 0-4).
