@@ -121,6 +121,7 @@ class Range(NamedTuple):
     closed_low: bool = False
     closed_high: bool = False
     choices: tuple[float, ...] | None = None  # a discrete set instead of an interval
+    meaning: str = ""  # said after the key in a refusal, e.g. "temperature"
 
     def __str__(self) -> str:
         if self.choices is not None:
@@ -147,7 +148,7 @@ HYPER_RANGES = {
     "lr": Range(0.0),  # eNAC alpha, the ES mean's learning rate
     "sigma": Range(0.0),  # exploration std: 0 would never explore (and eNAC divides by it)
     "beta": Range(0.0, 1.0, closed_high=True),  # Cacla critic rate
-    "h": Range(0.0, closed_low=True),  # PI^BB temperature
+    "h": Range(0.0, closed_low=True, meaning="temperature"),  # PI^BB's
     "covar_lr": Range(0.0, 1.0, closed_low=True, closed_high=True),  # PI^BB covariance rate
     "paper_feature": Range(0.0, choices=(0.0, 1.0)),  # eNAC per-run feature: 1 = paper's
 }
@@ -160,12 +161,13 @@ def check_hyperparameter(name: str, value) -> Any:
     array of per-run values (every entry is checked; the first bad one is named). Returns
     ``value`` unchanged (a Python float for a Python number)."""
     allowed = HYPER_RANGES[name]
+    key = f"{name} ({allowed.meaning})" if allowed.meaning else name
     try:
         x = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be {allowed}, got {value!r}") from None
+        raise ValueError(f"{key} must be {allowed}, got {value!r}") from None
     if isinstance(value, bool) or x.dtype == bool:
-        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+        raise ValueError(f"{key} must be {allowed}, got {value!r}")
     ok = allowed.contains(x)
     if allowed.choices is None:
         with np.errstate(over="ignore"):
@@ -175,10 +177,8 @@ def check_hyperparameter(name: str, value) -> Any:
         bad = x.reshape(-1)[np.argmin(ok.reshape(-1))]
         shown = value if np.ndim(value) == 0 else float(bad)
         if allowed.contains(np.asarray(bad)):
-            raise ValueError(
-                f"{name} = {shown!r} is out of float32 range (about 1.2e-38 to 3.4e38)"
-            )
-        raise ValueError(f"{name} must be {allowed}, got {shown!r}")
+            raise ValueError(f"{key} = {shown!r} is out of float32 range (about 1.2e-38 to 3.4e38)")
+        raise ValueError(f"{key} must be {allowed}, got {shown!r}")
     return float(value) if isinstance(value, int | float) else value
 
 
