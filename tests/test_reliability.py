@@ -321,8 +321,9 @@ def test_reliability_doc_is_the_generated_one(bg, tmp_path):
     """docs/reliability.md is what tools/reliability_table.py writes from the cases: every
     row of a case this module runs equals the row of its outcome here, every library row
     likewise; a variant only the script runs must still be listed with its name and
-    command, in the cases' order. Figures that depend on the machine (the memory available)
-    are masked. (After changing a case or a message, rerun the script.)"""
+    command, in the cases' order. What depends on the machine or the run (the memory
+    available, orbax's file names) is masked. (After changing a case or a message, rerun
+    the script.)"""
     tool = _table_tool()
     committed = RT.DOC.read_text()
     rows = [line for line in committed.splitlines() if line.startswith("| ")]

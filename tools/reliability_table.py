@@ -25,13 +25,14 @@ from reliability_cases import (  # noqa: E402
 
 # --------------------------------------------------------------------------- the table
 
-#: Figures of a message that depend on the machine and the moment (the memory available for
-#: a batch), masked when the suite compares this file with its own outcomes.
-MACHINE_DEPENDENT = re.compile(r"(?<=maximum )\d+|[\d.]+(?= GiB available)")
+#: Parts of a message that depend on the machine and the moment (the memory available for a
+#: batch) or on the run (the name orbax gives a checkpoint file), masked when the suite
+#: compares this file with its own outcomes.
+MACHINE_DEPENDENT = re.compile(r"(?<=maximum )\d+|[\d.]+(?= GiB available)|(?<=/d/)[0-9a-f]{32}")
 
 
 def comparable(text: str) -> str:
-    """``text`` with the :data:`MACHINE_DEPENDENT` figures replaced by ``N``."""
+    """``text`` with the :data:`MACHINE_DEPENDENT` parts replaced by ``N``."""
     return MACHINE_DEPENDENT.sub("N", text)
 
 
