@@ -45,7 +45,6 @@ atomically (:mod:`cpgjax.io`) only after the whole job succeeded; nothing is wri
 
 from __future__ import annotations
 
-import io
 import math
 import os
 import platform
@@ -60,6 +59,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpgjax import learners as L
+from cpgjax.experiments import plots
 from cpgjax.io import atomic_write_bytes, atomic_write_text, dumps_json
 from cpgjax.learners.base import check_n_rollouts, check_positive
 
@@ -579,11 +579,7 @@ def _color(name: str) -> str:
 
 def render_png(result: dict) -> bytes:
     """The arena figure: mean trial return +- 95 % t-band over seeds, one colour a learner."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
+    plt = plots.pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 4.5), dpi=120)
     n = len(result["settings"]["seeds"])
     for row in result["learners"]:
@@ -610,10 +606,7 @@ def render_png(result: dict) -> bytes:
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8, title=f"mean, 95 % t-band over {n} seeds", title_fontsize=8)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return buf.getvalue()
+    return plots.png_bytes(fig)
 
 
 def _fmt(v, digits=4):

@@ -28,11 +28,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cpgjax.experiments import plots
+from cpgjax.experiments.runs import load_run
 from cpgjax.experiments.stats import mean_ci
 from cpgjax.io import atomic_write_text, dumps_json
 from cpgjax.physics import episode as ep
 from cpgjax.physics import perturb
 from cpgjax.physics.geometry import tilt_angle
+from cpgjax.training.config import TrainConfig
+from cpgjax.training.trainer import make_engine
 
 #: Pushes come after the gait has settled, at a random phase of the next cycle.
 PUSH_SETTLE_S = 3.0
@@ -157,10 +161,6 @@ def study(
 ) -> dict:
     """Perturbation trials of each run in ``run_dirs``; writes ``out/perturbation.json`` and
     ``out/perturbation.png`` and returns the JSON's contents."""
-    from cpgjax.experiments.runs import load_run
-    from cpgjax.training.config import TrainConfig
-    from cpgjax.training.trainer import make_engine
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -214,9 +214,7 @@ def study(
 
 def plot(report: dict, path: Path) -> Path:
     """Survival rate per run and perturbation, with the 95 % intervals."""
-    from cpgjax.experiments.plots import _plt, _save
-
-    plt = _plt()
+    plt = plots.pyplot()
     runs = report["runs"]
     fig, ax = plt.subplots(figsize=(7, 3.8), dpi=120)
     width = 0.8 / max(1, len(runs))
@@ -239,4 +237,4 @@ def plot(report: dict, path: Path) -> Path:
     ax.legend(fontsize=8)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    return _save(fig, path)
+    return plots.save_png(fig, path)

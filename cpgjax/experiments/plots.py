@@ -1,25 +1,49 @@
-"""Figures of the paper's kind: reward curves (Figs. 6/12) and limit cycles (Figs. 7/8/11).
+"""Figures of the paper's kind: reward curves (Figs. 6/12), limit cycles (Figs. 7/8/11) and
+filmstrips of learned gaits.
 
-All functions write a PNG atomically and return its path. matplotlib runs headless (Agg).
+The one matplotlib set-up of cpgjax: :func:`pyplot` selects the headless Agg backend and
+returns ``matplotlib.pyplot``; :func:`save_png` writes a figure atomically and closes it,
+:func:`png_bytes` renders one to PNG bytes. Every figure of cpgjax goes through them. The
+plotting functions here write a PNG atomically and return its path.
 """
 
 from __future__ import annotations
 
+import io
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from cpgjax.io import atomic_path
+from cpgjax.physics import render
 
 
-def _plt():
-    import matplotlib
+def pyplot():
+    """``matplotlib.pyplot`` on the headless Agg backend."""
+    import matplotlib  # seconds to import; only figure writers need it
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def save_png(fig, path: str | Path) -> Path:
+    """Write ``fig`` as a PNG at ``path`` atomically, close it and return the path."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    pyplot().close(fig)
+    return path
+
+
+def png_bytes(fig) -> bytes:
+    """``fig`` as PNG bytes (closed afterwards), for a caller that writes several files at once."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    pyplot().close(fig)
+    return buf.getvalue()
 
 
 def plot_returns(
@@ -37,7 +61,7 @@ def plot_returns(
     unperturbed initial parameters (the results table's "return before"), drawn as a dashed
     line: the trial curves average noisy rollouts, so their first point lies near it, not on it.
     """
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
     for i, (label, arr) in enumerate(curves.items()):
         arr = np.asarray(arr, float)
@@ -79,7 +103,7 @@ def plot_returns(
             lw=1.2,
             label=f"before learning, no exploration noise ({baseline:.3f})",
         )
-    from matplotlib.ticker import MaxNLocator
+    from matplotlib.ticker import MaxNLocator  # matplotlib is imported by pyplot() above
 
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("trial")
@@ -88,7 +112,7 @@ def plot_returns(
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_limit_cycles(
@@ -107,7 +131,7 @@ def plot_limit_cycles(
     rollout; ``joint_names`` label the J columns to draw. Only the last
     ``last_seconds_steps`` steps are drawn (the settled cycle).
     """
-    plt = _plt()
+    plt = pyplot()
     n = len(joint_names)
     cols = min(n, 2)
     rows = int(np.ceil(n / cols))
@@ -134,14 +158,14 @@ def plot_limit_cycles(
         axes[j // cols][j % cols].axis("off")
     fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_progress(
     times: np.ndarray, rows: dict[str, np.ndarray], path: str | Path, *, title: str
 ) -> Path:
     """Forward torso position against time, one line per labelled rollout."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 3.8), dpi=120)
     for i, (label, x) in enumerate(rows.items()):
         ax.plot(
@@ -157,24 +181,41 @@ def plot_progress(
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_bars(values: dict[str, float], path: str | Path, *, title: str, ylabel: str) -> Path:
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.6), dpi=120)
     ax.bar(list(values), list(values.values()), color="tab:orange")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
-def _save(fig, path) -> Path:
-    plt = _plt()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
-    return path
+def filmstrip(robot, rows: dict[str, np.ndarray], path: str | Path, *, n_frames=6) -> Path:
+    """Before/after at a glance: one row per labelled qpos trajectory (T, nq) at the control
+    rate, each a fixed-camera chronophotograph (:func:`cpgjax.physics.render.strobe`) of
+    ``n_frames`` poses over the whole episode with distance marks on the floor; every row has
+    the same camera."""
+    plt = pyplot()
+    fwd = np.asarray(robot.forward_axis, float)
+    fwd = fwd / np.linalg.norm(fwd)
+    x0 = float(np.asarray(robot.qpos0[:3]) @ fwd)
+    imgs, _ = render.strobe(robot, list(rows.values()), n_poses=n_frames)
+    fig, axes = plt.subplots(len(rows), 1, figsize=(10, 2.75 * len(rows)), dpi=110, squeeze=False)
+    for ax, img, (label, qpos) in zip(axes[:, 0], imgs, rows.items(), strict=True):
+        qpos = np.asarray(qpos)
+        dist = float(qpos[-1, :3] @ fwd) - x0
+        secs = (len(qpos) - 1) * robot.control_dt
+        ax.imshow(img)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(
+            f"{label}: {dist:+.2f} m in {secs:.1f} s ({n_frames} poses, the last one solid)",
+            fontsize=9,
+        )
+    fig.tight_layout()
+    return save_png(fig, path)

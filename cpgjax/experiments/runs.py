@@ -29,8 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
+from cpgjax.control import frequency as F
+from cpgjax.experiments import plots
+from cpgjax.experiments.report import write_run_html
 from cpgjax.io import atomic_path, atomic_write_text, dumps_json
+from cpgjax.physics import render
 from cpgjax.physics.engine import Engine
+from cpgjax.physics.randomize import parse_spec
 from cpgjax.training.trainer import TrainConfig, Trainer, TrainResult, cross_runs, make_engine
 
 RESULTS = "results.json"
@@ -265,8 +270,6 @@ def frequency_report(engine: Engine, thetas) -> dict:
     ``gait_hz`` [omega1, omega2] where learning started, the bounds ``range_hz``
     [[omega1 low, high], [omega2 low, high]] (None when not learned). The exploration
     settings are in the config (``frequency_sigma``, ``frequency_min``, ``frequency_max``)."""
-    from cpgjax.control import frequency as F
-
     hz = np.asarray(engine.frequencies_hz(np.asarray(thetas, np.float64)), float).reshape(-1, 2)
     gait = np.asarray(F.gait_frequencies(engine.ctrl_params), float)
     spec = engine.frequency
@@ -285,8 +288,6 @@ def randomize_record(spec: str | None) -> dict | None:
     """What results.json says of a run's randomised physics (None: the nominal model)."""
     if spec is None:
         return None
-    from cpgjax.physics.randomize import parse_spec
-
     return {
         "spec": spec,
         "ranges": parse_spec(spec).to_dict(),
@@ -301,8 +302,6 @@ def randomize_record(spec: str | None) -> dict | None:
 
 
 def _write_html(out: Path, results: dict) -> None:
-    from cpgjax.experiments.report import write_run_html  # report imports paper imports us
-
     write_run_html(out, results)
 
 
@@ -323,8 +322,6 @@ def learned_joint_columns(engine: Engine) -> tuple[list[int], list[str]]:
 
 
 def write_figures(engine: Engine, results: dict, before, after, out: Path, *, video=True) -> dict:
-    from cpgjax.experiments import plots
-
     figs = {}
     label = LABELS.get(results["learner"], results["learner"])
     figs["returns"] = str(
@@ -368,14 +365,12 @@ def write_figures(engine: Engine, results: dict, before, after, out: Path, *, vi
             title=f"{results['robot']}: forward progress before vs after learning",
         ).name
     )
-    from cpgjax.physics import render
-
     try:
         best = int(np.argmax(results["distance_after"]))
         qb = np.asarray(before.trajectories["qpos"])[0]
         qa = np.asarray(after.trajectories["qpos"])[best]
         figs["snapshots"] = str(
-            render.filmstrip(engine.robot, {"before": qb, "after": qa}, out / "snapshots.png").name
+            plots.filmstrip(engine.robot, {"before": qb, "after": qa}, out / "snapshots.png").name
         )
         if video:
             figs["video"] = str(render.video(engine.robot, qa, out / "video.mp4").name)

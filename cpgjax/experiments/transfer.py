@@ -33,14 +33,17 @@ before any simulation.
 
 from __future__ import annotations
 
-import io
 import json
 from pathlib import Path
 
 import numpy as np
 
+from cpgjax.experiments import plots
+from cpgjax.experiments.runs import load_run
 from cpgjax.io import atomic_path, dumps_json
 from cpgjax.physics import randomize
+from cpgjax.physics.check import FALL_HEIGHT_FRACTION, FALL_TILT_RAD, fallen
+from cpgjax.training.trainer import TrainConfig, make_engine
 
 #: Success threshold: the fraction of the same policy's nominal distance a variant must keep.
 SUCCESS_FRACTION = 0.5
@@ -52,8 +55,6 @@ TRANSFER_PNG = "transfer.png"
 
 
 def success_definition() -> str:
-    from cpgjax.physics.check import FALL_HEIGHT_FRACTION, FALL_TILT_RAD
-
     return (
         f"success = distance >= {SUCCESS_FRACTION:g} x the same seed's distance on the nominal "
         "model, that nominal distance > 0, and neither rollout diverged nor fell (fell: torso "
@@ -97,10 +98,6 @@ def run_transfer(run_dir, grid=None, out=None, *, engine=None) -> dict:
     ``transfer.json`` and ``transfer.png`` to ``out`` (default: ``run_dir``); return the
     JSON document. ``engine``: an engine of the run's robot, episode and controller to reuse
     (default: built from the run's settings; native, or MJX for a feedback run)."""
-    from cpgjax.experiments.runs import load_run
-    from cpgjax.physics.check import fallen
-    from cpgjax.training.trainer import TrainConfig, make_engine
-
     axes = randomize.parse_grid(grid if grid else DEFAULT_GRID)  # before anything is loaded
     run_dir = Path(run_dir)
     out = run_dir if out is None else Path(out)
@@ -216,9 +213,7 @@ def run_transfer(run_dir, grid=None, out=None, *, engine=None) -> dict:
 
 def _heatmap(doc: dict) -> bytes:
     """transfer.png: success rate and mean distance per cell (PNG bytes)."""
-    from cpgjax.experiments.plots import _plt
-
-    plt = _plt()
+    plt = plots.pyplot()
     axes = doc["axes"]
     rate = np.atleast_2d(np.asarray(doc["success_rate"], float))
     mean_d = np.atleast_2d(np.asarray(doc["mean_distance"], float))
@@ -261,7 +256,4 @@ def _heatmap(doc: dict) -> bytes:
         fontsize=9,
     )
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return buf.getvalue()
+    return plots.png_bytes(fig)

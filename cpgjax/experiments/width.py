@@ -34,7 +34,6 @@ trials and against rollouts), ``width_time.png`` (distance against wall time) an
 
 from __future__ import annotations
 
-import io
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -62,6 +61,8 @@ from cpgjax.experiments.arena import (
     t_interval,
 )
 from cpgjax.experiments.arena import check_out_dir as _check_out_dir
+from cpgjax.experiments.plots import png_bytes as _png
+from cpgjax.experiments.plots import pyplot as _plt
 from cpgjax.io import atomic_write_bytes, atomic_write_text, dumps_json
 from cpgjax.learners.base import check_positive
 from cpgjax.learners.enac import enac_features, solve_regression
@@ -433,22 +434,6 @@ def _first_reach(cd: dict, threshold: float | None) -> dict:
 def check_out_dir(out: Path) -> None:
     """Refuse an output directory that holds anything but a previous study's files."""
     _check_out_dir(out, FILES, "a width study only replaces a previous study's width.* files")
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    _plt().close(fig)
-    return buf.getvalue()
 
 
 def _title(result: dict) -> str:

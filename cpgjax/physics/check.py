@@ -25,14 +25,19 @@ code that training runs:
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+from cpgjax.physics import render
 from cpgjax.physics.engine import Engine, import_mjx  # noqa: F401  (import_mjx: re-exported)
+from cpgjax.physics.episode import mjx_episode_from_controls
 from cpgjax.physics.geometry import forward_distance, spine_angle, tilt_angle, torso_pose
 from cpgjax.physics.robot import Robot, load_robot
 
@@ -314,11 +319,6 @@ def _check_mjx(robot, n_hold, n_cmp, q_cmp, budget_s, spine_of, gait_ref=None) -
     """MJX hold in chunks of ``n_cmp`` control steps (one compilation of the pure
     :func:`~cpgjax.physics.episode.mjx_episode_from_controls`, each chunk continued from the
     last one's final data) until ``n_hold`` steps are covered or the budget is spent."""
-    import jax
-    import jax.numpy as jnp
-
-    from cpgjax.physics.episode import mjx_episode_from_controls
-
     m = robot.model
     engine = Engine(robot, "mjx", seconds=n_cmp * robot.control_dt)
     spec, mx, dx0 = engine.episode_parts()
@@ -405,10 +405,6 @@ def render_robot(
     half-way through ``gait_seconds``, default the spec's episode) with
     :func:`cpgjax.physics.render.snapshot` (the MJCF's ``track`` camera). Raises
     :class:`cpgjax.physics.render.RenderUnavailable` when no offscreen GL context can start."""
-    import os
-
-    from cpgjax.physics import render
-
     robot = _as_robot(robot)
     vis = robot.model.vis.global_
     if width > vis.offwidth or height > vis.offheight:

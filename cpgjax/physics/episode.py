@@ -55,15 +55,19 @@ import numpy as np
 
 from cpgjax.control import controller
 from cpgjax.control import frequency as freq
-from cpgjax.physics import rewards
-from cpgjax.physics.geometry import forward_distance, spine_angle, xp
+from cpgjax.physics import feedback as fbm
+from cpgjax.physics import perturb, randomize, rewards
+from cpgjax.physics.actuation import (  # noqa: F401  (MAX_CTRL re-exported for the engine)
+    MAX_CTRL,
+    ctrl_from_targets,
+    safe_ctrl,
+    unstable,
+)
+from cpgjax.physics.geometry import forward_distance, spine_angle
 
 Array = jax.Array
 
 DEFAULT_MAX_SPEED = 100.0
-#: Largest control passed to the physics; beyond it (or non-finite) the rollout diverged.
-#: MuJoCo's ``mjMAXVAL``: it calls a larger ctrl a "huge value" and stops the simulation.
-MAX_CTRL = 1e10
 
 
 class EpisodeSpec(NamedTuple):
@@ -130,40 +134,7 @@ class RolloutResult(NamedTuple):
     trajectories: dict | None = None  # only with record=True; arrays (..., T, ...)
 
 
-# --- small pure helpers shared by both backends ------------------------------------------
-
-
-def ctrl_from_targets(ctrl0, ctrl_index, targets):
-    """Full ctrl (..., nu) from controller targets (..., K): the keyframe ctrl ``ctrl0``
-    with the targets scattered in at ``ctrl_index``, in the targets' dtype (NumPy or JAX)."""
-    np_ = xp(targets)
-    targets = np_.asarray(targets)
-    base = np_.broadcast_to(
-        np_.asarray(ctrl0, dtype=targets.dtype), targets.shape[:-1] + (len(ctrl0),)
-    )
-    if np_ is np:
-        out = np.array(base)
-        out[..., np.asarray(ctrl_index)] = targets
-        return out
-    return base.at[..., jnp.asarray(ctrl_index)].set(targets)
-
-
-def safe_ctrl(ctrl, ctrl0):
-    """``(ctrl, bad)``: controls with every non-finite or huge entry (``|u| > MAX_CTRL``)
-    replaced by the keyframe ctrl, and the mask of the replaced entries."""
-    np_ = xp(ctrl)
-    bad = ~(np_.abs(ctrl) <= MAX_CTRL)  # NaN compares False
-    return np_.where(bad, np_.asarray(ctrl0, ctrl.dtype), ctrl), bad
-
-
-def unstable(qpos, qvel, max_speed):
-    """True where a state is non-finite, faster than ``max_speed`` on any DoF, or its torso
-    left the box ``|x|, |y| < 1e3, z < 1e2``."""
-    np_ = xp(qpos, qvel)
-    finite = np_.all(np_.isfinite(qpos), axis=-1) & np_.all(np_.isfinite(qvel), axis=-1)
-    fast = np_.any(np_.abs(qvel) > max_speed, axis=-1)
-    far = (np_.abs(qpos[..., 0]) > 1e3) | (np_.abs(qpos[..., 1]) > 1e3) | (qpos[..., 2] > 1e2)
-    return (~finite) | fast | far
+# --- the reward of raw outcomes ----------------------------------------------------------
 
 
 def finish(raw: RawEpisode, reward: rewards.Reward, n_steps: int) -> RolloutResult:
@@ -304,8 +275,6 @@ def mjx_episode(
     params, weights = controller_of(spec, theta)
     ctrl0 = jnp.asarray(spec.ctrl0, data0.ctrl.dtype)
     if max_delay > 0:
-        from cpgjax.physics.randomize import delay_line
-
         delay = jnp.asarray(0 if delay is None else delay, jnp.int32)
 
     def body(carry, _):
@@ -314,7 +283,7 @@ def mjx_episode(
         ctrl = ctrl_from_targets(ctrl0, spec.ctrl_index, out.targets.astype(ctrl0.dtype))
         if max_delay > 0:
             buf, t = line
-            buf, ctrl = delay_line(buf, t, ctrl, delay)
+            buf, ctrl = randomize.delay_line(buf, t, ctrl, delay)
             line = (buf, t + 1)
         d, angle, div = mjx_control_step(spec, mjx_model, d, ctrl)
         rec = (out.y, out.y_dot, out.targets, d.qpos) if record else None
@@ -344,16 +313,11 @@ def _perturbed_episode(
     after the controller step, before feedback), ``phase_after_feedback``, ``contact`` and
     ``touchdown`` (T, feet). A servo ``delay`` (randomised physics) delays the controls as in
     :func:`mjx_episode`; the feedback reads the contacts of the physics as it is."""
-    from cpgjax.physics import feedback as fbm
-    from cpgjax.physics import perturb
-
     fb, push = spec.feedback, spec.push
     params, weights = controller_of(spec, theta)
     ctrl0 = jnp.asarray(spec.ctrl0, data0.ctrl.dtype)
     n_feet = 0 if fb is None else int(np.asarray(fb.ref_cell).shape[0])
     if max_delay > 0:
-        from cpgjax.physics.randomize import delay_line
-
         delay = jnp.asarray(0 if delay is None else delay, jnp.int32)
 
     def contacts(d):
@@ -364,7 +328,7 @@ def _perturbed_episode(
         cstate, out = controller.step(params, cstate, weights, spec.dt, spec.substeps)
         ctrl = ctrl_from_targets(ctrl0, spec.ctrl_index, out.targets.astype(ctrl0.dtype))
         if max_delay > 0:
-            line, ctrl = delay_line(line, step, ctrl, delay)
+            line, ctrl = randomize.delay_line(line, step, ctrl, delay)
         if push is not None:
             force = perturb.push_force(push, step.astype(d.qpos.dtype), spec.dt)
             frc = perturb.xfrc(d.xfrc_applied.shape[0], push, force.astype(d.qpos.dtype))
@@ -443,8 +407,6 @@ def mjx_episodes(
 
     if factors is None:
         return jax.vmap(lambda th: one(mjx_model, th, None))(thetas)
-    from cpgjax.physics import randomize
-
     models, axes = randomize.apply_mjx(mjx_model, factors)
     delay = randomize.delay_steps(jnp.asarray(factors.delay), spec.dt)
     return jax.vmap(one, in_axes=(axes, 0, 0))(models, thetas, delay)

@@ -41,8 +41,11 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 
+from cpgjax.control import controller
+from cpgjax.physics.actuation import ctrl_from_targets, safe_ctrl
 from cpgjax.physics.geometry import xp
 
 #: Known feedback controllers (``--feedback NAME``).
@@ -188,10 +191,6 @@ def measure_touchdown_phases(
 ) -> TouchdownPhases:
     """Touchdown phases of the robot's unlearned gait (theta = 0) on its own model (native
     MuJoCo, open loop), over ``MEASURE_SECONDS`` after ``SETTLE_SECONDS``."""
-    import mujoco
-
-    from cpgjax.physics.episode import ctrl_from_targets, safe_ctrl
-
     dt = robot.control_dt
     settle = int(round(SETTLE_SECONDS / dt))
     n_steps = settle + int(round(MEASURE_SECONDS / dt))
@@ -233,8 +232,6 @@ def measure_touchdown_phases(
 def _open_loop(ctrl_params, state0, weights, dt, n_steps, substeps):
     """Targets (n_steps, J + F) and CPG phases (n_steps, n_cells) after each control step of
     the open-loop controller."""
-    from cpgjax.control import controller
-
     def body(s, _):
         s, out = controller.step(ctrl_params, s, weights, dt, substeps)
         return s, (out.targets, s.cpg.phase)

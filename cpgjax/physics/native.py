@@ -22,14 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpgjax.control import controller
-from cpgjax.physics.episode import (
-    EpisodeSpec,
-    RawEpisode,
-    batch_state0,
-    ctrl_from_targets,
-    safe_ctrl,
-    unstable,
-)
+from cpgjax.physics.actuation import ctrl_from_targets, safe_ctrl, unstable
+from cpgjax.physics.episode import EpisodeSpec, RawEpisode, batch_state0
 from cpgjax.physics.geometry import forward_distance, spine_angle, xp
 
 #: Layout of ``mjSTATE_FULLPHYSICS``: time, qpos, qvel, act, ...

@@ -1,9 +1,10 @@
-"""Offscreen pictures of a robot: single frames, filmstrips and MP4 videos.
+"""Offscreen pictures of a robot: single frames, chronophotographs and MP4 videos.
 
 Uses ``mujoco.Renderer`` (OSMesa on a headless CPU machine, see :mod:`cpgjax`). States are
 replayed from recorded ``qpos`` trajectories, so rendering never re-simulates. The robot's
 MJCF should have a camera named ``track`` (a tracking camera on the torso); without one the
-free camera looks at the torso.
+free camera looks at the torso. The labelled filmstrip figure built from :func:`strobe` is
+:func:`cpgjax.experiments.plots.filmstrip` (figures belong to the experiments layer).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from cpgjax.io import atomic_path
@@ -21,8 +23,6 @@ class RenderUnavailable(RuntimeError):
 
 
 def _renderer(model, height: int, width: int):
-    import mujoco
-
     try:
         return mujoco.Renderer(model, height=height, width=width)
     except Exception as exc:  # GL back-ends raise many types
@@ -33,8 +33,6 @@ def _renderer(model, height: int, width: int):
 
 
 def _camera(model, robot):
-    import mujoco
-
     cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track")
     if cam_id >= 0:
         return cam_id
@@ -49,8 +47,6 @@ def _camera(model, robot):
 
 def frames(robot, qpos: np.ndarray, *, every: int = 1, height=360, width=480) -> np.ndarray:
     """Render ``qpos[::every]`` (T, nq) into frames (n, height, width, 3) uint8."""
-    import mujoco
-
     model = robot.model
     data = mujoco.MjData(model)
     renderer = _renderer(model, height, width)
@@ -69,7 +65,7 @@ def frames(robot, qpos: np.ndarray, *, every: int = 1, height=360, width=480) ->
 
 def snapshot(robot, qpos: np.ndarray, path: str | Path, *, height=480, width=640) -> Path:
     """One PNG of the robot in state ``qpos`` (nq,)."""
-    import imageio.v3 as iio
+    import imageio.v3 as iio  # ~0.3 s to import; only needed to write a picture
 
     img = frames(robot, np.asarray(qpos)[None], height=height, width=width)[0]
     path = Path(path)
@@ -80,8 +76,6 @@ def snapshot(robot, qpos: np.ndarray, path: str | Path, *, height=480, width=640
 
 def _side_camera(model, fwd: np.ndarray, x_lo: float, x_hi: float, aspect: float, z: float):
     """A fixed free camera beside the track, forward pointing right, seeing x_lo..x_hi."""
-    import mujoco
-
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     elevation = -28.0
@@ -103,8 +97,6 @@ def _mark_step(span: float) -> float:
 
 def _add_floor_marks(scn, fwd: np.ndarray, x0: float, x_lo: float, x_hi: float, step: float):
     """Stripes across the floor every ``step`` metres of forward distance from x0, labelled."""
-    import mujoco
-
     side = np.array([-fwd[1], fwd[0], 0.0])
     rot = np.column_stack([fwd, side, [0.0, 0.0, 1.0]]).reshape(-1)
     k0, k1 = int(np.ceil((x_lo - x0) / step)), int(np.floor((x_hi - x0) / step))
@@ -132,8 +124,6 @@ def strobe(robot, qpos_rows, *, n_poses=6, height=320, width=1280, span=None) ->
     spaced over the whole episode, earlier ones translucent, over distance marks on the floor.
     All rows share one camera, so equal distances look equal. Returns (rows, h, w, 3) uint8
     and the (x_lo, x_hi) forward span seen."""
-    import mujoco
-
     model = robot.model
     fwd = np.asarray(robot.forward_axis, float)
     fwd = fwd / np.linalg.norm(fwd)
@@ -181,36 +171,9 @@ def strobe(robot, qpos_rows, *, n_poses=6, height=320, width=1280, span=None) ->
     return np.stack(out), (x_lo, x_hi)
 
 
-def filmstrip(robot, rows: dict[str, np.ndarray], path: str | Path, *, n_frames=6) -> Path:
-    """Before/after at a glance: one row per labelled qpos trajectory (T, nq) at the control
-    rate, each a fixed-camera chronophotograph (:func:`strobe`) of ``n_frames`` poses over the
-    whole episode with distance marks on the floor; every row has the same camera."""
-    from cpgjax.experiments import plots
-
-    plt = plots._plt()
-    fwd = np.asarray(robot.forward_axis, float)
-    fwd = fwd / np.linalg.norm(fwd)
-    x0 = float(np.asarray(robot.qpos0[:3]) @ fwd)
-    imgs, _ = strobe(robot, list(rows.values()), n_poses=n_frames)
-    fig, axes = plt.subplots(len(rows), 1, figsize=(10, 2.75 * len(rows)), dpi=110, squeeze=False)
-    for ax, img, (label, qpos) in zip(axes[:, 0], imgs, rows.items(), strict=True):
-        qpos = np.asarray(qpos)
-        dist = float(qpos[-1, :3] @ fwd) - x0
-        secs = (len(qpos) - 1) * robot.control_dt
-        ax.imshow(img)
-        ax.set_xticks([])
-        ax.set_yticks([])
-        ax.set_title(
-            f"{label}: {dist:+.2f} m in {secs:.1f} s ({n_frames} poses, the last one solid)",
-            fontsize=9,
-        )
-    fig.tight_layout()
-    return plots._save(fig, path)
-
-
 def video(robot, qpos: np.ndarray, path: str | Path, *, fps: int = 30, height=360, width=480):
     """MP4 of a qpos trajectory (T, nq) recorded at the control rate, in real time."""
-    import imageio.v2 as imageio
+    import imageio.v2 as imageio  # ~0.3 s to import; only needed to write a video
 
     every = max(1, int(round(1.0 / (fps * robot.control_dt))))
     imgs = frames(robot, qpos, every=every, height=height, width=width)

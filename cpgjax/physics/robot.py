@@ -34,7 +34,7 @@ import numpy as np
 from cpgjax.control import controller, dmp
 from cpgjax.control.gaits import GAITS, Gait, get_gait
 from cpgjax.physics import geometry
-from cpgjax.physics.episode import ctrl_from_targets
+from cpgjax.physics.actuation import ctrl_from_targets
 from cpgjax.physics.geometry import (  # noqa: F401  (re-exported for tools and tests)
     quat_rotate,
     spine_angle,
@@ -233,7 +233,7 @@ class Robot:
     def ctrl_from_targets(self, targets):
         """Full ctrl (..., nu) from controller targets (..., J + F): the keyframe ctrl with the
         targets scattered in at ``ctrl_index`` (numpy or jax;
-        :func:`cpgjax.physics.episode.ctrl_from_targets`)."""
+        :func:`cpgjax.physics.actuation.ctrl_from_targets`)."""
         return ctrl_from_targets(self.ctrl0, self.ctrl_index, targets)
 
     def torso_height(self, qpos):

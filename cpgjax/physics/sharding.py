@@ -49,9 +49,13 @@ machine was available):
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from cpgjax.physics.episode import mjx_episode
 
 AXIS = "batch"
 
@@ -123,10 +127,6 @@ def sharded_rollout(engine, thetas, *, record: bool = False, devices=None):
     (default: all). Same result shape (``thetas.shape[:-1]``) and values as the unsharded
     call up to float rounding. Built from :meth:`Engine.episode_parts` and cached with
     :meth:`Engine.cached`."""
-    from functools import partial
-
-    from cpgjax.physics.episode import mjx_episode
-
     if engine.backend != "mjx":
         raise ValueError(
             f"sharded rollouts need the mjx backend (this engine is {engine.backend!r}; the "
