@@ -232,6 +232,7 @@ def measure_touchdown_phases(
 def _open_loop(ctrl_params, state0, weights, dt, n_steps, substeps):
     """Targets (n_steps, J + F) and CPG phases (n_steps, n_cells) after each control step of
     the open-loop controller."""
+
     def body(s, _):
         s, out = controller.step(ctrl_params, s, weights, dt, substeps)
         return s, (out.targets, s.cpg.phase)
