@@ -29,7 +29,7 @@ def enable_compilation_cache(path: str | None = None, min_compile_seconds: float
     compile faster than ``min_compile_seconds`` are not stored. The ``cpgjax`` command calls
     this at start-up unless ``CPGJAX_NO_COMPILATION_CACHE`` is set; library users opt in.
     Returns the directory used."""
-    import jax
+    import jax  # seconds to import; ``import cpgjax`` alone (the CLI's --help) stays fast
 
     if path is None:
         root = _os.environ.get("CPGJAX_CACHE") or _os.path.expanduser("~/.cache/cpgjax")
@@ -41,20 +41,31 @@ def enable_compilation_cache(path: str | None = None, min_compile_seconds: float
     return path
 
 
+#: cpgjax's own caches, (module, name): functools caches (``cache_clear``) and dicts.
+_CACHES = (
+    ("cpgjax.learners.base", "_compiled_run"),  # compiled learner runs
+    ("cpgjax.learners.es", "_strategy"),  # evosax strategies
+    ("cpgjax.experiments.paper", "_ENGINES"),  # the paper's engines, one per robot setting
+    ("cpgjax.physics.feedback", "_MEASURED"),  # touchdown phases measured per robot
+)
+
+
 def clear_caches() -> None:
-    """Drop every compiled program this process holds: JAX's caches and cpgjax's own caches
-    of compiled learner runs and evosax strategies. A long-lived process that builds many
-    engines (a notebook, a test worker) keeps each compiled episode otherwise; the next call
-    compiles what it needs again."""
+    """Drop every compiled program and cached engine this process holds: JAX's caches and
+    cpgjax's own (:data:`_CACHES`: compiled learner runs, evosax strategies, the paper's
+    engines, measured touchdown phases). A long-lived process that builds many engines (a
+    notebook, a test worker) keeps each compiled episode otherwise; the next call compiles
+    what it needs again."""
     import sys
 
-    import jax
+    import jax  # seconds to import; ``import cpgjax`` alone (the CLI's --help) stays fast
 
     jax.clear_caches()
-    for name, attr in (
-        ("cpgjax.learners.base", "_compiled_run"),
-        ("cpgjax.learners.es", "_strategy"),
-    ):
+    for name, attr in _CACHES:
         module = sys.modules.get(name)  # only what is loaded; importing it would cost more
         if module is not None:
-            getattr(module, attr).cache_clear()
+            cache = getattr(module, attr)
+            if isinstance(cache, dict):
+                cache.clear()
+            else:
+                cache.cache_clear()

@@ -27,8 +27,6 @@ for per-process memory figures).
 from __future__ import annotations
 
 import json
-import os
-import platform
 import resource
 import subprocess
 import sys
@@ -36,6 +34,7 @@ import time
 
 import numpy as np
 
+from cpgjax.machine import machine_info
 from cpgjax.physics.engine import import_mjx
 
 ROW_FIELDS = (
@@ -53,46 +52,6 @@ ROW_FIELDS = (
 
 
 # --- machine and memory ----------------------------------------------------------------
-
-
-def _cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def machine_info() -> dict:
-    """CPU, cores, load, library versions and JAX devices of this process."""
-    import jax
-    import mujoco
-
-    try:
-        from importlib.metadata import version
-
-        mjx_version = version("mujoco-mjx")
-    except Exception:  # noqa: BLE001 - informational only
-        mjx_version = None
-    try:
-        load = [round(x, 2) for x in os.getloadavg()]
-    except OSError:
-        load = None
-    return {
-        "cpu": _cpu_name(),
-        "cores": os.cpu_count(),
-        "loadavg_at_start": load,
-        "python": platform.python_version(),
-        "jax": jax.__version__,
-        "mujoco": mujoco.__version__,
-        "mujoco_mjx": mjx_version,
-        "numpy": np.__version__,
-        "jax_backend": jax.default_backend(),
-        "devices": [f"{d.platform}:{getattr(d, 'device_kind', '')}:{d.id}" for d in jax.devices()],
-    }
 
 
 def peak_host_mb() -> float:

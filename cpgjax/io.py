@@ -1,4 +1,4 @@
-"""File output: atomic writes and the one JSON sanitiser.
+"""File output: atomic writes, the one JSON sanitiser and the output-directory rule.
 
 Atomic: write to a temporary file in the same directory, then rename.
 
@@ -66,3 +66,23 @@ def jsonable(x):
 def dumps_json(obj, indent: int = 2) -> str:
     """One JSON document of ``obj`` (through :func:`jsonable`); the one JSON writer of cpgjax."""
     return json.dumps(jsonable(obj), indent=indent)
+
+
+def check_out_dir(out: str | Path, files, owner: str) -> None:
+    """Refuse an output directory that holds anything but ``files`` (a previous job's
+    outputs, which the job may replace; hidden files are ignored) with a ValueError whose
+    message ends with ``owner``, the rule of the job (e.g. "an arena only replaces a previous
+    arena's arena.json/png/md"). A missing directory is fine: the job creates it."""
+    out = Path(out)
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a directory")
+    foreign = sorted(
+        p.name for p in out.iterdir() if not p.name.startswith(".") and p.name not in files
+    )
+    if foreign:
+        raise ValueError(
+            f"output directory {out} holds other files ({', '.join(foreign[:3])}); choose a new "
+            f"--out ({owner})"
+        )

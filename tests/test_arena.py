@@ -71,7 +71,7 @@ def test_files_and_schema(arena_run):
     s = data["settings"]
     assert s["seeds"] == list(SEEDS) and s["trials"] == TRIALS and s["n_rollouts"] == 10
     assert s["sigma"] == 0.1 and s["episode_seconds"] == SECONDS
-    assert data["machine"]["cpu_count"] >= 1 and data["machine"]["platform"]
+    assert data["machine"]["cores"] >= 1 and data["machine"]["platform"]
     assert data["wall_s"] > 0
     assert [r["name"] for r in data["learners"]] == list(NAMES)
     for r in data["learners"]:

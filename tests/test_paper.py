@@ -3,10 +3,13 @@ carries our numbers beside the paper's statements."""
 
 import json
 
+import mujoco
 import numpy as np
 import pytest
 
 from cpgjax.experiments import claims, paper
+from cpgjax.experiments import transfer as T
+from cpgjax.physics import randomize
 from cpgjax.physics.robot import load_robot
 
 
@@ -87,14 +90,24 @@ def test_each_robot_and_learner_trains_as_one_batch(report, tmp_path):
         np.testing.assert_allclose(a["distance_after"], b["distance_after"], rtol=1e-4, atol=1e-6)
 
 
-def test_perturbed_robot_changes_the_simulator():
+def test_transfer_simulator_and_factors_change_the_physics():
     robot = load_robot("nao")
-    p = paper.perturbed_robot(robot)
+    p = T.other_simulator(robot)
     assert p.model.opt.timestep == pytest.approx(robot.model.opt.timestep / 2)
     assert p.n_substeps == 2 * robot.n_substeps
-    np.testing.assert_allclose(p.model.body_mass, 1.1 * robot.model.body_mass)
+    assert p.model.opt.solver == mujoco.mjtSolver.mjSOL_CG and p.model.opt.iterations == 50
+    # the other simulator's masses and friction are physics factors, applied per rollout
+    f = randomize.fixed(robot.model.nbody, **T.OTHER_SIMULATOR_FACTORS)
+    m = randomize.apply_native(p.model, randomize.take(f, 0))
+    np.testing.assert_allclose(m.body_mass, 1.1 * robot.model.body_mass, rtol=1e-6)
+    np.testing.assert_allclose(m.geom_friction[:, 0], 0.8 * 0.9, rtol=1e-6)
+    # "friction 0.5" of the real-robot perturbations is the absolute sliding friction
+    s = T.friction_scale(robot.model, 0.5)
+    m = randomize.apply_native(robot.model, randomize.take(randomize.fixed(17, friction=s), 0))
+    np.testing.assert_allclose(m.geom_friction[:, 0], 0.5, rtol=1e-6)
     # the original model is untouched
     assert robot.model.opt.timestep == pytest.approx(0.005)
+    assert robot.model.body_mass[1] == p.model.body_mass[1]
 
 
 def test_stance_swing_of_a_scripted_hop():
@@ -111,3 +124,11 @@ def test_stance_swing_of_a_scripted_hop():
 def test_unknown_experiment_is_refused(tmp_path):
     with pytest.raises(ValueError, match="unknown experiment"):
         paper.run_paper(tmp_path, only=["canter"])
+
+
+def test_clear_caches_drops_the_papers_engines():
+    import cpgjax
+
+    paper._ENGINES["probe"] = object()
+    cpgjax.clear_caches()
+    assert paper._ENGINES == {}

@@ -242,9 +242,14 @@ def test_delay_is_a_shift_holding_the_first_row():
         np.testing.assert_allclose(np.asarray(out), want[b], rtol=1e-6)
 
 
-def test_native_delay_equals_delayed_controls(engine, thetas):
-    from cpgjax.experiments.paper import delayed
+def _delayed(ctrl, steps):
+    """The reference delay: controls (B, T, nu) shifted ``steps`` control steps late, the
+    first row held meanwhile."""
+    head = np.repeat(ctrl[:, :1], steps, axis=1)
+    return np.concatenate([head, ctrl[:, :-steps]], axis=1)
 
+
+def test_native_delay_equals_delayed_controls(engine, thetas):
     dt = engine.robot.control_dt
     nb = engine.model.nbody
     physics = R.fixed(nb, delay=2 * dt, n=4)
@@ -252,7 +257,7 @@ def test_native_delay_equals_delayed_controls(engine, thetas):
     # record=True: the controls come from the scan, as engine.controls computes them
     got = engine.rollout(thetas, physics=physics, record=True)
     ctrl, _ = engine.controls(thetas)
-    want = engine.rollout_controls(delayed(ctrl, 2), record=True)
+    want = engine.rollout_controls(_delayed(ctrl, 2), record=True)
     np.testing.assert_array_equal(got.trajectories["qpos"], want.trajectories["qpos"])
     np.testing.assert_array_equal(got.distance, want.distance)
     assert not np.allclose(got.distance, engine.rollout(thetas).distance, rtol=1e-6)

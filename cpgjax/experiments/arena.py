@@ -46,13 +46,11 @@ atomically (:mod:`cpgjax.io`) only after the whole job succeeded; nothing is wri
 from __future__ import annotations
 
 import math
-import os
-import platform
 import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -60,13 +58,18 @@ import numpy as np
 
 from cpgjax import learners as L
 from cpgjax.experiments import plots
-from cpgjax.io import atomic_write_bytes, atomic_write_text, dumps_json
+from cpgjax.experiments.stats import Interval, t_band, t_interval  # noqa: F401  (re-exported)
+from cpgjax.experiments.stats import interval_dict as _interval_dict
+from cpgjax.io import atomic_write_bytes, atomic_write_text, check_out_dir, dumps_json
 from cpgjax.learners.base import check_n_rollouts, check_positive
+from cpgjax.machine import machine_info
 
 #: The arena's contestants, in the order of the legend and colours.
 ARENA_LEARNERS = tuple(L.LEARNERS)
 #: Output files of an arena directory.
 FILES = ("arena.json", "arena.png", "arena.md")
+#: What an arena may replace in its output directory (:func:`cpgjax.io.check_out_dir`).
+OUT_DIR_RULE = "an arena only replaces a previous arena's arena.json/png/md"
 SCHEMA = "cpgjax.arena/1"
 
 #: Settings shared with :class:`cpgjax.training.trainer.TrainConfig` (its defaults) and the
@@ -93,50 +96,7 @@ TRIALS90_DOC = (
 # ---------------------------------------------------------------------------- statistics
 
 
-class Interval(NamedTuple):
-    mean: float
-    lo: float | None
-    hi: float | None
-    n: int
-
-
-def t_interval(values, confidence: float = 0.95) -> Interval:
-    """Mean and two-sided Student-t confidence interval of ``values`` (1-D) over seeds
-    (non-finite values kept: they make the interval non-finite)."""
-    from cpgjax.experiments.stats import t_half_width
-
-    x = np.asarray(values, np.float64).reshape(-1)
-    n = int(x.size)
-    if n == 0:
-        return Interval(math.nan, None, None, 0)
-    mean = float(x.mean())
-    if n < 2:
-        return Interval(mean, None, None, n)
-    half = float(t_half_width(x, confidence))
-    return Interval(mean, mean - half, mean + half, n)
-
-
-def t_band(curves: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, ...]:
-    """Per-trial mean and t-interval bounds of ``curves`` (S, T) over seeds (axis 0)."""
-    from cpgjax.experiments.stats import t_half_width
-
-    c = np.asarray(curves, np.float64)
-    n = c.shape[0]
-    mean = c.mean(axis=0)
-    if n < 2:
-        return mean, mean.copy(), mean.copy()
-    half = t_half_width(c, confidence, axis=0)
-    return mean, mean - half, mean + half
-
-
-def _interval_dict(values) -> dict:
-    iv = t_interval(values)
-    return {
-        "mean": iv.mean,
-        "lo": iv.lo,
-        "hi": iv.hi,
-        "per_seed": [float(v) for v in np.asarray(values).reshape(-1)],
-    }
+# Intervals: cpgjax.experiments.stats (Interval, t_interval, t_band, interval_dict).
 
 
 # ---------------------------------------------------------------------------- validation
@@ -195,27 +155,6 @@ def job_engine(task: str, backend: str, seconds, engine=None):
     from cpgjax.training.trainer import robot_for_task
 
     return Engine(robot_for_task(task), backend, seconds=seconds)
-
-
-def check_out_dir(
-    out: Path,
-    files: Sequence[str] = FILES,
-    owner: str = "an arena only replaces a previous arena's arena.json/png/md",
-) -> None:
-    """Refuse an output directory that holds anything but ``files`` (a previous job's
-    outputs, which the job may replace); ``owner`` says so in the message."""
-    if not out.exists():
-        return
-    if not out.is_dir():
-        raise ValueError(f"--out {out} exists and is not a directory")
-    foreign = sorted(
-        p.name for p in out.iterdir() if not p.name.startswith(".") and p.name not in files
-    )
-    if foreign:
-        raise ValueError(
-            f"output directory {out} holds other files ({', '.join(foreign[:3])}); choose a new "
-            f"--out ({owner})"
-        )
 
 
 # ---------------------------------------------------------------------------- learners
@@ -339,32 +278,6 @@ def _progress_printer(stream=None):
     return report
 
 
-def machine_info() -> dict:
-    """Where the job ran: CPU count, platform, CPU model, Python/JAX versions and devices."""
-    cpu = None
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.lower().startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    try:
-        affinity = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        affinity = None
-    return {
-        "cpu_count": os.cpu_count(),
-        "cpus_usable": affinity,
-        "cpu_model": cpu or platform.processor() or None,
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "jax": jax.__version__,
-        "jax_devices": [str(d) for d in jax.devices()],
-    }
-
-
 def run_arena(
     task: str,
     learners: str | Sequence[str] = ARENA_LEARNERS,
@@ -406,7 +319,7 @@ def run_arena(
         raise ValueError(f"gate must be True or False, got {gate!r}")
     out = Path(out) if out is not None else None
     if out is not None:
-        check_out_dir(out)
+        check_out_dir(out, FILES, OUT_DIR_RULE)
     engine = job_engine(task, backend, seconds, engine)
     report = _progress_printer() if progress is True else (progress or None)
 
@@ -632,7 +545,7 @@ def render_md(result: dict) -> str:
         f"up to {s['trials']} trials x H = {s['n_rollouts']} rollouts of {s['episode_seconds']:g} "
         f"s; sigma = {s['sigma']:g} for all; {gate}; backend {result['backend']}; "
         f"{result['episodes']:,} episodes in {result['wall_s']:.0f} s on "
-        f"{m['cpu_count']} CPUs ({m['cpu_model']}).",
+        f"{m['cores']} CPUs ({m['cpu']}).",
         "",
         f"Start (theta0 = 0): return R0 = {result['initial']['return']:.4g}, "
         f"distance {result['initial']['distance']:.3g} m.",
@@ -665,7 +578,7 @@ def write_arena(result: dict, out: str | Path) -> list[Path]:
     """Write arena.json, arena.png and arena.md to ``out``, each atomically; all three are
     rendered in memory first, so a failing figure writes nothing."""
     out = Path(out)
-    check_out_dir(out)
+    check_out_dir(out, FILES, OUT_DIR_RULE)
     png = render_png(result)
     md = render_md(result)
     js = dumps_json(result) + "\n"

@@ -33,6 +33,7 @@ import numpy as np
 
 from cpgjax.experiments.claims import EXPERIMENTS
 from cpgjax.experiments.runs import train_run
+from cpgjax.experiments.transfer import paper_transfer
 from cpgjax.io import atomic_write_text, dumps_json, jsonable
 from cpgjax.physics.engine import Engine
 from cpgjax.training.trainer import TrainConfig, make_engine
@@ -377,158 +378,7 @@ def _posture_figure(parts: dict, out: Path, seconds: float | None) -> None:
     )
 
 
-# --- experiment 3: transfer --------------------------------------------------------------
-
-
-def perturbed_robot(robot, *, friction=0.8, mass=1.1):
-    """The robot in another simulator: half the timestep (twice the substeps), CG solver
-    with more iterations, friction x ``friction``, every body's mass x ``mass``."""
-    import copy
-
-    import mujoco
-
-    model = copy.deepcopy(robot.model)
-    model.opt.timestep = robot.model.opt.timestep / 2
-    model.opt.solver = mujoco.mjtSolver.mjSOL_CG
-    model.opt.iterations = 50
-    model.opt.ls_iterations = 20
-    model.geom_friction[:, 0] *= friction
-    model.body_mass[:] *= mass
-    model.body_inertia[:] *= mass
-    return dataclasses.replace(robot, model=model, n_substeps=2 * robot.n_substeps)
-
-
-#: Perturbations closer to a real robot, each applied to the training simulator on its own,
-#: then together ("all"): (servo gain factor, servo delay s, sliding friction (absolute;
-#: the model's is 0.9), mass factor, CPG frequency factor).
-REAL_ROBOT_PERTURBATIONS = {
-    "servo gain 70 %": (0.7, 0.0, None, 1.0, 1.0),
-    "servo delay 20 ms": (1.0, 0.02, None, 1.0, 1.0),
-    "servo delay 40 ms": (1.0, 0.04, None, 1.0, 1.0),
-    "friction 0.5": (1.0, 0.0, 0.5, 1.0, 1.0),
-    "friction 1.2": (1.0, 0.0, 1.2, 1.0, 1.0),
-    "mass -20 %": (1.0, 0.0, None, 0.8, 1.0),
-    "mass +20 %": (1.0, 0.0, None, 1.2, 1.0),
-    "CPG frequency x2": (1.0, 0.0, None, 1.0, 2.0),
-    "all: gain 70 %, delay 40 ms, friction 0.5, mass +20 %, frequency x2": (
-        0.7,
-        0.04,
-        0.5,
-        1.2,
-        2.0,
-    ),
-}
-
-
-def real_robot_model(robot, gain=1.0, friction=None, mass=1.0):
-    """The robot's model with weaker/stronger position servos (kp x ``gain``: MuJoCo's
-    position actuator has gainprm[0] = kp, biasprm[1] = -kp), every geom's sliding friction
-    set to ``friction`` and every body's mass and inertia x ``mass``."""
-    import copy
-
-    model = copy.deepcopy(robot.model)
-    model.actuator_gainprm[:, 0] *= gain
-    model.actuator_biasprm[:, 1] *= gain
-    if friction is not None:
-        model.geom_friction[:, 0] = friction
-    model.body_mass[:] *= mass
-    model.body_inertia[:] *= mass
-    return model
-
-
-def delayed(ctrl: np.ndarray, steps: int) -> np.ndarray:
-    """Controls (B, T, nu) reaching the servos ``steps`` control steps late (the first row
-    held meanwhile): a servo delay at the control rate."""
-    if steps <= 0:
-        return ctrl
-    head = np.repeat(ctrl[:, :1], steps, axis=1)
-    return np.concatenate([head, ctrl[:, :-steps]], axis=1)
-
-
-def real_robot_variants(robot, thetas, sets, seconds) -> dict:
-    """How many learned crawls still crawl under each of :data:`REAL_ROBOT_PERTURBATIONS`."""
-    out = {}
-    for name, (gain, delay, friction, mass, freq) in REAL_ROBOT_PERTURBATIONS.items():
-        engine = Engine(
-            robot,
-            "native",
-            seconds=seconds,
-            model=real_robot_model(robot, gain, friction, mass),
-            ascending_freq=robot.ascending_freq * freq,
-            descending_freq=robot.descending_freq * freq,
-        )
-        ctrl, _ = engine.controls(thetas)
-        res = engine.rollout_controls(delayed(ctrl, int(round(delay / robot.control_dt))))
-        engine.close()
-        out[name] = crawl_outcome(res, sets)
-    return out
-
-
-def crawl_outcome(res, sets) -> dict:
-    """Distances, spine angles and which of the learned crawls still crawl (:func:`crawls`)."""
-    ok = [
-        crawls(float(res.distance[i]), float(res.spine_angle[i]), s["x0"], bool(res.diverged[i]))
-        for i, s in enumerate(sets)
-    ]
-    return {
-        "distance": [float(v) for v in res.distance],
-        "spine_angle": [float(v) for v in res.spine_angle],
-        "crawls": ok,
-        "n_crawl": int(sum(ok)),
-    }
-
-
-def crawls(distance: float, angle: float, x0: float, diverged: bool) -> bool:
-    """A rollout 'still crawls': forward by > 0.1 m in the episode, spine within 0.25 rad of
-    its posture target, not diverged."""
-    return bool((not diverged) and distance > 0.1 and abs(angle - x0) < 0.25)
-
-
-def transfer(settings: Settings, out: Path) -> dict:
-    from cpgjax.physics.robot import load_robot
-
-    sets = []
-    for d, x0 in (("reshaping", 1.05), ("posture_x0_1.03", 1.03), ("posture_x0_1.08", 1.08)):
-        p = out / d / "params.npz"
-        if not p.exists():
-            raise FileNotFoundError(f"transfer needs {p}: run the reshaping and posture tests")
-        with np.load(p) as z:
-            for i, th in enumerate(z["thetas"]):
-                sets.append({"source": d, "run": i, "x0": x0, "theta": th})
-    robot = load_robot("nao")
-    perturbed = perturbed_robot(robot)
-    thetas = np.stack([s["theta"] for s in sets]).astype(np.float32)
-    variants = {}
-    for name, freq_mult, pitch_mult in (
-        ("as learned", 1.0, 1.0),
-        ("CPG frequency x2", 2.0, 1.0),
-        ("frequency x2, pitch amplitude 70 %", 2.0, 0.7),
-    ):
-        r = perturbed
-        if pitch_mult != 1.0:
-            scale = tuple(
-                s * pitch_mult if "Pitch" in j else s
-                for s, j in zip(robot.scale, robot.joint_names, strict=True)
-            )
-            r = dataclasses.replace(perturbed, scale=scale)
-        engine = Engine(
-            r,
-            "native",
-            seconds=settings.seconds,
-            ascending_freq=robot.ascending_freq * freq_mult,
-            descending_freq=robot.descending_freq * freq_mult,
-        )
-        res = engine.rollout(thetas)
-        variants[name] = crawl_outcome(res, sets)
-    train_engine = Engine(robot, "native", seconds=settings.seconds)
-    base = train_engine.rollout(thetas)
-    return {
-        "sets": [{k: v for k, v in s.items() if k != "theta"} for s in sets],
-        "training_simulator_distance": [float(v) for v in base.distance],
-        "variants": variants,
-        "real_robot_variants": real_robot_variants(robot, thetas, sets, settings.seconds),
-        "perturbation": "timestep / 2, CG solver (50 iterations), friction x 0.8, mass x 1.1",
-    }
+# --- experiment 3: transfer (cpgjax.experiments.transfer.paper_transfer) -------------------
 
 
 # --- experiment 4: gallop ----------------------------------------------------------------
@@ -614,7 +464,7 @@ def lr_sweep(settings: Settings, out: Path) -> dict:
 RUNNERS = {
     "reshaping": reshaping,
     "posture": posture,
-    "transfer": transfer,
+    "transfer": paper_transfer,
     "gallop": gallop,
     "lr_sweep": lr_sweep,
 }

@@ -61,7 +61,7 @@ class Interrupted(Exception):
         self.signum = signum
 
 
-def check_out_dir(out: Path, config: TrainConfig, seeds, resume: bool) -> None:
+def check_run_dir(out: Path, config: TrainConfig, seeds, resume: bool) -> None:
     """Refuse an output directory holding another run (or any run, without --resume), and
     ``--resume`` with nothing to resume (a missing or empty directory)."""
     if not out.exists():
@@ -139,7 +139,7 @@ def train_run(
     if not seeds:
         raise ValueError("--seeds must be at least 1")
     config.validate()
-    check_out_dir(out, config, seeds, resume)
+    check_run_dir(out, config, seeds, resume)
     batch = len(seeds) * len(grid or [{}]) * int(config.n_rollouts)
     engine = engine if engine is not None else make_engine(config, batch_hint=batch)
     result = train_batch(

@@ -29,13 +29,21 @@ Writes ``transfer.json`` (the matrices per cell and seed, the definitions) and
 ``transfer.png`` (heatmaps of the success rate and the mean distance). Both are computed
 before either is written, then written atomically; a bad run directory or grid is refused
 before any simulation.
+
+The paper's own transfer test (section 3.2, ``cpgjax paper``'s ``transfer``) is
+:func:`paper_transfer`: its learned crawls in another simulator and under real-robot
+perturbations, each a deterministic variant of the same physics factors
+(:func:`cpgjax.physics.randomize.fixed`: mass, friction, servo gain, servo delay).
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import json
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from cpgjax.experiments import plots
@@ -43,6 +51,8 @@ from cpgjax.experiments.runs import load_run
 from cpgjax.io import atomic_path, dumps_json
 from cpgjax.physics import randomize
 from cpgjax.physics.check import FALL_HEIGHT_FRACTION, FALL_TILT_RAD, fallen
+from cpgjax.physics.engine import Engine
+from cpgjax.physics.robot import load_robot
 from cpgjax.training.trainer import TrainConfig, make_engine
 
 #: Success threshold: the fraction of the same policy's nominal distance a variant must keep.
@@ -257,3 +267,158 @@ def _heatmap(doc: dict) -> bytes:
     )
     fig.tight_layout()
     return plots.png_bytes(fig)
+
+
+# --- the paper's transfer test (paper section 3.2) -----------------------------------------
+
+#: The crawls the paper's transfer test moves: (run directory of ``cpgjax paper``, its x0).
+PAPER_CRAWLS = (("reshaping", 1.05), ("posture_x0_1.03", 1.03), ("posture_x0_1.08", 1.08))
+#: "Another simulator" (the paper moved its crawls from Webots to the robot): half the
+#: timestep, the CG solver with more iterations, and these physics factors
+#: (:func:`cpgjax.physics.randomize.fixed`).
+OTHER_SIMULATOR_FACTORS = {"friction": 0.8, "mass": 1.1}
+#: The paper's hand changes for the real NAO (section 3.2): (CPG frequency factor, pitch
+#: amplitude factor).
+PAPER_VARIANTS = {
+    "as learned": (1.0, 1.0),
+    "CPG frequency x2": (2.0, 1.0),
+    "frequency x2, pitch amplitude 70 %": (2.0, 0.7),
+}
+#: Perturbations closer to a real robot, each applied to the training simulator on its own,
+#: then together ("all"): physics factors of :func:`cpgjax.physics.randomize.fixed` (servo
+#: ``gain``, ``delay`` s, ``mass``; ``friction`` is the absolute sliding friction, the NAO
+#: model's being 0.9) and the CPG frequency factor ``freq``.
+REAL_ROBOT_PERTURBATIONS = {
+    "servo gain 70 %": {"gain": 0.7},
+    "servo delay 20 ms": {"delay": 0.02},
+    "servo delay 40 ms": {"delay": 0.04},
+    "friction 0.5": {"friction": 0.5},
+    "friction 1.2": {"friction": 1.2},
+    "mass -20 %": {"mass": 0.8},
+    "mass +20 %": {"mass": 1.2},
+    "CPG frequency x2": {"freq": 2.0},
+    "all: gain 70 %, delay 40 ms, friction 0.5, mass +20 %, frequency x2": {
+        "gain": 0.7,
+        "delay": 0.04,
+        "friction": 0.5,
+        "mass": 1.2,
+        "freq": 2.0,
+    },
+}
+
+
+def other_simulator(robot):
+    """The robot in another simulator's numerics: half the timestep (twice the substeps) and
+    the CG solver with 50 iterations (20 line-search iterations). The physics factors of
+    :data:`OTHER_SIMULATOR_FACTORS` are applied per rollout (:func:`paper_transfer`)."""
+    model = copy.deepcopy(robot.model)
+    model.opt.timestep = robot.model.opt.timestep / 2
+    model.opt.solver = mujoco.mjtSolver.mjSOL_CG
+    model.opt.iterations = 50
+    model.opt.ls_iterations = 20
+    return dataclasses.replace(robot, model=model, n_substeps=2 * robot.n_substeps)
+
+
+def friction_scale(model, friction: float) -> float:
+    """The friction factor that sets every geom's sliding friction to ``friction`` (the
+    model's geoms must share one sliding friction, as the NAO's do)."""
+    nominal = np.unique(np.asarray(model.geom_friction)[:, 0])
+    if nominal.size != 1 or not nominal[0] > 0:
+        raise ValueError(
+            f"an absolute friction needs one positive sliding friction on every geom; the "
+            f"model has {sorted(nominal.tolist())}"
+        )
+    return float(friction) / float(nominal[0])
+
+
+def crawls(distance: float, angle: float, x0: float, diverged: bool) -> bool:
+    """A rollout 'still crawls': forward by > 0.1 m in the episode, spine within 0.25 rad of
+    its posture target, not diverged."""
+    return bool((not diverged) and distance > 0.1 and abs(angle - x0) < 0.25)
+
+
+def crawl_outcome(res, sets) -> dict:
+    """Distances, spine angles and which of the learned crawls still crawl (:func:`crawls`)."""
+    ok = [
+        crawls(float(res.distance[i]), float(res.spine_angle[i]), s["x0"], bool(res.diverged[i]))
+        for i, s in enumerate(sets)
+    ]
+    return {
+        "distance": [float(v) for v in res.distance],
+        "spine_angle": [float(v) for v in res.spine_angle],
+        "crawls": ok,
+        "n_crawl": int(sum(ok)),
+    }
+
+
+def real_robot_variants(robot, thetas, sets, seconds) -> dict:
+    """How many learned crawls still crawl under each of :data:`REAL_ROBOT_PERTURBATIONS`."""
+    out = {}
+    for name, change in REAL_ROBOT_PERTURBATIONS.items():
+        change = dict(change)
+        freq = change.pop("freq", 1.0)
+        if "friction" in change:
+            change["friction"] = friction_scale(robot.model, change["friction"])
+        engine = Engine(
+            robot,
+            "native",
+            seconds=seconds,
+            ascending_freq=robot.ascending_freq * freq,
+            descending_freq=robot.descending_freq * freq,
+        )
+        physics = randomize.fixed(robot.model.nbody, n=len(thetas), **change)
+        out[name] = crawl_outcome(engine.rollout(thetas, physics=physics), sets)
+        engine.close()
+    return out
+
+
+def paper_transfer(settings, out: Path) -> dict:
+    """The paper's transfer test (section 3.2): the 7 learned crawls of ``cpgjax paper``'s
+    reshaping and posture runs in ``out`` moved to another simulator (:func:`other_simulator`
+    with :data:`OTHER_SIMULATOR_FACTORS`) as learned and with the paper's hand changes
+    (:data:`PAPER_VARIANTS`), and in the training simulator under
+    :data:`REAL_ROBOT_PERTURBATIONS`. ``settings.seconds``: the episode length (None: the
+    spec's)."""
+    sets = []
+    for d, x0 in PAPER_CRAWLS:
+        p = Path(out) / d / "params.npz"
+        if not p.exists():
+            raise FileNotFoundError(f"transfer needs {p}: run the reshaping and posture tests")
+        with np.load(p) as z:
+            for i, th in enumerate(z["thetas"]):
+                sets.append({"source": d, "run": i, "x0": x0, "theta": th})
+    robot = load_robot("nao")
+    other = other_simulator(robot)
+    thetas = np.stack([s["theta"] for s in sets]).astype(np.float32)
+    physics = randomize.fixed(robot.model.nbody, n=len(thetas), **OTHER_SIMULATOR_FACTORS)
+    variants = {}
+    for name, (freq_mult, pitch_mult) in PAPER_VARIANTS.items():
+        r = other
+        if pitch_mult != 1.0:
+            scale = tuple(
+                s * pitch_mult if "Pitch" in j else s
+                for s, j in zip(robot.scale, robot.joint_names, strict=True)
+            )
+            r = dataclasses.replace(other, scale=scale)
+        engine = Engine(
+            r,
+            "native",
+            seconds=settings.seconds,
+            ascending_freq=robot.ascending_freq * freq_mult,
+            descending_freq=robot.descending_freq * freq_mult,
+        )
+        variants[name] = crawl_outcome(engine.rollout(thetas, physics=physics), sets)
+        engine.close()
+    train_engine = Engine(robot, "native", seconds=settings.seconds)
+    base = train_engine.rollout(thetas)
+    train_engine.close()
+    return {
+        "sets": [{k: v for k, v in s.items() if k != "theta"} for s in sets],
+        "training_simulator_distance": [float(v) for v in base.distance],
+        "variants": variants,
+        "real_robot_variants": real_robot_variants(robot, thetas, sets, settings.seconds),
+        "perturbation": (
+            "timestep / 2, CG solver (50 iterations), friction x "
+            f"{OTHER_SIMULATOR_FACTORS['friction']:g}, mass x {OTHER_SIMULATOR_FACTORS['mass']:g}"
+        ),
+    }

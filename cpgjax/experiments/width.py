@@ -26,7 +26,8 @@ before its clock starts. Learners are built as in the arena
 with H reaching each learner's own population-size settings (PoWER's memory, PI^BB's
 temperature and the ES population sizes follow ``n_rollouts``).
 
-Statistics over seeds: two-sided 95 % Student-t intervals (:func:`arena.t_interval`).
+Statistics over seeds: two-sided 95 % Student-t intervals
+(:func:`cpgjax.experiments.stats.t_interval`).
 Outputs (``write_width``): ``width.json``, ``width.md``, ``width_trials.png`` (distance against
 trials and against rollouts), ``width_time.png`` (distance against wall time) and
 ``width_cosine.png``; all rendered in memory and written atomically after the job.
@@ -49,26 +50,26 @@ from cpgjax.experiments.arena import (
     _Contestant,
     _fmt,
     _init_keys,
-    _interval_dict,
     _split,
     build_learner,
     check_count,
     job_engine,
-    machine_info,
     parse_learners,
     parse_seeds,
-    t_band,
-    t_interval,
 )
-from cpgjax.experiments.arena import check_out_dir as _check_out_dir
 from cpgjax.experiments.plots import png_bytes as _png
 from cpgjax.experiments.plots import pyplot as _plt
-from cpgjax.io import atomic_write_bytes, atomic_write_text, dumps_json
+from cpgjax.experiments.stats import interval_dict as _interval_dict
+from cpgjax.experiments.stats import t_band, t_interval  # noqa: F401  (t_interval: in __all__)
+from cpgjax.io import atomic_write_bytes, atomic_write_text, check_out_dir, dumps_json
 from cpgjax.learners.base import check_positive
 from cpgjax.learners.enac import enac_features, solve_regression
+from cpgjax.machine import machine_info
 
 SCHEMA = "cpgjax.width/1"
 FILES = ("width.json", "width.md", "width_trials.png", "width_time.png", "width_cosine.png")
+#: What a width study may replace in its output directory (:func:`cpgjax.io.check_out_dir`).
+OUT_DIR_RULE = "a width study only replaces a previous study's width.* files"
 DEFAULT_ROLLOUTS = "10,50,P+1,1000"
 #: Rollouts per engine call when estimating gradients (bounds the controls' memory).
 CHUNK = 1024
@@ -316,7 +317,7 @@ def run_width(
         raise ValueError(f"threshold_fraction must be in (0, 1], got {threshold_fraction!r}")
     out = Path(out) if out is not None else None
     if out is not None:
-        check_out_dir(out)
+        check_out_dir(out, FILES, OUT_DIR_RULE)
     engine = job_engine(task, backend, seconds, engine)
     hs = parse_rollouts(rollouts, engine.n_params)
     from cpgjax.training.trainer import check_batch
@@ -429,11 +430,6 @@ def _first_reach(cd: dict, threshold: float | None) -> dict:
 
 
 # ---------------------------------------------------------------------------- outputs
-
-
-def check_out_dir(out: Path) -> None:
-    """Refuse an output directory that holds anything but a previous study's files."""
-    _check_out_dir(out, FILES, "a width study only replaces a previous study's width.* files")
 
 
 def _title(result: dict) -> str:
@@ -567,7 +563,7 @@ def render_md(result: dict) -> str:
         f"equal trials = {s['trials']}, equal rollouts = {s['budget']:,}; sigma = {s['sigma']:g}; "
         f"{'Cacla gate' if s['gate'] == 'cacla' else 'no gate'}; {s['episode_seconds']:g} s "
         f"episodes; backend {result['backend']}; whole study {result['wall_s']:.0f} s on "
-        f"{m['cpu_count']} CPUs ({m['cpu_model']}), devices {', '.join(m['jax_devices'])}.",
+        f"{m['cores']} CPUs ({m['cpu']}), devices {', '.join(m['devices'])}.",
         "",
         f"Threshold: {_fmt(thr['distance'], 3)} m = {s['threshold_fraction']:g} x the best final "
         f"distance ({_fmt(thr['best']['distance'], 3)} m: {thr['best']['learner']}, H = "
@@ -622,7 +618,7 @@ def render_md(result: dict) -> str:
 def write_width(result: dict, out: str | Path) -> list[Path]:
     """Write the study's files to ``out``, each atomically, all rendered in memory first."""
     out = Path(out)
-    check_out_dir(out)
+    check_out_dir(out, FILES, OUT_DIR_RULE)
     blobs = {
         "width_trials.png": render_trials_png(result),
         "width_time.png": render_time_png(result),
