@@ -2,15 +2,14 @@
 PoWER, 3 runs each (Figs. 11, 12).
 
 Run: python experiments/gallop_enac_vs_power.py [--out runs/paper] [--backend auto] [--trials 100]
+     [--seconds S] [--seeds N] [--no-video] [--quiet]
 """
 
-import json
-
-from _common import settings
+from _common import settings, write_result
 
 from cpgjax.experiments import paper
 
 if __name__ == "__main__":
     s, out = settings(__doc__.split("\n\n")[0])
     result = paper.gallop(s, out)
-    print(json.dumps(paper._jsonable(result), indent=2)[:4000])
+    write_result(out, "gallop", result)

@@ -29,10 +29,13 @@ import json
 import time
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
+from cpgjax.experiments import plots
 from cpgjax.experiments.claims import EXPERIMENTS
-from cpgjax.experiments.runs import train_run
+from cpgjax.experiments.report import write_report
+from cpgjax.experiments.runs import learned_joint_columns, train_run
 from cpgjax.experiments.transfer import paper_transfer
 from cpgjax.io import atomic_write_text, dumps_json, jsonable
 from cpgjax.physics.engine import Engine
@@ -321,8 +324,6 @@ def reshaping(settings: Settings, out: Path) -> dict:
 
 def roll_centres(engine: Engine, thetas: np.ndarray) -> dict[str, list[float]]:
     """Centre (mean over the last 2 s) of each learned joint's DMP output y, per theta."""
-    from cpgjax.experiments.runs import learned_joint_columns
-
     res = engine.rollout(np.asarray(thetas, np.float32), record=True)
     cols, names = learned_joint_columns(engine)
     k = int(round(2.0 / engine.robot.control_dt))
@@ -349,15 +350,11 @@ def posture(settings: Settings, out: Path) -> dict:
 
 def _posture_figure(parts: dict, out: Path, seconds: float | None) -> None:
     """Limit cycles of both postures on shared axes (paper Fig. 8)."""
-    from cpgjax.experiments import plots
-
     curves = {}
     for x0, p in parts.items():
         curves[x0] = p
     engine = engine_for(TrainConfig(task="crawl", backend="native", seconds=seconds))
     before = engine.rollout(np.zeros((1, engine.n_params), np.float32), record=True)
-    from cpgjax.experiments.runs import learned_joint_columns
-
     cols, names = learned_joint_columns(engine)
     after, labels = [], []
     for x0, p in parts.items():
@@ -387,8 +384,6 @@ def _posture_figure(parts: dict, out: Path, seconds: float | None) -> None:
 def stance_swing(robot, qpos: np.ndarray, feet=("foot_rl", "foot_rr"), clearance=0.005):
     """Mean stance and swing durations (s) of the named foot geoms over a qpos trajectory:
     a foot is in stance while its lowest point is within ``clearance`` of the floor."""
-    import mujoco
-
     model, data = robot.model, mujoco.MjData(robot.model)
     ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f) for f in feet]
     if min(ids) < 0:
@@ -421,8 +416,6 @@ def _run_lengths(mask):
 
 
 def gallop(settings: Settings, out: Path) -> dict:
-    from cpgjax.experiments import plots
-
     parts = {}
     for job in jobs(settings, "gallop"):
         learner = job.config.learner
@@ -531,6 +524,4 @@ def run_paper(
         if f.name != "trained"
     }
     atomic_write_text(summary_path, dumps_json(summary))
-    from cpgjax.experiments.report import write_report
-
     return write_report(out, summary)
