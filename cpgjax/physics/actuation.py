@@ -1,5 +1,6 @@
 """What the actuators receive: controller targets scattered into the keyframe ctrl, and the
-divergence rule on controls and states that every backend shares (docs/design.md §5).
+divergence rule on controls and states that every backend shares
+(:mod:`cpgjax.physics.engine` states it).
 
 The controller (paper Eqs. 1-7) emits one target per driven joint; an episode holds the
 keyframe ctrl on every actuator it does not drive (:func:`ctrl_from_targets`). A control
