@@ -67,7 +67,7 @@ def test_posture_script_writes_both_postures(crawls):
     assert set(doc["parts"]) == {"1.03", "1.08"}
     for x0, part in doc["parts"].items():
         assert part["results"]["seeds"] == [10]
-        assert json.loads(part["results"]["config"])["target_spine_angle"] == float(x0)
+        assert part["results"]["config"]["target_spine_angle"] == float(x0)
     shift = doc["centre_shift_1.03_minus_1.08"]
     assert len(shift) == 4 and all(np.isfinite(v) for v in shift.values())
     assert (crawls / "posture_limit_cycles.png").stat().st_size > 5000
