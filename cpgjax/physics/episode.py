@@ -13,8 +13,9 @@ An episode (paper section 3): from the keyframe, each control step runs the CPG 
 controller (paper Eqs. 1-7, :mod:`cpgjax.control.controller`, RK4 substeps), scatters its
 joint targets into the keyframe ctrl (:func:`cpgjax.physics.actuation.ctrl_from_targets`),
 holds that ctrl for ``n_substeps`` physics steps (``n_substeps = round(control_dt /
-timestep)``), and accumulates the spine-line angle and the divergence flag in the carry. The return (paper Eq. 8) is applied
-afterwards, outside the compiled episode, so one compilation serves every reward.
+timestep)``), and accumulates the spine-line angle and the divergence flag in the carry. The
+return (paper Eq. 8) is applied afterwards, outside the compiled episode, so one compilation
+serves every reward.
 
 Two entry points:
 
