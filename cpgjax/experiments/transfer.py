@@ -351,24 +351,50 @@ def crawl_outcome(res, sets) -> dict:
     }
 
 
-def real_robot_variants(robot, thetas, sets, seconds) -> dict:
+class _Engines:
+    """Native engines of the transfer test, one per (robot, CPG frequency factor): the
+    physics factors are per call, so variants that differ only in them share an engine."""
+
+    def __init__(self, seconds):
+        self.seconds = seconds
+        self._engines: dict = {}
+
+    def get(self, robot, freq: float = 1.0) -> Engine:
+        key = (id(robot), float(freq))
+        if key not in self._engines:
+            self._engines[key] = (
+                robot,  # held, so that id(robot) stays this robot's
+                Engine(
+                    robot,
+                    "native",
+                    seconds=self.seconds,
+                    ascending_freq=robot.ascending_freq * freq,
+                    descending_freq=robot.descending_freq * freq,
+                ),
+            )
+        return self._engines[key][1]
+
+    def close(self) -> None:
+        for _, engine in self._engines.values():
+            engine.close()
+        self._engines.clear()
+
+
+def real_robot_variants(robot, thetas, sets, seconds, engines: _Engines | None = None) -> dict:
     """How many learned crawls still crawl under each of :data:`REAL_ROBOT_PERTURBATIONS`."""
+    own = engines is None
+    engines = _Engines(seconds) if own else engines
     out = {}
     for name, change in REAL_ROBOT_PERTURBATIONS.items():
         change = dict(change)
         freq = change.pop("freq", 1.0)
         if "friction" in change:
             change["friction"] = friction_scale(robot.model, change["friction"])
-        engine = Engine(
-            robot,
-            "native",
-            seconds=seconds,
-            ascending_freq=robot.ascending_freq * freq,
-            descending_freq=robot.descending_freq * freq,
-        )
         physics = randomize.fixed(robot.model.nbody, n=len(thetas), **change)
-        out[name] = crawl_outcome(engine.rollout(thetas, physics=physics), sets)
-        engine.close()
+        res = engines.get(robot, freq).rollout(thetas, physics=physics)
+        out[name] = crawl_outcome(res, sets)
+    if own:
+        engines.close()
     return out
 
 
@@ -391,6 +417,7 @@ def paper_transfer(settings, out: Path) -> dict:
     other = other_simulator(robot)
     thetas = np.stack([s["theta"] for s in sets]).astype(np.float32)
     physics = randomize.fixed(robot.model.nbody, n=len(thetas), **OTHER_SIMULATOR_FACTORS)
+    engines = _Engines(settings.seconds)
     variants = {}
     for name, (freq_mult, pitch_mult) in PAPER_VARIANTS.items():
         r = other
@@ -400,23 +427,16 @@ def paper_transfer(settings, out: Path) -> dict:
                 for s, j in zip(robot.scale, robot.joint_names, strict=True)
             )
             r = dataclasses.replace(other, scale=scale)
-        engine = Engine(
-            r,
-            "native",
-            seconds=settings.seconds,
-            ascending_freq=robot.ascending_freq * freq_mult,
-            descending_freq=robot.descending_freq * freq_mult,
-        )
-        variants[name] = crawl_outcome(engine.rollout(thetas, physics=physics), sets)
-        engine.close()
-    train_engine = Engine(robot, "native", seconds=settings.seconds)
-    base = train_engine.rollout(thetas)
-    train_engine.close()
+        res = engines.get(r, freq_mult).rollout(thetas, physics=physics)
+        variants[name] = crawl_outcome(res, sets)
+    base = engines.get(robot).rollout(thetas)
+    real = real_robot_variants(robot, thetas, sets, settings.seconds, engines)
+    engines.close()
     return {
         "sets": [{k: v for k, v in s.items() if k != "theta"} for s in sets],
         "training_simulator_distance": [float(v) for v in base.distance],
         "variants": variants,
-        "real_robot_variants": real_robot_variants(robot, thetas, sets, settings.seconds),
+        "real_robot_variants": real,
         "perturbation": (
             "timestep / 2, CG solver (50 iterations), friction x "
             f"{OTHER_SIMULATOR_FACTORS['friction']:g}, mass x {OTHER_SIMULATOR_FACTORS['mass']:g}"
