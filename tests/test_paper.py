@@ -3,7 +3,6 @@ carries our numbers beside the paper's statements."""
 
 import json
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -91,6 +90,8 @@ def test_each_robot_and_learner_trains_as_one_batch(report, tmp_path):
 
 
 def test_transfer_simulator_and_factors_change_the_physics():
+    import mujoco  # after cpgjax, which picks the headless GL that the report's pictures need
+
     robot = load_robot("nao")
     p = T.other_simulator(robot)
     assert p.model.opt.timestep == pytest.approx(robot.model.opt.timestep / 2)
