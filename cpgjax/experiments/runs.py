@@ -39,6 +39,8 @@ from pathlib import Path
 import numpy as np
 
 from cpgjax import progress as notes
+from cpgjax.control import frequency as F
+from cpgjax.experiments import plots
 from cpgjax.experiments.interrupts import (  # noqa: F401 (re-exported)
     RESULTS,
     Interrupted,
@@ -46,8 +48,11 @@ from cpgjax.experiments.interrupts import (  # noqa: F401 (re-exported)
     raise_if_interrupted,
     saved_trials,
 )
+from cpgjax.experiments.report import write_run_html
 from cpgjax.io import atomic_path, atomic_write_text, dumps_json
+from cpgjax.physics import render
 from cpgjax.physics.engine import Engine
+from cpgjax.physics.randomize import parse_spec
 from cpgjax.training.trainer import TrainConfig, Trainer, TrainResult, cross_runs, make_engine
 
 #: How the figures name the learners.
@@ -61,7 +66,7 @@ LABELS = {
 }
 
 
-def check_out_dir(out: Path, config: TrainConfig, seeds, resume: bool) -> None:
+def check_run_dir(out: Path, config: TrainConfig, seeds, resume: bool) -> None:
     """Refuse an output directory holding another run (or any run, without --resume), and
     ``--resume`` with nothing to resume (a missing or empty directory)."""
     if not out.exists():
@@ -139,7 +144,7 @@ def train_run(
     if not seeds:
         raise ValueError("--seeds must be at least 1")
     config.validate()
-    check_out_dir(out, config, seeds, resume)
+    check_run_dir(out, config, seeds, resume)
     batch = len(seeds) * len(grid or [{}]) * int(config.n_rollouts)
     engine = engine if engine is not None else make_engine(config, batch_hint=batch)
     result = train_batch(
@@ -321,8 +326,6 @@ def frequency_report(engine: Engine, thetas) -> dict:
     ``gait_hz`` [omega1, omega2] where learning started, the bounds ``range_hz``
     [[omega1 low, high], [omega2 low, high]] (None when not learned). The exploration
     settings are in the config (``frequency_sigma``, ``frequency_min``, ``frequency_max``)."""
-    from cpgjax.control import frequency as F
-
     hz = np.asarray(engine.frequencies_hz(np.asarray(thetas, np.float64)), float).reshape(-1, 2)
     gait = np.asarray(F.gait_frequencies(engine.ctrl_params), float)
     spec = engine.frequency
@@ -341,8 +344,6 @@ def randomize_record(spec: str | None) -> dict | None:
     """What results.json says of a run's randomised physics (None: the nominal model)."""
     if spec is None:
         return None
-    from cpgjax.physics.randomize import parse_spec
-
     return {
         "spec": spec,
         "ranges": parse_spec(spec).to_dict(),
@@ -357,8 +358,6 @@ def randomize_record(spec: str | None) -> dict | None:
 
 
 def _write_html(out: Path, results: dict) -> None:
-    from cpgjax.experiments.report import write_run_html  # report imports paper imports us
-
     write_run_html(out, results)
 
 
@@ -379,8 +378,6 @@ def learned_joint_columns(engine: Engine) -> tuple[list[int], list[str]]:
 
 
 def write_figures(engine: Engine, results: dict, before, after, out: Path, *, video=True) -> dict:
-    from cpgjax.experiments import plots
-
     notes.note("writing the figures")
     figs = {}
     label = LABELS.get(results["learner"], results["learner"])
@@ -425,15 +422,13 @@ def write_figures(engine: Engine, results: dict, before, after, out: Path, *, vi
             title=f"{results['robot']}: forward progress before vs after learning",
         ).name
     )
-    from cpgjax.physics import render
-
     try:
         best = int(np.argmax(results["distance_after"]))
         qb = np.asarray(before.trajectories["qpos"])[0]
         qa = np.asarray(after.trajectories["qpos"])[best]
         notes.note("rendering snapshots.png")
         figs["snapshots"] = str(
-            render.filmstrip(engine.robot, {"before": qb, "after": qa}, out / "snapshots.png").name
+            plots.filmstrip(engine.robot, {"before": qb, "after": qa}, out / "snapshots.png").name
         )
         if video:
             notes.note("rendering video.mp4")

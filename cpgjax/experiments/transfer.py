@@ -29,18 +29,32 @@ Writes ``transfer.json`` (the matrices per cell and seed, the definitions) and
 ``transfer.png`` (heatmaps of the success rate and the mean distance). Both are computed
 before either is written, then written atomically; a bad run directory or grid is refused
 before any simulation.
+
+The paper's own transfer test (section 3.2, ``cpgjax paper``'s ``transfer``) is
+:func:`paper_transfer`: its learned crawls in another simulator and under real-robot
+perturbations, each a deterministic variant of the same physics factors
+(:func:`cpgjax.physics.randomize.fixed`: mass, friction, servo gain, servo delay).
 """
 
 from __future__ import annotations
 
-import io
+import copy
+import dataclasses
 import json
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
+from cpgjax.experiments import plots
+from cpgjax.experiments.report import contrast_text
+from cpgjax.experiments.runs import load_run
 from cpgjax.io import atomic_path, dumps_json
 from cpgjax.physics import randomize
+from cpgjax.physics.check import FALL_HEIGHT_FRACTION, FALL_TILT_RAD, fallen
+from cpgjax.physics.engine import Engine
+from cpgjax.physics.robot import load_robot
+from cpgjax.training.trainer import TrainConfig, make_engine
 
 #: Success threshold: the fraction of the same policy's nominal distance a variant must keep.
 SUCCESS_FRACTION = 0.5
@@ -52,8 +66,6 @@ TRANSFER_PNG = "transfer.png"
 
 
 def success_definition() -> str:
-    from cpgjax.physics.check import FALL_HEIGHT_FRACTION, FALL_TILT_RAD
-
     return (
         f"success = distance >= {SUCCESS_FRACTION:g} x the same seed's distance on the nominal "
         "model, that nominal distance > 0, and neither rollout diverged nor fell (fell: torso "
@@ -97,10 +109,6 @@ def run_transfer(run_dir, grid=None, out=None, *, engine=None) -> dict:
     ``transfer.json`` and ``transfer.png`` to ``out`` (default: ``run_dir``); return the
     JSON document. ``engine``: an engine of the run's robot, episode and controller to reuse
     (default: built from the run's settings; native, or MJX for a feedback run)."""
-    from cpgjax.experiments.runs import load_run
-    from cpgjax.physics.check import fallen
-    from cpgjax.training.trainer import TrainConfig, make_engine
-
     axes = randomize.parse_grid(grid if grid else DEFAULT_GRID)  # before anything is loaded
     run_dir = Path(run_dir)
     out = run_dir if out is None else Path(out)
@@ -216,10 +224,8 @@ def run_transfer(run_dir, grid=None, out=None, *, engine=None) -> dict:
 
 def _heatmap(doc: dict) -> bytes:
     """transfer.png: success rate and mean distance per cell (PNG bytes)."""
-    from cpgjax.experiments.plots import _plt
-    from cpgjax.experiments.report import contrast_text
 
-    plt = _plt()
+    plt = plots.pyplot()
     axes = doc["axes"]
     rate = np.atleast_2d(np.asarray(doc["success_rate"], float))
     mean_d = np.atleast_2d(np.asarray(doc["mean_distance"], float))
@@ -263,7 +269,179 @@ def _heatmap(doc: dict) -> bytes:
         fontsize=9,
     )
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return buf.getvalue()
+    return plots.png_bytes(fig)
+
+
+# --- the paper's transfer test (paper section 3.2) -----------------------------------------
+
+#: The crawls the paper's transfer test moves: (run directory of ``cpgjax paper``, its x0).
+PAPER_CRAWLS = (("reshaping", 1.05), ("posture_x0_1.03", 1.03), ("posture_x0_1.08", 1.08))
+#: "Another simulator" (the paper moved its crawls from Webots to the robot): half the
+#: timestep, the CG solver with more iterations, and these physics factors
+#: (:func:`cpgjax.physics.randomize.fixed`).
+OTHER_SIMULATOR_FACTORS = {"friction": 0.8, "mass": 1.1}
+#: The paper's hand changes for the real NAO (section 3.2): (CPG frequency factor, pitch
+#: amplitude factor).
+PAPER_VARIANTS = {
+    "as learned": (1.0, 1.0),
+    "CPG frequency x2": (2.0, 1.0),
+    "frequency x2, pitch amplitude 70 %": (2.0, 0.7),
+}
+#: Perturbations closer to a real robot, each applied to the training simulator on its own,
+#: then together ("all"): physics factors of :func:`cpgjax.physics.randomize.fixed` (servo
+#: ``gain``, ``delay`` s, ``mass``; ``friction`` is the absolute sliding friction, the NAO
+#: model's being 0.9) and the CPG frequency factor ``freq``.
+REAL_ROBOT_PERTURBATIONS = {
+    "servo gain 70 %": {"gain": 0.7},
+    "servo delay 20 ms": {"delay": 0.02},
+    "servo delay 40 ms": {"delay": 0.04},
+    "friction 0.5": {"friction": 0.5},
+    "friction 1.2": {"friction": 1.2},
+    "mass -20 %": {"mass": 0.8},
+    "mass +20 %": {"mass": 1.2},
+    "CPG frequency x2": {"freq": 2.0},
+    "all: gain 70 %, delay 40 ms, friction 0.5, mass +20 %, frequency x2": {
+        "gain": 0.7,
+        "delay": 0.04,
+        "friction": 0.5,
+        "mass": 1.2,
+        "freq": 2.0,
+    },
+}
+
+
+def other_simulator(robot):
+    """The robot in another simulator's numerics: half the timestep (twice the substeps) and
+    the CG solver with 50 iterations (20 line-search iterations). The physics factors of
+    :data:`OTHER_SIMULATOR_FACTORS` are applied per rollout (:func:`paper_transfer`)."""
+    model = copy.deepcopy(robot.model)
+    model.opt.timestep = robot.model.opt.timestep / 2
+    model.opt.solver = mujoco.mjtSolver.mjSOL_CG
+    model.opt.iterations = 50
+    model.opt.ls_iterations = 20
+    return dataclasses.replace(robot, model=model, n_substeps=2 * robot.n_substeps)
+
+
+def friction_scale(model, friction: float) -> float:
+    """The friction factor that sets every geom's sliding friction to ``friction`` (the
+    model's geoms must share one sliding friction, as the NAO's do)."""
+    nominal = np.unique(np.asarray(model.geom_friction)[:, 0])
+    if nominal.size != 1 or not nominal[0] > 0:
+        raise ValueError(
+            f"an absolute friction needs one positive sliding friction on every geom; the "
+            f"model has {sorted(nominal.tolist())}"
+        )
+    return float(friction) / float(nominal[0])
+
+
+def crawls(distance: float, angle: float, x0: float, diverged: bool) -> bool:
+    """A rollout 'still crawls': forward by > 0.1 m in the episode, spine within 0.25 rad of
+    its posture target, not diverged."""
+    return bool((not diverged) and distance > 0.1 and abs(angle - x0) < 0.25)
+
+
+def crawl_outcome(res, sets) -> dict:
+    """Distances, spine angles and which of the learned crawls still crawl (:func:`crawls`)."""
+    ok = [
+        crawls(float(res.distance[i]), float(res.spine_angle[i]), s["x0"], bool(res.diverged[i]))
+        for i, s in enumerate(sets)
+    ]
+    return {
+        "distance": [float(v) for v in res.distance],
+        "spine_angle": [float(v) for v in res.spine_angle],
+        "crawls": ok,
+        "n_crawl": int(sum(ok)),
+    }
+
+
+class _Engines:
+    """Native engines of the transfer test, one per (robot, CPG frequency factor): the
+    physics factors are per call, so variants that differ only in them share an engine."""
+
+    def __init__(self, seconds):
+        self.seconds = seconds
+        self._engines: dict = {}
+
+    def get(self, robot, freq: float = 1.0) -> Engine:
+        key = (id(robot), float(freq))
+        if key not in self._engines:
+            self._engines[key] = (
+                robot,  # held, so that id(robot) stays this robot's
+                Engine(
+                    robot,
+                    "native",
+                    seconds=self.seconds,
+                    ascending_freq=robot.ascending_freq * freq,
+                    descending_freq=robot.descending_freq * freq,
+                ),
+            )
+        return self._engines[key][1]
+
+    def close(self) -> None:
+        for _, engine in self._engines.values():
+            engine.close()
+        self._engines.clear()
+
+
+def real_robot_variants(robot, thetas, sets, seconds, engines: _Engines | None = None) -> dict:
+    """How many learned crawls still crawl under each of :data:`REAL_ROBOT_PERTURBATIONS`."""
+    own = engines is None
+    engines = _Engines(seconds) if own else engines
+    out = {}
+    for name, change in REAL_ROBOT_PERTURBATIONS.items():
+        change = dict(change)
+        freq = change.pop("freq", 1.0)
+        if "friction" in change:
+            change["friction"] = friction_scale(robot.model, change["friction"])
+        physics = randomize.fixed(robot.model.nbody, n=len(thetas), **change)
+        res = engines.get(robot, freq).rollout(thetas, physics=physics)
+        out[name] = crawl_outcome(res, sets)
+    if own:
+        engines.close()
+    return out
+
+
+def paper_transfer(settings, out: Path) -> dict:
+    """The paper's transfer test (section 3.2): the 7 learned crawls of ``cpgjax paper``'s
+    reshaping and posture runs in ``out`` moved to another simulator (:func:`other_simulator`
+    with :data:`OTHER_SIMULATOR_FACTORS`) as learned and with the paper's hand changes
+    (:data:`PAPER_VARIANTS`), and in the training simulator under
+    :data:`REAL_ROBOT_PERTURBATIONS`. ``settings.seconds``: the episode length (None: the
+    spec's)."""
+    sets = []
+    for d, x0 in PAPER_CRAWLS:
+        p = Path(out) / d / "params.npz"
+        if not p.exists():
+            raise FileNotFoundError(f"transfer needs {p}: run the reshaping and posture tests")
+        with np.load(p) as z:
+            for i, th in enumerate(z["thetas"]):
+                sets.append({"source": d, "run": i, "x0": x0, "theta": th})
+    robot = load_robot("nao")
+    other = other_simulator(robot)
+    thetas = np.stack([s["theta"] for s in sets]).astype(np.float32)
+    physics = randomize.fixed(robot.model.nbody, n=len(thetas), **OTHER_SIMULATOR_FACTORS)
+    engines = _Engines(settings.seconds)
+    variants = {}
+    for name, (freq_mult, pitch_mult) in PAPER_VARIANTS.items():
+        r = other
+        if pitch_mult != 1.0:
+            scale = tuple(
+                s * pitch_mult if "Pitch" in j else s
+                for s, j in zip(robot.scale, robot.joint_names, strict=True)
+            )
+            r = dataclasses.replace(other, scale=scale)
+        res = engines.get(r, freq_mult).rollout(thetas, physics=physics)
+        variants[name] = crawl_outcome(res, sets)
+    base = engines.get(robot).rollout(thetas)
+    real = real_robot_variants(robot, thetas, sets, settings.seconds, engines)
+    engines.close()
+    return {
+        "sets": [{k: v for k, v in s.items() if k != "theta"} for s in sets],
+        "training_simulator_distance": [float(v) for v in base.distance],
+        "variants": variants,
+        "real_robot_variants": real,
+        "perturbation": (
+            "timestep / 2, CG solver (50 iterations), friction x "
+            f"{OTHER_SIMULATOR_FACTORS['friction']:g}, mass x {OTHER_SIMULATOR_FACTORS['mass']:g}"
+        ),
+    }
