@@ -16,7 +16,8 @@ import time
 import numpy as np
 
 from cpgjax.bench import machine_info
-from cpgjax.training.trainer import TrainConfig, Trainer, make_engine
+from cpgjax.training.build import make_engine
+from cpgjax.training.trainer import TrainConfig, Trainer
 
 
 def main(argv=None):

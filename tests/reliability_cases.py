@@ -249,13 +249,13 @@ CLI_CASES: list[CliCase] = [
     CliCase(
         "train: H = 0",
         ["train", "gallop", *CHEAP, "--rollouts", "0", "--out", "out"],
-        ["--rollouts (h) must be an integer >= 2", "got 0"],
+        ["--rollouts must be an integer >= 2", "got 0"],
         out="out",
     ),
     CliCase(
         "train: H not an integer",
         ["train", "gallop", *CHEAP, "--rollouts", "2.5", "--out", "out"],
-        ["--rollouts (h) must be an integer >= 2", "got 2.5"],
+        ["--rollouts must be an integer >= 2", "got 2.5"],
         out="out",
         in_tests=False,
     ),
@@ -558,7 +558,7 @@ CLI_CASES: list[CliCase] = [
     CliCase(
         "sweep: --grid with H = 1",
         ["sweep", "gallop", "--grid", "rollouts=10,1", *CHEAP[:-1], "--out", "out"],
-        ["--grid rollouts=1", "rollouts (h) must be an integer >= 2"],
+        ["--grid rollouts=1", "rollouts must be an integer >= 2"],
         out="out",
         in_tests=False,
     ),
@@ -824,7 +824,7 @@ LIB_CASES: list[LibCase] = [
         "TrainConfig(n_rollouts=1).validate()",
         lambda t: _config(n_rollouts=1),
         ValueError,
-        r"n_rollouts \(H\) must be an integer >= 2, got 1",
+        r"n_rollouts must be an integer >= 2, got 1",
     ),
     LibCase(
         "empty learned-frequency range",

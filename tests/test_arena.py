@@ -1,9 +1,9 @@
 """The learner arena (cpgjax.experiments.arena, ``cpgjax arena``), CI-sized: 0.5 s GhostDog
 episodes on the native backend, 2 seeds, 3 trials, 3 learners, one shared engine.
 
-Checks: the three files and the JSON schema; one engine call per trial (counted); a
-learner's curve in the arena equals the same learner run alone (an arena of one, and the
-trainer for eNAC); the 95 % interval against scipy.stats.t; the 90 % and failure definitions
+Checks: the three files and the JSON schema; one engine call per trial (counted); every
+learner in the arena is the run ``cpgjax train`` (the Trainer) makes of it, bit for bit; the
+95 % interval against scipy.stats.t; the 90 % and failure definitions
 recomputed from the JSON; refusals exit 2 and write nothing.
 """
 
@@ -17,7 +17,9 @@ from scipy import stats
 from typer.testing import CliRunner
 
 from cpgjax.experiments import arena as A
-from cpgjax.training.trainer import TrainConfig, Trainer, make_engine
+from cpgjax.experiments import stats as S
+from cpgjax.training.build import make_engine
+from cpgjax.training.trainer import TrainConfig, Trainer
 
 SECONDS = 0.5
 SEEDS = (0, 1)
@@ -108,33 +110,34 @@ def _row(result, name):
     return next(r for r in result["learners"] if r["name"] == name)
 
 
-def test_arena_equals_a_learner_alone(arena_run, engine):
-    result, _, _ = arena_run
-    alone = A.run_arena(
-        "gallop", ("snes",), seeds=len(SEEDS), trials=TRIALS, progress=False, engine=engine
-    )
-    a, b = _row(result, "snes"), _row(alone, "snes")
-    assert a["trials_run"] == b["trials_run"]
-    np.testing.assert_allclose(a["mean_returns"], b["mean_returns"], rtol=1e-5, atol=1e-7)
-    np.testing.assert_allclose(
-        a["final_return"]["per_seed"], b["final_return"]["per_seed"], rtol=1e-5, atol=1e-7
-    )
+@pytest.fixture(scope="module")
+def trained(engine):
+    """``cpgjax train`` of every arena learner with the arena's seeds and budget."""
+    return {
+        n: Trainer(
+            TrainConfig(task="gallop", learner=n, n_trials=TRIALS, seconds=SECONDS), engine
+        ).run(seeds=SEEDS)
+        for n in NAMES
+    }
 
 
-def test_arena_enac_equals_the_trainer(arena_run, engine):
-    """The arena seeds runs as the trainer does: eNAC (paper feature, Cacla) has the same curve."""
+@pytest.mark.parametrize("name", NAMES)
+def test_arena_equals_the_trainer_bit_for_bit(arena_run, trained, engine, name):
+    """A learner in the arena (sharing its engine calls with two others) is the run of
+    ``cpgjax train`` of that learner and seeds: same curve, gate decisions and final
+    parameters (their unperturbed return), to the bit on the native backend."""
     result, _, _ = arena_run
-    cfg = TrainConfig(
-        task="gallop", learner="enac", feature="paper", n_trials=TRIALS, seconds=SECONDS
-    )
-    res = Trainer(cfg, engine).run(seeds=SEEDS)
-    row = _row(result, "enac")
+    res = trained[name]
+    row = _row(result, name)
     assert row["trials_run"] == res.n_trials_run
-    np.testing.assert_allclose(
-        np.asarray(row["mean_returns"]).T, res.history["mean_return"], rtol=1e-5, atol=1e-7
+    np.testing.assert_array_equal(
+        np.asarray(row["mean_returns"], np.float32).T, res.history["mean_return"]
     )
     assert row["accepted_updates"] == [int(v) for v in res.accepted_updates]
-    assert result["initial"]["return"] == pytest.approx(res.initial_return, rel=1e-6)
+    final = np.asarray(engine.rollout(res.thetas).ret, np.float64)
+    np.testing.assert_array_equal(row["final_return"]["per_seed"], final)
+    assert result["initial"]["return"] == float(res.initial_return)
+    assert np.abs(res.thetas).max() > 0  # the runs moved
 
 
 def test_interval_matches_scipy(arena_run):
@@ -152,9 +155,9 @@ def test_interval_matches_scipy(arena_run):
         np.testing.assert_allclose(r["curve"]["hi"], hi, rtol=1e-9, atol=1e-12)
     rng = np.random.default_rng(0)
     x = rng.normal(size=7)
-    iv = A.t_interval(x)
+    iv = S.t_interval(x)
     assert (iv.lo, iv.hi) == pytest.approx(stats.t.interval(0.95, 6, x.mean(), stats.sem(x)))
-    assert A.t_interval([1.5]) == A.Interval(1.5, None, None, 1)
+    assert S.t_interval([1.5]) == S.Interval(1.5, None, None, 1)
 
 
 def test_threshold_and_failures_recomputed(arena_run):

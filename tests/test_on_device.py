@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from cpgjax.training import on_device
-from cpgjax.training.trainer import TrainConfig, Trainer, make_engine
+from cpgjax.training.build import make_engine
+from cpgjax.training.trainer import TrainConfig, Trainer
 
 CFG = TrainConfig(
     task="gallop",

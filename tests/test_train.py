@@ -8,7 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from cpgjax.training.trainer import TrainConfig, Trainer, make_engine
+from cpgjax.training.build import make_engine
+from cpgjax.training.trainer import TrainConfig, Trainer
 
 LEARN_SECONDS = 4.0
 LEARN_TRIALS = 30

@@ -11,8 +11,9 @@ from typer.testing import CliRunner
 
 from cpgjax import learners as L
 from cpgjax.cli import app
+from cpgjax.training.build import make_engine, make_learner
 from cpgjax.training.config import ConfigError, TrainConfig, config_keys, learner_kwargs
-from cpgjax.training.trainer import Trainer, make_engine, make_learner, max_rollouts
+from cpgjax.training.trainer import Trainer, max_rollouts
 
 CHEAP = ["--seconds", "0.2", "--trials", "2", "--backend", "native", "--no-figures"]
 
@@ -158,10 +159,10 @@ def test_library_messages_name_the_fields():
 @pytest.mark.parametrize(
     ("h", "words"),
     [
-        ("0", ["--rollouts (H) must be an integer >= 2, got 0"]),
-        ("-3", ["--rollouts (H) must be an integer >= 2, got -3"]),
-        ("2.5", ["--rollouts (H) must be an integer >= 2, got 2.5"]),
-        ("1", ["--rollouts (H) must be an integer >= 2, got 1"]),
+        ("0", ["--rollouts must be an integer >= 2, got 0"]),
+        ("-3", ["--rollouts must be an integer >= 2, got -3"]),
+        ("2.5", ["--rollouts must be an integer >= 2, got 2.5"]),
+        ("1", ["--rollouts must be an integer >= 2, got 1"]),
         ("1e12", ["--rollouts (H) = 1000000000000 is above the maximum", "GiB available"]),
     ],
 )
@@ -172,11 +173,34 @@ def test_train_refuses_a_bad_h(tmp_path, h, words):
     assert not out.exists()
 
 
+def test_h_is_an_int_from_the_cli_down(tmp_path, monkeypatch):
+    """``--rollouts`` reaches the config as an int (``1`` is refused as "got 1", not 1.0), and
+    the config refuses a float count in the Python API, so nothing below it casts."""
+    from cpgjax.experiments import runs
+
+    res = cli("train", "gallop", *CHEAP, "--rollouts", "1", "--out", str(tmp_path / "a"))
+    assert_one_line_exit_2(res)
+    assert res.stderr.strip().endswith("got 1"), res.stderr
+    seen = []
+    monkeypatch.setattr(runs, "train_run", lambda cfg, *a, **k: seen.append(cfg) or {})
+    res = cli(
+        "train", "gallop", *CHEAP, "--rollouts", "1e1", "--json", "--out", str(tmp_path / "b")
+    )
+    assert res.exit_code == 0, res.output
+    assert type(seen[0].n_rollouts) is int and seen[0].n_rollouts == 10
+    with pytest.raises(ConfigError, match=r"^n_rollouts must be an int, got 10.0"):
+        TrainConfig(n_rollouts=10.0).validate()
+    with pytest.raises(ConfigError, match=r"^n_trials must be a positive integer, got 3.0"):
+        TrainConfig(n_trials=3.0).validate()
+    resolved = TrainConfig(n_rollouts=np.int64(4), n_trials=np.int32(3)).resolved()
+    assert type(resolved.n_rollouts) is int and type(resolved.n_trials) is int
+
+
 @pytest.mark.parametrize(
     ("grid", "words"),
     [
-        ("rollouts=10,0", ["--grid rollouts=0", "rollouts (H) must be an integer >= 2"]),
-        ("rollouts=2.5", ["--grid rollouts=2.5", "rollouts (H) must be an integer"]),
+        ("rollouts=10,0", ["--grid rollouts=0", "rollouts must be an integer >= 2"]),
+        ("rollouts=2.5", ["--grid rollouts=2.5", "rollouts must be an integer >= 2, got 2.5"]),
         ("rollouts=1e12", ["--rollouts (H) = 1000000000000 is above the maximum"]),
     ],
 )

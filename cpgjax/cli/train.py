@@ -26,9 +26,23 @@ def _config(task, learner, trials, backend, **kw):
     cfg = TrainConfig(task=task, learner=learner.lower(), n_trials=trials, backend=backend)
     cfg = cfg.replace(**{k: v for k, v in kw.items() if v is not None})
     cfg.validate()
-    if "n_rollouts" in kw and kw["n_rollouts"] is not None:
-        cfg = cfg.replace(n_rollouts=int(cfg.n_rollouts))
     return cfg
+
+
+def _count(flag: str, text: str | None):
+    """A count option's text (``--rollouts 10``, ``1e3``) as an int; a number that is not
+    an integer is passed on as it is for :meth:`TrainConfig.validate` to refuse."""
+    if text is None:
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        value = float(text)
+    except ValueError:
+        raise UserError(f"{flag} must be an integer, got {text!r}") from None
+    return int(value) if value.is_integer() else value
 
 
 def _summary_table(results: dict) -> None:
@@ -137,7 +151,7 @@ def train(
     seeds: int = typer.Option(1, help="number of seeds, run as one batch"),
     seed: int = typer.Option(0, help="first seed"),
     trials: int = typer.Option(100, help="trial budget (Cacla may stop earlier)"),
-    rollouts: float = typer.Option(
+    rollouts: str = typer.Option(
         None,
         metavar="H",
         help="rollouts per trial (paper 10; the ES population size); an integer >= 2, at most "
@@ -194,7 +208,7 @@ def train(
         trials,
         backend,
         seconds=seconds,
-        n_rollouts=rollouts,
+        n_rollouts=_count("--rollouts", rollouts),
         lr=lr,
         sigma=sigma,
         beta=beta,
@@ -268,7 +282,7 @@ def sweep(
     learner: str = typer.Option("enac", help="enac, power, cmaes, openes, snes or pibb"),
     seeds: int = typer.Option(5),
     trials: int = typer.Option(100),
-    rollouts: float = typer.Option(None, metavar="H", help="H where the grid has no rollouts"),
+    rollouts: str = typer.Option(None, metavar="H", help="H where the grid has no rollouts"),
     backend: str = typer.Option("auto"),
     mjx_impl: str = _MJX_IMPL_OPT,
     seconds: float = typer.Option(None),
@@ -293,7 +307,7 @@ def sweep(
         trials,
         backend,
         seconds=seconds,
-        n_rollouts=rollouts,
+        n_rollouts=_count("--rollouts", rollouts),
         **_beyond_paper(locals()),
     )
     table = run_sweep(

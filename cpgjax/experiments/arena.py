@@ -7,19 +7,21 @@ per trial, the same trial budget and the same seeds. By default every learner is
 the Cacla gate (paper section 2.2.3), as the paper runs eNAC and PoWER; ``gate=False`` runs
 them bare. Which one was used is written into every output.
 
-One trial of the arena is
+Every learner is the config's of ``cpgjax train --learner NAME``
+(:func:`cpgjax.training.build.train_config`: the training defaults) with the arena's shared
+settings, built by :mod:`cpgjax.training.build`, one group of runs (its seeds) each; one
+trial of the arena is :func:`cpgjax.training.step.advance` over the groups:
 
-1. per learner, its ``ask`` vmapped over its seeds -> populations (S, H, P);
+1. per learner, its ``ask`` over its seeds -> populations (S, H, P);
 2. ALL populations concatenated into ONE :meth:`Engine.rollout` call (L S H episodes);
-3. per learner, its ``tell`` vmapped over its seeds with its slice of the returns.
+3. per learner, its ``tell`` seed by seed with its slice of the returns.
 
-Seeding follows :class:`cpgjax.training.trainer.Trainer` exactly (run key ``PRNGKey(seed)``,
-split once per trial; ``init`` gets the key folded with ``0x1417``; ``V0`` is the return of
-the unperturbed ``theta0``), so a learner's curve in the arena equals the same learner run
-alone, by the trainer or by an arena of one (up to float32 rounding of batched kernels).
-Like the trainer, a gated learner keeps rolling out all its seeds while any of them is still
-running (a stopped seed's state is frozen by the gate); once every seed of a learner has
-stopped, the learner leaves the engine call and its curve ends (``trials_run``).
+Seeding, ask and tell are the trainer's own, so on the native backend a learner's curve and
+parameters in the arena are those of ``cpgjax train`` of the same learner and seeds, bit for
+bit (:class:`cpgjax.training.trainer.Trainer`). Like the trainer, a gated learner keeps
+rolling out all its seeds while any of them is still running (a stopped seed's state is
+frozen by the gate); once every seed of a learner has stopped, the learner leaves the engine
+call and its curve ends (``trials_run``).
 
 After the last trial the final parameters of every run are rolled out once, unperturbed, in
 one more engine call: the *final return* and *final distance*.
@@ -46,34 +48,34 @@ atomically (:mod:`cpgjax.io`) only after the whole job succeeded; nothing is wri
 from __future__ import annotations
 
 import io
-import math
 import os
 import platform
 import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from cpgjax import learners as L
+from cpgjax.experiments.stats import fmt, fmt_interval, interval_dict, t_band
 from cpgjax.io import atomic_write_bytes, atomic_write_text, dumps_json
-from cpgjax.learners.base import check_n_rollouts, check_positive
+from cpgjax.training.build import make_engine, train_config
+from cpgjax.training.config import (
+    check_count,
+    parse_learners,
+    parse_seeds,
+)
+from cpgjax.training.step import RunGroup, advance, make_group, run_trials
 
 #: The arena's contestants, in the order of the legend and colours.
 ARENA_LEARNERS = tuple(L.LEARNERS)
 #: Output files of an arena directory.
 FILES = ("arena.json", "arena.png", "arena.md")
 SCHEMA = "cpgjax.arena/1"
-
-#: Settings shared with :class:`cpgjax.training.trainer.TrainConfig` (its defaults) and the
-#: paper's experiments (:class:`cpgjax.experiments.paper.Settings`: eNAC's ``paper`` feature).
-ENAC_LR = 0.1
-ENAC_FEATURE = "paper"
-CACLA_BETA = 0.5
 
 INTERVAL_DOC = (
     "95 % two-sided Student-t interval over seeds: mean +- t_{0.975, n-1} * s / sqrt(n), "
@@ -90,111 +92,7 @@ TRIALS90_DOC = (
 )
 
 
-# ---------------------------------------------------------------------------- statistics
-
-
-class Interval(NamedTuple):
-    mean: float
-    lo: float | None
-    hi: float | None
-    n: int
-
-
-def t_interval(values, confidence: float = 0.95) -> Interval:
-    """Mean and two-sided Student-t confidence interval of ``values`` (1-D) over seeds
-    (non-finite values kept: they make the interval non-finite)."""
-    from cpgjax.experiments.stats import t_half_width
-
-    x = np.asarray(values, np.float64).reshape(-1)
-    n = int(x.size)
-    if n == 0:
-        return Interval(math.nan, None, None, 0)
-    mean = float(x.mean())
-    if n < 2:
-        return Interval(mean, None, None, n)
-    half = float(t_half_width(x, confidence))
-    return Interval(mean, mean - half, mean + half, n)
-
-
-def t_band(curves: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, ...]:
-    """Per-trial mean and t-interval bounds of ``curves`` (S, T) over seeds (axis 0)."""
-    from cpgjax.experiments.stats import t_half_width
-
-    c = np.asarray(curves, np.float64)
-    n = c.shape[0]
-    mean = c.mean(axis=0)
-    if n < 2:
-        return mean, mean.copy(), mean.copy()
-    half = t_half_width(c, confidence, axis=0)
-    return mean, mean - half, mean + half
-
-
-def _interval_dict(values) -> dict:
-    iv = t_interval(values)
-    return {
-        "mean": iv.mean,
-        "lo": iv.lo,
-        "hi": iv.hi,
-        "per_seed": [float(v) for v in np.asarray(values).reshape(-1)],
-    }
-
-
 # ---------------------------------------------------------------------------- validation
-
-
-def parse_learners(learners: str | Sequence[str]) -> tuple[str, ...]:
-    """Learner names (a sequence, or one comma-separated string), checked: known, unique."""
-    names = learners.split(",") if isinstance(learners, str) else list(learners)
-    names = [str(n).strip().lower() for n in names if str(n).strip()]
-    if not names:
-        raise ValueError(f"no learners given; known: {', '.join(ARENA_LEARNERS)}")
-    for n in names:
-        if n not in ARENA_LEARNERS:
-            raise ValueError(f"unknown learner {n!r}; known: {', '.join(ARENA_LEARNERS)}")
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise ValueError(f"learner {dup[0]!r} given twice; each learner runs once")
-    return tuple(names)
-
-
-def parse_seeds(seeds: int | Sequence[int]) -> tuple[int, ...]:
-    """``seeds``: a count N (seeds 0..N-1) or an explicit sequence of distinct seeds >= 0."""
-    if isinstance(seeds, bool):
-        raise ValueError(f"seeds must be a number of seeds >= 1, got {seeds!r}")
-    if isinstance(seeds, int | np.integer):
-        if seeds < 1:
-            raise ValueError(f"seeds must be >= 1, got {seeds}")
-        return tuple(range(int(seeds)))
-    out = []
-    for s in seeds:
-        if isinstance(s, bool) or int(s) != s or not 0 <= int(s) < 2**32:
-            raise ValueError(f"a seed must be an integer in [0, 2^32), got {s!r}")
-        out.append(int(s))
-    if not out:
-        raise ValueError("seeds must name at least one seed")
-    if len(set(out)) != len(out):
-        raise ValueError(f"seeds must be distinct, got {out}")
-    return tuple(out)
-
-
-def check_count(name: str, value, minimum: int = 1) -> int:
-    """An integer setting of a job (trials, a budget, a sample count), at least ``minimum``."""
-    if isinstance(value, bool) or int(value) != value or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def job_engine(task: str, backend: str, seconds, engine=None):
-    """The engine a study job runs on: ``engine`` if given, else one for ``task`` (as
-    ``cpgjax train``) on ``backend`` with ``seconds`` episodes (checked: finite, > 0)."""
-    if seconds is not None and not (math.isfinite(float(seconds)) and seconds > 0):
-        raise ValueError(f"seconds must be a finite number > 0, got {seconds!r}")
-    if engine is not None:
-        return engine
-    from cpgjax.physics.engine import Engine
-    from cpgjax.training.trainer import robot_for_task
-
-    return Engine(robot_for_task(task), backend, seconds=seconds)
 
 
 def check_out_dir(
@@ -221,31 +119,6 @@ def check_out_dir(
 # ---------------------------------------------------------------------------- learners
 
 
-def build_learner(
-    name: str,
-    engine,
-    *,
-    sigma: float = 0.1,
-    n_rollouts: int = 10,
-    gate: bool = True,
-    enac_feature: str = ENAC_FEATURE,
-) -> L.Learner:
-    """One arena contestant: its factory at ``sigma`` and H = ``n_rollouts`` (other settings
-    at their defaults; eNAC at the paper's alpha = 0.1 with ``enac_feature``, whose ``paper``
-    mode gets the engine's basis Gram matrix), optionally inside the Cacla gate with the
-    trainer's settings (beta = 0.5 and the gate's default stop rule, as in ``TrainConfig``)."""
-    if name == "enac":
-        gram = engine.basis_gram() if enac_feature == "paper" else None
-        inner = L.enac(
-            lr=ENAC_LR, sigma=sigma, n_rollouts=n_rollouts, feature=enac_feature, gram=gram
-        )
-    else:
-        inner = L.LEARNERS[name](sigma=sigma, n_rollouts=n_rollouts)
-    if not gate:
-        return inner
-    return L.cacla(inner, beta=CACLA_BETA)
-
-
 def _hyper_dict(h) -> dict:
     out = {}
     for k, v in h._asdict().items():
@@ -254,76 +127,6 @@ def _hyper_dict(h) -> dict:
         elif v is not None:  # None: a learner's unused optional hyperparameter
             out[k] = float(np.asarray(v))
     return out
-
-
-def _stack(tree, n: int):
-    return jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)), tree)
-
-
-def _init_keys(keys):
-    """As the trainer: init keys folded off the run keys, which stay the trials' keys."""
-    return jax.vmap(lambda k: jax.random.fold_in(k, 0x1417))(keys)
-
-
-def _split(keys):
-    both = jax.vmap(jax.random.split)(keys)
-    return both[:, 0], both[:, 1]
-
-
-class _Contestant:
-    """One learner's batch of seeds: compiled vmapped steps, state, keys and history."""
-
-    def __init__(self, name: str, learner: L.Learner, seeds: Sequence[int]):
-        self.name = name
-        self.learner = learner
-        self.n = len(seeds)
-        self.hyper = _stack(learner.default_hyper, self.n)
-        self.keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds, jnp.uint32))
-        self.ask = jax.jit(jax.vmap(learner.ask))
-        self.tell = jax.jit(jax.vmap(learner.tell))
-        self.init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, 0, None)))
-        self.state = None
-        self.mean_return: list[np.ndarray] = []  # per trial (S,)
-        self.mean_distance: list[np.ndarray] = []  # per trial (S,)
-        self.diverged: list[np.ndarray] = []  # per trial (S,) diverged rollouts
-        self.accepted: list[np.ndarray] = []
-        self.stopped_hist: list[np.ndarray] = []
-
-    def start(self, theta0, r0: float) -> None:
-        self.state = self.init(_init_keys(self.keys), theta0, self.hyper, jnp.float32(r0))
-
-    @property
-    def gated(self) -> bool:
-        return hasattr(self.state, "stopped")
-
-    def all_stopped(self) -> bool:
-        return self.gated and bool(np.all(np.asarray(self.state.stopped)))
-
-    def propose(self):
-        self.keys, ask_keys = _split(self.keys)
-        pop, self.state = self.ask(ask_keys, self.state, self.hyper)
-        return pop
-
-    def learn(self, pop, ret, diverged, distance=None) -> None:
-        ret = jnp.asarray(ret, jnp.float32)
-        self.state, metrics = self.tell(pop, ret, self.state, self.hyper)
-        self.mean_return.append(np.asarray(ret).mean(axis=1))
-        if distance is not None:
-            self.mean_distance.append(np.asarray(distance, np.float64).mean(axis=1))
-        self.diverged.append(np.asarray(diverged).sum(axis=1))
-        if self.gated:
-            self.accepted.append(np.asarray(metrics["accepted"]))
-            self.stopped_hist.append(np.asarray(self.state.stopped))
-
-    def theta(self) -> np.ndarray:
-        return np.asarray(L.current_theta(self.state))
-
-    def stopped_at(self) -> list[int | None] | None:
-        """Per seed, the trial at which the gate stopped it (None: never); None if ungated."""
-        if not self.gated:
-            return None
-        st = np.stack(self.stopped_hist, axis=0)  # (T, S)
-        return [int(np.argmax(st[:, s])) + 1 if st[:, s].any() else None for s in range(self.n)]
 
 
 # ---------------------------------------------------------------------------- the job
@@ -373,13 +176,13 @@ def run_arena(
     seconds: float | None = None,
     backend: str = "auto",
     gate: bool = True,
-    sigma: float = 0.1,
-    n_rollouts: int = 10,
+    sigma: float | None = None,
+    n_rollouts: int | None = None,
     out: str | Path | None = None,
     progress: bool | Callable[[int, int, dict, float], Any] = True,
     *,
     engine=None,
-    enac_feature: str = ENAC_FEATURE,
+    enac_feature: str | None = None,
     on_rollout: Callable[[int], Any] | None = None,
 ) -> dict:
     """Run every learner on ``task`` as one batched job; return the arena dict (arena.json).
@@ -389,7 +192,9 @@ def run_arena(
     ``seeds``: a count N (seeds 0..N-1) or a sequence of seeds, the same for every learner.
     ``trials``: the trial budget of every learner (a gated learner may stop earlier).
     ``gate``: wrap every learner in the Cacla gate (the paper's setting) or run them bare.
-    ``sigma``, ``n_rollouts``: the initial exploration std and H, the same for all.
+    ``sigma``, ``n_rollouts``: the initial exploration std and H, the same for all (None:
+    ``cpgjax train``'s, :class:`TrainConfig`). ``enac_feature``: eNAC's (None: ``paper``, the
+    training default).
     ``out``: when given, write ``arena.json``, ``arena.png``, ``arena.md`` there (atomically,
     after the job). ``progress``: True prints one line per trial on stderr; a callable gets
     ``(trial, n_trials, {learner: mean return}, seconds)``.
@@ -400,92 +205,101 @@ def run_arena(
     names = parse_learners(learners)
     seed_list = parse_seeds(seeds)
     n_trials = check_count("trials", trials)
-    sigma = check_positive("sigma", sigma)
-    n_rollouts = check_n_rollouts(n_rollouts)
     if not isinstance(gate, bool):
         raise ValueError(f"gate must be True or False, got {gate!r}")
+    configs = {
+        n: train_config(
+            task,
+            n,
+            n_trials=n_trials,
+            sigma=sigma,
+            n_rollouts=n_rollouts,
+            backend=backend,
+            seconds=seconds,
+            feature=enac_feature if n == "enac" else None,
+        )
+        for n in names
+    }
+    first = configs[names[0]]
     out = Path(out) if out is not None else None
     if out is not None:
         check_out_dir(out)
-    engine = job_engine(task, backend, seconds, engine)
+    n_seeds = len(seed_list)
+    if engine is None:
+        engine = make_engine(first, batch_hint=len(names) * n_seeds * first.n_rollouts)
     report = _progress_printer() if progress is True else (progress or None)
 
     t_start = time.perf_counter()
-    contestants = [
-        _Contestant(
-            n,
-            build_learner(
-                n, engine, sigma=sigma, n_rollouts=n_rollouts, gate=gate, enac_feature=enac_feature
-            ),
-            seed_list,
-        )
-        for n in names
-    ]
-    n_seeds, p = len(seed_list), engine.n_params
+    groups = {n: make_group(cfg, engine, seed_list, gate=gate) for n, cfg in configs.items()}
+    h, p = first.n_rollouts, engine.n_params
     steps_per_episode = engine.n_steps * engine.robot.n_substeps
     calls = 0
     engine_s = 0.0
 
-    def rollout(thetas):
+    def rollout(thetas, **kw):
         nonlocal calls, engine_s
         if on_rollout is not None:
             on_rollout(int(np.prod(thetas.shape[:-1])))
         calls += 1
         t0 = time.perf_counter()
-        res = engine.rollout(thetas)
+        res = engine.rollout(thetas, **kw)
         engine_s += time.perf_counter() - t0
         return res
 
     # The unperturbed start, rolled out in the first trial's batch shape (one compilation
     # of the controller for the whole job while no learner has stopped), as the trainer does.
     theta0 = jnp.zeros((p,), jnp.float32)
-    base = rollout(jnp.broadcast_to(theta0, (len(contestants) * n_seeds, n_rollouts, p)))
-    r0 = float(np.asarray(base.ret).reshape(-1)[0])
+    base = rollout(jnp.broadcast_to(theta0, (len(groups) * n_seeds, h, p)))
+    r0 = np.asarray(base.ret, np.float32).reshape(len(groups), n_seeds, h)[:, :, 0]
     d0 = float(np.asarray(base.distance).reshape(-1)[0])
-    for c in contestants:
-        c.start(theta0, r0)
-    episodes = len(contestants) * n_seeds * n_rollouts
+    for i, g in enumerate(groups.values()):
+        g.start(theta0, r0[i])
+    episodes = len(groups) * n_seeds * h
 
-    for trial in range(1, n_trials + 1):
-        live = [c for c in contestants if not c.all_stopped()]
-        if not live:
-            break
-        t0 = time.perf_counter()
-        pops = [c.propose() for c in live]
-        res = rollout(jnp.concatenate(pops, axis=0))
-        ret = np.asarray(res.ret, np.float32)
-        div = np.asarray(res.diverged)
-        dist = np.asarray(res.distance)
-        for i, (c, pop) in enumerate(zip(live, pops, strict=True)):
-            sl = slice(i * n_seeds, (i + 1) * n_seeds)
-            c.learn(pop, ret[sl], div[sl], dist[sl])
-        episodes += len(live) * n_seeds * n_rollouts
+    names_of = {id(g): n for n, g in groups.items()}
+
+    def on_trial(trial, live, metrics, dt):
+        nonlocal episodes
+        episodes += len(live) * n_seeds * h
         if report is not None:
-            means = {c.name: float(c.mean_return[-1].mean()) for c in live}
-            report(trial, n_trials, means, time.perf_counter() - t0)
+            means = {
+                names_of[id(g)]: float(np.mean(m["mean_return"]))
+                for g, m in zip(live, metrics, strict=True)
+            }
+            report(trial, n_trials, means, dt)
 
-    thetas = np.stack([c.theta() for c in contestants])  # (L, S, P)
+    run_trials(
+        list(groups.values()),
+        lambda live, _: advance(live, rollout, outcomes=True),
+        n_trials,
+        on_trial=on_trial,
+    )
+
+    thetas = np.stack([g.theta() for g in groups.values()])  # (L, S, P)
     final = rollout(jnp.asarray(thetas))
-    episodes += len(contestants) * n_seeds
+    episodes += len(groups) * n_seeds
     wall = time.perf_counter() - t_start
 
+    enac = configs.get("enac") or train_config(task, "enac", feature=enac_feature)
     result = _summarise(
         task=task,
         engine=engine,
-        contestants=contestants,
+        groups=groups,
         final=final,
-        r0=r0,
+        r0=float(r0.reshape(-1)[0]),
         d0=d0,
         settings={
             "seeds": list(seed_list),
             "trials": n_trials,
-            "n_rollouts": n_rollouts,
-            "sigma": sigma,
+            "n_rollouts": h,
+            "sigma": first.sigma,
             "episode_seconds": float(engine.seconds),
             "n_params": int(p),
             "gate": "cacla" if gate else "none",
-            "cacla": {"beta": CACLA_BETA, "stop_window": 60, "stop_tol": 0.3} if gate else None,
-            "enac": {"lr": ENAC_LR, "feature": enac_feature},
+            "cacla": {k: getattr(first, k) for k in ("beta", "stop_window", "stop_tol")}
+            if gate
+            else None,
+            "enac": {"lr": enac.lr, "feature": enac.feature},
             "theta0": "zeros",
         },
     )
@@ -500,46 +314,42 @@ def run_arena(
     return result
 
 
-def _summarise(*, task, engine, contestants, final, r0, d0, settings) -> dict:
-    n_seeds = len(settings["seeds"])
+def _summarise(*, task, engine, groups: dict[str, RunGroup], final, r0, d0, settings) -> dict:
     fret = np.asarray(final.ret, np.float64)
     fdist = np.asarray(final.distance, np.float64)
     fdiv = np.asarray(final.diverged, bool)
-    curves = {c.name: np.stack(c.mean_return, axis=1) for c in contestants}  # (S, T_l)
+    hist = {n: {k: np.stack(v, axis=1) for k, v in g.history.items()} for n, g in groups.items()}
+    curves = {n: hh["mean_return"] for n, hh in hist.items()}  # (S, T_l)
     ends = {n: float(cv.mean(axis=0)[-1]) for n, cv in curves.items()}
     best_name = max(ends, key=ends.get)
     best = ends[best_name]
     threshold = r0 + 0.9 * (best - r0) if best > r0 else None
     rows = []
-    for i, c in enumerate(contestants):
-        cv = curves[c.name]
+    for i, (name, g) in enumerate(groups.items()):
+        cv = curves[name]
         mean, lo, hi = t_band(cv)
         reached = None
         if threshold is not None:
             hit = np.nonzero(mean >= threshold)[0]
             reached = int(hit[0]) + 1 if hit.size else None
         failed = fdiv[i] | ~(fret[i] > r0)
-        stopped_at = c.stopped_at()
+        stopped_at = g.stopped_at()
         rows.append(
             {
-                "name": c.name,
-                "learner": c.learner.name,
-                "hyper": _hyper_dict(c.learner.default_hyper),
+                "name": name,
+                "learner": g.learner.name,
+                "hyper": _hyper_dict(g.learner.default_hyper),
                 "trials_run": int(cv.shape[1]),
-                "mean_returns": [[float(v) for v in cv[s]] for s in range(n_seeds)],
-                "mean_distances": [
-                    [float(v) for v in np.stack(c.mean_distance, axis=1)[s]] for s in range(n_seeds)
-                ]
-                if c.mean_distance
-                else None,
+                "mean_returns": cv.tolist(),
+                "mean_distances": hist[name]["mean_distance"].tolist(),
                 "curve": {"mean": mean.tolist(), "lo": lo.tolist(), "hi": hi.tolist()},
-                "last_trial_return": _interval_dict(cv[:, -1]),
-                "final_return": _interval_dict(fret[i]),
-                "final_distance": _interval_dict(fdist[i]),
+                "last_trial_return": interval_dict(cv[:, -1]),
+                "final_return": interval_dict(fret[i]),
+                "final_distance": interval_dict(fdist[i]),
                 "final_diverged": [bool(v) for v in fdiv[i]],
-                "diverged_rollouts": [int(v) for v in np.sum(c.diverged, axis=0)],
-                "accepted_updates": [int(v) for v in np.sum(c.accepted, axis=0)]
-                if c.gated
+                "diverged_rollouts": [int(v) for v in hist[name]["diverged"].sum(axis=1)],
+                "accepted_updates": [int(v) for v in hist[name]["accepted"].sum(axis=1)]
+                if stopped_at is not None
                 else None,
                 "stopped_at_trial": stopped_at,
                 "trials_to_90": reached,
@@ -616,16 +426,6 @@ def render_png(result: dict) -> bytes:
     return buf.getvalue()
 
 
-def _fmt(v, digits=4):
-    return "–" if v is None else f"{v:.{digits}g}"
-
-
-def _ci(d, digits=4) -> str:
-    if d["lo"] is None:
-        return _fmt(d["mean"], digits)
-    return f"{_fmt(d['mean'], digits)} [{_fmt(d['lo'], digits)}, {_fmt(d['hi'], digits)}]"
-
-
 def render_md(result: dict) -> str:
     """The arena table (Markdown)."""
     s = result["settings"]
@@ -651,15 +451,15 @@ def render_md(result: dict) -> str:
     for r in result["learners"]:
         acc = "–" if r["accepted_updates"] is None else f"{np.mean(r['accepted_updates']):.1f}"
         lines.append(
-            f"| {r['name']} | {r['trials_run']} | {_ci(r['final_return'])} | "
-            f"{_ci(r['final_distance'], 3)} | {_ci(r['last_trial_return'])} | "
-            f"{_fmt(r['trials_to_90'])} | {r['failed_runs']}/{n} | {acc} |"
+            f"| {r['name']} | {r['trials_run']} | {fmt_interval(r['final_return'])} | "
+            f"{fmt_interval(r['final_distance'], 3)} | {fmt_interval(r['last_trial_return'])} | "
+            f"{fmt(r['trials_to_90'])} | {r['failed_runs']}/{n} | {acc} |"
         )
     lines += [
         "",
         f"Values: mean [{INTERVAL_DOC}].",
         f"Final return/distance: {result['definitions']['final_return']}.",
-        f"Trials to 90 %: {TRIALS90_DOC} (threshold {_fmt(result['threshold_90'])}, best: "
+        f"Trials to 90 %: {TRIALS90_DOC} (threshold {fmt(result['threshold_90'])}, best: "
         f"{result['best_final_mean']['learner']}).",
         f"Failed runs: {FAILURE_DOC}.",
         "Accepted updates: mean over seeds of the trials the Cacla gate accepted.",
@@ -685,15 +485,11 @@ def write_arena(result: dict, out: str | Path) -> list[Path]:
 
 __all__ = [
     "ARENA_LEARNERS",
-    "Interval",
-    "build_learner",
     "machine_info",
     "parse_learners",
     "parse_seeds",
     "render_md",
     "render_png",
     "run_arena",
-    "t_band",
-    "t_interval",
     "write_arena",
 ]

@@ -35,7 +35,8 @@ from cpgjax.experiments.claims import EXPERIMENTS
 from cpgjax.experiments.runs import train_run
 from cpgjax.io import atomic_write_text, dumps_json, jsonable
 from cpgjax.physics.engine import Engine
-from cpgjax.training.trainer import TrainConfig, make_engine
+from cpgjax.training.build import cross_runs, make_engine, robot_for_task
+from cpgjax.training.config import TrainConfig
 
 
 @dataclasses.dataclass
@@ -87,19 +88,16 @@ _ENGINES: dict = {}
 def engine_for(cfg: TrainConfig, batch: int | None = None) -> Engine:
     """One engine per (robot, backend, episode, DMP settings), re-rewarded per job: rewards
     are applied outside the compiled episode, so the posture test's two x0 and the
-    reshaping test share one compilation per batch shape. ``backend="auto"`` is resolved
-    for the job's ``batch`` (rollouts per trial) first."""
+    reshaping test share one compilation per batch shape. ``backend="auto"`` is resolved by
+    the engine (:func:`cpgjax.training.build.make_engine`) for the job's ``batch``
+    (rollouts per trial), so an auto engine is one per batch size."""
     from cpgjax.physics import rewards
-    from cpgjax.physics.engine import default_reward, resolve_backend
-    from cpgjax.training.trainer import robot_for_task
+    from cpgjax.physics.engine import default_reward
 
-    backend = cfg.backend
-    if backend == "auto":
-        backend = resolve_backend("auto", robot_for_task(cfg.task), batch or cfg.n_rollouts)
-    cfg = cfg.replace(backend=backend)
     key = (
         cfg.task,
         cfg.backend,
+        batch if cfg.backend == "auto" else None,
         cfg.mjx_impl,
         cfg.seconds,
         cfg.amp_mode,
@@ -108,7 +106,7 @@ def engine_for(cfg: TrainConfig, batch: int | None = None) -> Engine:
         cfg.descending_freq,
     )
     if key not in _ENGINES:
-        _ENGINES[key] = make_engine(cfg.replace(target_spine_angle=None))
+        _ENGINES[key] = make_engine(cfg.replace(target_spine_angle=None), batch_hint=batch)
     base = _ENGINES[key]
     if cfg.target_spine_angle is not None:
         return base.with_reward(rewards.crawl(cfg.target_spine_angle))
@@ -177,10 +175,9 @@ LR_GRID = (0.1, 0.2, 0.3, 0.4, 0.5)
 
 
 def job_runs(job: Job) -> list[dict]:
-    """The job's runs, grid-major as :func:`cpgjax.training.trainer.cross_runs`, each with
+    """The job's runs, grid-major as :func:`cpgjax.training.build.cross_runs`, each with
     its posture target (crawl) and eNAC feature, so runs of several jobs can share a batch."""
     from cpgjax.training.config import learner_kwargs
-    from cpgjax.training.trainer import cross_runs, robot_for_task
 
     cfg = job.config
     runs = cross_runs(cfg, job.seeds, list(job.grid) if job.grid else None)
@@ -251,7 +248,7 @@ def train_batches(settings: Settings, out: Path, names: list[str]) -> list[dict]
             "learner": cfg.learner,
             "backend": engine.backend,
             "runs": len(runs),
-            "rollouts_per_trial": len(runs) * int(cfg.n_rollouts),
+            "rollouts_per_trial": len(runs) * cfg.n_rollouts,
             "jobs": [j.dir for j in group],
             "trials_run": int(result.n_trials_run),
             "train_wall_s": float(result.wall_s),
@@ -271,7 +268,7 @@ def train_batches(settings: Settings, out: Path, names: list[str]) -> list[dict]
                 settings.trained[job.dir] = write_sweep(
                     job.config,
                     list(job.grid),
-                    [(int(cfg.n_rollouts), sub, len(runs))],
+                    [(cfg.n_rollouts, sub, len(runs))],
                     engine.backend,
                     out / job.dir,
                     batch={k: record[k] for k in ("name", "runs", "jobs")},

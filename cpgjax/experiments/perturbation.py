@@ -158,8 +158,8 @@ def study(
     """Perturbation trials of each run in ``run_dirs``; writes ``out/perturbation.json`` and
     ``out/perturbation.png`` and returns the JSON's contents."""
     from cpgjax.experiments.runs import load_run
+    from cpgjax.training.build import make_engine
     from cpgjax.training.config import TrainConfig
-    from cpgjax.training.trainer import make_engine
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

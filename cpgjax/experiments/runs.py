@@ -31,7 +31,8 @@ import numpy as np
 
 from cpgjax.io import atomic_path, atomic_write_text, dumps_json
 from cpgjax.physics.engine import Engine
-from cpgjax.training.trainer import TrainConfig, Trainer, TrainResult, cross_runs, make_engine
+from cpgjax.training.build import cross_runs, make_engine
+from cpgjax.training.trainer import TrainConfig, Trainer, TrainResult
 
 RESULTS = "results.json"
 #: How the figures name the learners.
@@ -135,25 +136,17 @@ def train_run(
         raise ValueError("--seeds must be at least 1")
     config.validate()
     check_out_dir(out, config, seeds, resume)
-    batch = len(seeds) * len(grid or [{}]) * int(config.n_rollouts)
-    engine = engine if engine is not None else make_engine(config, batch_hint=batch)
-    result = train_batch(
-        config,
-        cross_runs(config, seeds, grid),
-        out,
-        engine,
-        resume=resume,
-        progress=progress,
-        checkpoints=checkpoints,
-    )
-    return write_results(result, engine, out, figures=figures, video=video)
+    runs = cross_runs(config, seeds, grid)
+    trainer = Trainer(config, engine, n_runs=len(runs))
+    result = _train(trainer, runs, out, resume=resume, progress=progress, checkpoints=checkpoints)
+    return write_results(result, trainer.engine, out, figures=figures, video=video)
 
 
 def train_batch(
     config: TrainConfig,
     runs: list[dict],
     out: Path,
-    engine: Engine,
+    engine: Engine | None = None,
     *,
     resume: bool = False,
     progress: bool = True,
@@ -161,9 +154,22 @@ def train_batch(
 ) -> TrainResult:
     """Train ``runs`` (:meth:`cpgjax.training.trainer.Trainer.run`) as one batch with a
     progress bar, checkpoints in ``out/checkpoints`` and SIGINT/SIGTERM turned into a
-    checkpoint and :class:`Interrupted`; no other artefacts."""
-    trainer = Trainer(config, engine)
-    bar = _Progress(config.n_trials, len(runs)) if progress else None
+    checkpoint and :class:`Interrupted`; no other artefacts. Without an ``engine`` the
+    trainer builds the config's for this batch."""
+    trainer = Trainer(config, engine, n_runs=len(runs))
+    return _train(trainer, runs, out, resume=resume, progress=progress, checkpoints=checkpoints)
+
+
+def _train(
+    trainer: Trainer,
+    runs: list[dict],
+    out: Path,
+    *,
+    resume: bool,
+    progress: bool,
+    checkpoints: bool,
+) -> TrainResult:
+    bar = _Progress(trainer.config.n_trials, len(runs)) if progress else None
     with _SignalFlag() as flag:
         try:
             result = trainer.run(
@@ -217,7 +223,7 @@ def write_results(
         "n_params": int(engine.n_params),
         "episode_seconds": engine.seconds,
         "initial_return": result.initial_return,
-        "n_rollouts": int(cfg.n_rollouts),
+        "n_rollouts": cfg.n_rollouts,
         "returns": [[float(v) for v in hist[:, i]] for i in range(len(seeds))],
         "accepted_updates": [int(a) for a in result.accepted_updates],
         "trials_run": int(result.n_trials_run),

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from cpgjax.io import atomic_write_text, dumps_json
+from cpgjax.training.build import make_engine
 from cpgjax.training.config import (
     GRID_NAMES,
     TRACED_KEYS,
@@ -28,7 +29,7 @@ from cpgjax.training.config import (
     grid_name,
     traced_keys,
 )
-from cpgjax.training.trainer import Trainer, check_batch, make_engine
+from cpgjax.training.trainer import Trainer, check_batch
 
 #: Grid key -> config field (``rollouts`` -> ``n_rollouts``).
 GRID_FIELDS = {v: k for k, v in GRID_NAMES.items()}
@@ -56,6 +57,8 @@ def parse_grid(items: list[str], config: TrainConfig | None = None) -> list[dict
             vals = [float(v) for v in values.split(",") if v.strip()]
         except ValueError:
             raise ValueError(f"--grid {item!r}: values must be numbers") from None
+        if key == "rollouts":  # a count: an int where the number is one (validated later)
+            vals = [int(v) if v.is_integer() else v for v in vals]
         if key in axes:
             raise ValueError(f"--grid key {key!r} given twice")
         axes[key] = vals
@@ -75,7 +78,7 @@ def _check_point(config: TrainConfig, point: dict) -> TrainConfig:
     except ConfigError as exc:
         shown = ",".join(f"{k}={v:g}" for k, v in point.items())
         raise ValueError(f"--grid {shown}: {exc.render(grid_name)}") from None
-    return cfg.replace(n_rollouts=int(cfg.n_rollouts))
+    return cfg
 
 
 def run_sweep(
@@ -96,7 +99,9 @@ def run_sweep(
     for point in grid:
         h = _check_point(config, point).n_rollouts
         by_h.setdefault(h, []).append({k: v for k, v in point.items() if k != "rollouts"})
-    engine = engine if engine is not None else make_engine(config)
+    if engine is None:  # one engine for every batch: auto picks for the largest
+        batch = max(h * len(points) * len(seeds) for h, points in by_h.items())
+        engine = make_engine(config, batch_hint=batch)
     for h, points in by_h.items():
         check_batch(engine, h, len(points) * len(seeds))
     parts = []

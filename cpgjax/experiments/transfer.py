@@ -99,7 +99,8 @@ def run_transfer(run_dir, grid=None, out=None, *, engine=None) -> dict:
     (default: built from the run's settings; native, or MJX for a feedback run)."""
     from cpgjax.experiments.runs import load_run
     from cpgjax.physics.check import fallen
-    from cpgjax.training.trainer import TrainConfig, make_engine
+    from cpgjax.training.build import make_engine
+    from cpgjax.training.config import TrainConfig
 
     axes = randomize.parse_grid(grid if grid else DEFAULT_GRID)  # before anything is loaded
     run_dir = Path(run_dir)

@@ -21,12 +21,14 @@ measures, for each learner and each H of a list (default 10, 50, P + 1, 1000):
 Each (learner, H) condition is its own batched job over the seeds (S x H rollouts per engine
 call), so its wall time is its own. A different H is a different batch shape: the learner's
 vmapped ``ask``/``tell`` compile once per shape, and each condition is warmed up (compiled)
-before its clock starts. Learners are built as in the arena
-(:func:`cpgjax.experiments.arena.build_learner`: same sigma, theta0 = 0, Cacla gate by default),
-with H reaching each learner's own population-size settings (PoWER's memory, PI^BB's
-temperature and the ES population sizes follow ``n_rollouts``).
+before its clock starts. Learners are built as ``cpgjax train`` builds them
+(:func:`cpgjax.training.build.train_config`: same sigma, theta0 = 0, Cacla gate by default)
+and trained by its trial stepper (:func:`cpgjax.training.step.advance`), with H reaching each
+learner's own population-size settings (PoWER's memory, PI^BB's temperature and the ES
+population sizes follow ``n_rollouts``).
 
-Statistics over seeds: two-sided 95 % Student-t intervals (:func:`arena.t_interval`).
+Statistics over seeds: two-sided 95 % Student-t intervals
+(:func:`cpgjax.experiments.stats.t_interval`).
 Outputs (``write_width``): ``width.json``, ``width.md``, ``width_trials.png`` (distance against
 trials and against rollouts), ``width_time.png`` (distance against wall time) and
 ``width_cosine.png``; all rendered in memory and written atomically after the job.
@@ -45,26 +47,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpgjax.experiments.arena import (
-    _ci,
-    _Contestant,
-    _fmt,
-    _init_keys,
-    _interval_dict,
-    _split,
-    build_learner,
-    check_count,
-    job_engine,
-    machine_info,
-    parse_learners,
-    parse_seeds,
-    t_band,
-    t_interval,
-)
 from cpgjax.experiments.arena import check_out_dir as _check_out_dir
+from cpgjax.experiments.arena import machine_info
+from cpgjax.experiments.stats import fmt, fmt_interval, interval_dict, t_band
 from cpgjax.io import atomic_write_bytes, atomic_write_text, dumps_json
 from cpgjax.learners.base import check_positive
 from cpgjax.learners.enac import enac_features, solve_regression
+from cpgjax.training.build import make_engine, train_config
+from cpgjax.training.config import check_count, parse_learners, parse_seeds
+from cpgjax.training.step import advance, make_group, run_trials
+from cpgjax.training.trainer import check_batch
 
 SCHEMA = "cpgjax.width/1"
 FILES = ("width.json", "width.md", "width_trials.png", "width_time.png", "width_cosine.png")
@@ -177,7 +169,7 @@ def gradient_cosines(
                 _cos(_enac_w(eps[k], ret[k], sigma, feature, gram), rec["w_ref"])
                 for k in range(samples)
             ]
-            rec["by_h"][str(h)] = _interval_dict(cos)
+            rec["by_h"][str(h)] = interval_dict(cos)
     out["features"] = {
         f: {"reference_self": r["reference_self"], "by_h": r["by_h"]}
         for f, r in per_feature.items()
@@ -188,15 +180,6 @@ def gradient_cosines(
 # ---------------------------------------------------------------------------- the study
 
 
-def _warm_up(c: _Contestant, theta0, r0: float) -> None:
-    """Compile a condition's vmapped init/ask/tell (pure: no state of ``c`` changes)."""
-    state = c.init(_init_keys(c.keys), theta0, c.hyper, jnp.float32(r0))
-    _, ask_keys = _split(c.keys)  # eager ops compile on first use too
-    pop, state = c.ask(ask_keys, state, c.hyper)
-    out = c.tell(pop, jnp.zeros(pop.shape[:2], jnp.float32), state, c.hyper)
-    jax.block_until_ready(out)
-
-
 def run_condition(
     engine,
     learner_name: str,
@@ -205,57 +188,62 @@ def run_condition(
     n_trials: int,
     snapshots: dict[str, int],
     *,
-    sigma: float = 0.1,
+    sigma: float | None = None,
     gate: bool = True,
     progress: Callable[[str], Any] | None = None,
 ) -> dict:
     """One (learner, H) condition over ``seeds`` for ``n_trials`` trials; the parameters are
     kept at each trial count of ``snapshots`` ({label: trial}) and rolled out unperturbed at
-    the end. A gated seed that stopped keeps its parameters (as in the trainer)."""
+    the end. A gated seed that stopped keeps its parameters (as in the trainer). ``sigma``:
+    None = the training default."""
     p = engine.n_params
-    learner = build_learner(learner_name, engine, sigma=sigma, n_rollouts=n_rollouts, gate=gate)
-    c = _Contestant(learner_name, learner, seeds)
+    cfg = train_config(
+        engine.robot.name, learner_name, n_trials=n_trials, n_rollouts=n_rollouts, sigma=sigma
+    )
+    group = make_group(cfg, engine, seeds, gate=gate)
     theta0 = jnp.zeros((p,), jnp.float32)
     # MJX compiles per batch shape: warm it with the trials' shape before the clock starts.
     # Native needs no compilation, so one rollout gives the start's return.
     shape = (len(seeds), n_rollouts, p) if engine.backend == "mjx" else (1, p)
     base = engine.rollout(jnp.broadcast_to(theta0, shape))
     r0 = float(np.asarray(base.ret).reshape(-1)[0])
-    _warm_up(c, theta0, r0)
-    c.start(theta0, r0)
+    r0s = np.full(len(seeds), r0, np.float32)
+    group.compile(theta0, r0s)
+    group.start(theta0, r0s)
     kept: dict[str, np.ndarray] = {}
-    seconds, t_done = [], 0.0
-    for trial in range(1, n_trials + 1):
-        t0 = time.perf_counter()
-        pop = c.propose()
-        res = engine.rollout(pop)
-        c.learn(pop, res.ret, res.diverged, res.distance)
-        t_done += time.perf_counter() - t0
-        seconds.append(t_done)
+    seconds = []
+
+    def on_trial(trial, _, metrics, dt):
+        seconds.append((seconds[-1] if seconds else 0.0) + dt)
         for label, at in snapshots.items():
             if at == trial:
-                kept[label] = c.theta()
+                kept[label] = group.theta()
         if progress is not None and (trial == n_trials or trial % max(1, n_trials // 10) == 0):
             progress(
                 f"{learner_name} H={n_rollouts}: trial {trial}/{n_trials}, mean distance "
-                f"{float(c.mean_distance[-1].mean()):.3f} m, {t_done:.1f} s"
+                f"{float(metrics[0]['mean_distance'].mean()):.3f} m, {seconds[-1]:.1f} s"
             )
-        if c.all_stopped():
-            break
+
+    run_trials(
+        [group],
+        lambda live, _: advance(live, engine.rollout, outcomes=True),
+        n_trials,
+        on_trial=on_trial,
+    )
     for label in snapshots:
-        kept.setdefault(label, c.theta())  # every seed stopped earlier: frozen parameters
+        kept.setdefault(label, group.theta())  # every seed stopped earlier: frozen parameters
     labels = list(snapshots)
     final = engine.rollout(jnp.asarray(np.stack([kept[k] for k in labels])))  # (M, S)
     dist, ret = np.asarray(final.distance, np.float64), np.asarray(final.ret, np.float64)
     div = np.asarray(final.diverged, bool)
-    curves_d = np.stack(c.mean_distance, axis=1)  # (S, T)
-    curves_r = np.stack(c.mean_return, axis=1)
+    curves_d = np.stack(group.history["mean_distance"], axis=1)  # (S, T)
+    curves_r = np.stack(group.history["mean_return"], axis=1)
     trials_run = curves_d.shape[1]
     return {
         "learner": learner_name,
         "n_rollouts": int(n_rollouts),
         "trials_run": int(trials_run),
-        "stopped_at_trial": c.stopped_at() or [None] * len(seeds),
+        "stopped_at_trial": group.stopped_at() or [None] * len(seeds),
         "seconds": seconds,
         "seconds_per_trial": seconds[-1] / len(seconds),
         "mean_distances": curves_d.tolist(),
@@ -265,13 +253,16 @@ def run_condition(
             label: {
                 "trial": int(min(snapshots[label], trials_run)),
                 "rollouts": int(min(snapshots[label], trials_run) * n_rollouts),
-                "distance": _interval_dict(dist[m]),
-                "return": _interval_dict(ret[m]),
+                "distance": interval_dict(dist[m]),
+                "return": interval_dict(ret[m]),
                 "diverged": [bool(v) for v in div[m]],
             }
             for m, label in enumerate(labels)
         },
-        "start": {"return": r0, "distance": float(np.asarray(base.distance).reshape(-1)[0])},
+        "start": {
+            "return": r0,
+            "distance": float(np.asarray(base.distance).reshape(-1)[0]),
+        },
     }
 
 
@@ -316,10 +307,9 @@ def run_width(
     out = Path(out) if out is not None else None
     if out is not None:
         check_out_dir(out)
-    engine = job_engine(task, backend, seconds, engine)
+    if engine is None:
+        engine = make_engine(train_config(task, names[0], backend=backend, seconds=seconds))
     hs = parse_rollouts(rollouts, engine.n_params)
-    from cpgjax.training.trainer import check_batch
-
     for h in hs:
         check_batch(engine, h, len(seed_list))
     say = (
@@ -584,8 +574,8 @@ def render_md(result: dict) -> str:
         f"episodes; backend {result['backend']}; whole study {result['wall_s']:.0f} s on "
         f"{m['cpu_count']} CPUs ({m['cpu_model']}), devices {', '.join(m['jax_devices'])}.",
         "",
-        f"Threshold: {_fmt(thr['distance'], 3)} m = {s['threshold_fraction']:g} x the best final "
-        f"distance ({_fmt(thr['best']['distance'], 3)} m: {thr['best']['learner']}, H = "
+        f"Threshold: {fmt(thr['distance'], 3)} m = {s['threshold_fraction']:g} x the best final "
+        f"distance ({fmt(thr['best']['distance'], 3)} m: {thr['best']['learner']}, H = "
         f"{thr['best']['n_rollouts']}, {thr['best']['comparison'].replace('_', ' ')}).",
         "",
         "| learner | H | final distance, same trials (m) | final distance, same rollouts (m) "
@@ -596,10 +586,10 @@ def render_md(result: dict) -> str:
         f, r = cd["final"]["same_trials"], cd["final"]["same_rollouts"]
         th = cd["to_threshold"]
         lines.append(
-            f"| {cd['learner']} | {cd['n_rollouts']} | {_ci(f['distance'], 3)} "
-            f"(trial {f['trial']}) | {_ci(r['distance'], 3)} (trial {r['trial']}) | "
-            f"{cd['trials_run']} | {_fmt(th['trial'], 3)} | {_fmt(th['rollouts'], 6)} | "
-            f"{_fmt(th['seconds'], 3)} | {cd['seconds_per_trial']:.3g} |"
+            f"| {cd['learner']} | {cd['n_rollouts']} | {fmt_interval(f['distance'], 3)} "
+            f"(trial {f['trial']}) | {fmt_interval(r['distance'], 3)} (trial {r['trial']}) | "
+            f"{cd['trials_run']} | {fmt(th['trial'], 3)} | {fmt(th['rollouts'], 6)} | "
+            f"{fmt(th['seconds'], 3)} | {cd['seconds_per_trial']:.3g} |"
         )
     cos = result["gradient_cosine"]
     if cos:
@@ -616,7 +606,7 @@ def render_md(result: dict) -> str:
             "|---:|" + "---:|" * (len(feats) + 1),
         ]
         for h in s["rollouts"]:
-            cells = [_ci(cos["features"][f]["by_h"][str(h)], 3) for f in feats]
+            cells = [fmt_interval(cos["features"][f]["by_h"][str(h)], 3) for f in feats]
             lines.append(
                 f"| {h} | "
                 + " | ".join(cells)
@@ -660,6 +650,5 @@ __all__ = [
     "render_md",
     "run_condition",
     "run_width",
-    "t_interval",
     "write_width",
 ]

@@ -57,6 +57,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+#: Config fields that are counts: Python ints once resolved (:meth:`TrainConfig.resolved`).
+COUNTS = ("n_trials", "n_rollouts", "checkpoint_every", "n_basis", "stop_window", "memory")
+
 #: Config fields whose CLI flag is not ``--`` + the field with dashes.
 FLAGS = {"n_trials": "--trials", "n_rollouts": "--rollouts", "task": "TASK"}
 
@@ -220,12 +223,14 @@ class TrainConfig:
             from cpgjax.physics.feedback import DEFAULT_GAIN
 
             fill["feedback_gain"] = DEFAULT_GAIN
-        return self.replace(n_rollouts=int(self.n_rollouts), **fill)
+        counts = {k: int(v) for k in COUNTS if isinstance(v := getattr(self, k), np.integer)}
+        return self.replace(**counts, **fill)
 
     def validate(self) -> None:
         """Refuse a bad setting with a :class:`ConfigError` (one line, naming the setting)."""
         from cpgjax import learners as L
         from cpgjax.control.dmp import AMP_MODES
+        from cpgjax.learners.base import check_n_rollouts
         from cpgjax.physics.engine import BACKENDS
 
         if self.learner not in L.LEARNERS:
@@ -237,9 +242,14 @@ class TrainConfig:
             )
         for name in ("n_trials", "checkpoint_every", "n_basis"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or int(v) != v or v < 1:
+            if not is_int(v) or v < 1:
                 raise _err("{0} must be a positive integer, got {v!r}", name, v=v)
-        check_rollouts(self.n_rollouts)
+        try:  # H's rule is the learners' own (every learner factory checks its H with it)
+            check_n_rollouts(self.n_rollouts)
+        except (ValueError, TypeError) as exc:
+            raise _named(str(exc)) from None
+        if not is_int(self.n_rollouts):  # 10.0: a count is an int from here down
+            raise _err("{0} must be an int, got {v!r}", "n_rollouts", v=self.n_rollouts)
         choices = {"backend": BACKENDS, "amp_mode": AMP_MODES}
         for name, known in choices.items():
             if getattr(self, name) not in known:
@@ -362,19 +372,9 @@ def check_randomize(spec) -> None:
         raise ConfigError(lambda name: f"{name('randomize')}: {reason}") from None
 
 
-def check_rollouts(h) -> int:
-    """H, the rollouts per trial, must be an integer >= 2 (one rollout cannot separate the
-    gradient from the baseline). The upper bound depends on the engine and the batch:
-    :func:`cpgjax.training.trainer.max_rollouts`."""
-    ok = not isinstance(h, bool) and isinstance(h, int | float) and math.isfinite(h)
-    if not ok or int(h) != h or h < 2:
-        raise _err(
-            "{0} (H) must be an integer >= 2, got {v!r}; one rollout cannot separate the "
-            "gradient from the baseline",
-            "n_rollouts",
-            v=h,
-        )
-    return int(h)
+def is_int(v) -> bool:
+    """Whether ``v`` is an integer count (a Python or NumPy int, not a bool or a float)."""
+    return isinstance(v, int | np.integer) and not isinstance(v, bool | np.bool_)
 
 
 def check_mjx_impl(impl, backend: str) -> None:
@@ -435,7 +435,7 @@ def learner_kwargs(config: TrainConfig, gram=None) -> dict:
         kw["feature"] = feature
     if feature == "paper":
         kw["gram"] = gram
-    kw["n_rollouts"] = int(config.n_rollouts)
+    kw["n_rollouts"] = config.n_rollouts
     kw.update(beta=config.beta, stop_window=config.stop_window, stop_tol=config.stop_tol)
     return kw
 
@@ -455,3 +455,52 @@ def _named(message: str) -> ConfigError:
         return "".join(name(p) if i % 2 else p for i, p in enumerate(parts))
 
     return ConfigError(render)
+
+
+# ---------------------------------------------------------------- inputs of multi-run jobs
+
+
+def parse_learners(learners) -> tuple[str, ...]:
+    """Learner names (a sequence, or one comma-separated string), checked: known
+    (:data:`cpgjax.learners.LEARNERS`), unique."""
+    from cpgjax import learners as L
+
+    known = tuple(L.LEARNERS)
+    names = learners.split(",") if isinstance(learners, str) else list(learners)
+    names = [str(n).strip().lower() for n in names if str(n).strip()]
+    if not names:
+        raise ValueError(f"no learners given; known: {', '.join(known)}")
+    for n in names:
+        if n not in known:
+            raise ValueError(f"unknown learner {n!r}; known: {', '.join(known)}")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"learner {dup[0]!r} given twice; each learner runs once")
+    return tuple(names)
+
+
+def parse_seeds(seeds) -> tuple[int, ...]:
+    """``seeds``: a count N (seeds 0..N-1) or an explicit sequence of distinct seeds >= 0."""
+    if isinstance(seeds, bool):
+        raise ValueError(f"seeds must be a number of seeds >= 1, got {seeds!r}")
+    if isinstance(seeds, int | np.integer):
+        if seeds < 1:
+            raise ValueError(f"seeds must be >= 1, got {seeds}")
+        return tuple(range(int(seeds)))
+    out = []
+    for s in seeds:
+        if isinstance(s, bool) or int(s) != s or not 0 <= int(s) < 2**32:
+            raise ValueError(f"a seed must be an integer in [0, 2^32), got {s!r}")
+        out.append(int(s))
+    if not out:
+        raise ValueError("seeds must name at least one seed")
+    if len(set(out)) != len(out):
+        raise ValueError(f"seeds must be distinct, got {out}")
+    return tuple(out)
+
+
+def check_count(name: str, value, minimum: int = 1) -> int:
+    """An integer setting of a job (trials, a budget, a sample count), at least ``minimum``."""
+    if isinstance(value, bool) or int(value) != value or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)

@@ -7,11 +7,12 @@ the histories once per chunk (to checkpoint, report progress and stop when every
 stopped). :class:`cpgjax.training.trainer.Trainer` uses it for ``backend="mjx"`` with chunks
 of ``checkpoint_every`` trials, so checkpoints and ``--resume`` work as on the native backend.
 
-The keys follow the host loop exactly (per trial, every run's key is split into the next key
-and the trial's ask key), so a chunked run equals a trial-by-trial one up to float rounding
-and a resumed run equals an uninterrupted one. Under randomised physics each trial's factors
-come from the run's ask key folded with :data:`PHYSICS_TAG` (:func:`trial_physics`), on the
-host and on the device alike.
+A chunk's trial is the host's (:mod:`cpgjax.training.step`: :func:`~cpgjax.training.step.propose`,
+the episodes, :func:`~cpgjax.training.step.learn`) inside ``lax.scan``, so the keys follow
+the host loop exactly, a chunked run equals a trial-by-trial one up to float rounding and a
+resumed run equals an uninterrupted one. Under randomised physics each trial's factors come
+from the run's ask key (:func:`cpgjax.training.step.trial_physics`), on the host and on the
+device alike.
 
 :func:`make_train` is the purejaxrl-style entry: ``train = make_train(config)`` gives a pure
 ``train(key, hyper) -> (final_state, history)`` of one run, so ``jax.jit(jax.vmap(train))``
@@ -28,50 +29,18 @@ import jax.numpy as jnp
 from cpgjax.learners.base import Learner
 from cpgjax.physics import randomize
 from cpgjax.physics.episode import mjx_episodes
+from cpgjax.training.build import INIT_TAG, make_engine, make_learner
+from cpgjax.training.step import (
+    GATE_METRICS,
+    learn,
+    propose,
+    run_steps,
+    trial_physics,
+    trial_physics_jit,  # noqa: F401 -- re-exported
+)
 
 #: Per-trial metrics a chunk returns, one (n, runs) array each (``Trainer`` history keys).
-CHUNK_METRICS = ("mean_return", "accepted", "delta", "value", "stopped", "n_accepted")
-
-
-#: Folded into a trial's ask key to make its physics key (randomised physics only), so the
-#: learner's exploration draws are the same with and without randomisation.
-PHYSICS_TAG = 0x9D15
-
-
-def per_run(fn):
-    """``fn`` applied to each run in turn (``lax.map`` over the leading run axis), not
-    vmapped: a vmapped ``tell`` batches its matrix products and solves over the runs, and
-    their float32 rounding then depends on how many runs the batch holds (3.8e-6 in theta
-    after one gallop tell, which 100 trials of contact-rich episodes grow into another run).
-    Run by run, a run's update is the same bits in a batch of any size."""
-
-    def mapped(*args):
-        return jax.lax.map(lambda a: fn(*a), args)
-
-    return mapped
-
-
-def split_keys(keys: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """(next run keys, this trial's ask keys), one pair per run."""
-    both = jax.vmap(jax.random.split)(keys)
-    return both[:, 0], both[:, 1]
-
-
-def trial_physics(
-    ask_keys: jax.Array, spec: randomize.RandomizeSpec, n_rollouts: int, n_body: int
-) -> randomize.Factors:
-    """This trial's physics factors, (R, H, ...): run r's H rollouts sampled
-    (:func:`cpgjax.physics.randomize.sample`) from its ask key folded with
-    :data:`PHYSICS_TAG`. A function of the run's own key only, so a run's physics does not
-    depend on the batch it runs in, and a resumed run (keys restored) draws the same."""
-    return jax.vmap(
-        lambda k: randomize.sample(jax.random.fold_in(k, PHYSICS_TAG), spec, n_rollouts, n_body)
-    )(ask_keys)
-
-
-#: :func:`trial_physics` compiled (spec, H and the body count static), shared by every
-#: trainer of the process.
-trial_physics_jit = jax.jit(trial_physics, static_argnums=(1, 2, 3))
+CHUNK_METRICS = ("mean_return", *GATE_METRICS)
 
 
 def batched_returns(
@@ -110,33 +79,24 @@ def make_chunk(
     ``metrics`` holds :data:`CHUNK_METRICS`, each of shape (n_trials, R), and ``overflow``
     (rollouts whose MuJoCo Warp buffers overflowed, :func:`batched_returns`; the caller
     reruns the chunk with larger buffers, as :class:`~cpgjax.training.trainer.Trainer`
-    does). ``physics``: the randomised physics of every rollout (:func:`trial_physics`)."""
-    ask = jax.vmap(learner.ask)
-    tell = per_run(learner.tell)
+    does). ``physics``: the randomised physics of every rollout
+    (:func:`cpgjax.training.step.trial_physics`)."""
+    ask, tell = run_steps(learner)
     n_body = engine.model.nbody
     max_delay = 0 if physics is None else physics.max_delay_steps(engine.spec.dt)
 
-    def trial(carry, _):
+    def trial(carry, _):  # the host's trial (cpgjax.training.step.advance) inside the scan
         states, keys, hypers = carry
-        keys, ask_keys = split_keys(keys)
-        population, states = ask(ask_keys, states, hypers)
+        keys, ask_keys, proposal, states = propose(ask, keys, states, hypers)
+        population = proposal[0]
         factors = None
         if physics is not None:
             factors = trial_physics(ask_keys, physics, population.shape[1], n_body)
         returns, overflow = batched_returns(
             engine, population, factors, max_delay, with_overflow=True
         )
-        states, m = tell(population, returns, states, hypers)
-        out = {
-            "mean_return": jnp.mean(returns, axis=1),
-            "accepted": m["accepted"],
-            "delta": m["delta"],
-            "value": m["value"],
-            "stopped": states.stopped,
-            "n_accepted": states.n_accepted,
-            "overflow": overflow,
-        }
-        return (states, keys, hypers), out
+        states, out = learn(tell, proposal, returns, states, hypers)
+        return (states, keys, hypers), {**out, "overflow": overflow}
 
     @jax.jit
     def chunk(states, keys, hypers):
@@ -158,22 +118,20 @@ def make_train(config, engine=None):
     starts at the return of ``theta0 = 0``, rolled out inside the program. ``train`` is pure:
     ``jax.jit(jax.vmap(train))(keys, hypers)`` runs a batch of seeds and hyperparameters.
     """
-    from cpgjax.training.trainer import make_engine, make_learner
-
     engine = engine if engine is not None else make_engine(config.replace(backend="mjx"))
     if engine.backend != "mjx":
         raise ValueError("make_train compiles whole runs for the MJX backend; use backend='mjx'")
     learner = make_learner(config, engine)
-    h = int(config.n_rollouts)
+    h = config.n_rollouts
     n_params = engine.n_params
     physics = None if config.randomize is None else randomize.parse_spec(config.randomize)
-    body = make_chunk(engine, learner, int(config.n_trials), physics)
+    body = make_chunk(engine, learner, config.n_trials, physics)
 
     def train(key, hyper=None):
         hyper = learner.default_hyper if hyper is None else hyper
         theta0 = jnp.zeros((n_params,), jnp.float32)
         r0 = batched_returns(engine, jnp.broadcast_to(theta0, (1, h, n_params)))[0, 0]
-        init_key = jax.random.fold_in(key, 0x1417)
+        init_key = jax.random.fold_in(key, INIT_TAG)
         state = learner.init(init_key, theta0, hyper, r0)
         add_run_axis = partial(jax.tree.map, lambda x: x[None])
         states, _, metrics = body(add_run_axis(state), key[None], add_run_axis(hyper))

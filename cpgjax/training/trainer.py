@@ -9,12 +9,12 @@ state no longer changes), not recompiled; the loop ends when every run has stopp
 trial budget is spent.
 
 Each trial's randomness comes from the run's key, split once per trial, and ``tell`` runs
-run by run (:func:`cpgjax.training.on_device.per_run`), so on the native backend a run's
+run by run (:func:`cpgjax.training.step.per_run`), so on the native backend a run's
 results depend only on its seed and settings, bit for bit, never on the batch it ran in or
 on being resumed from a checkpoint (on MJX the batched physics rounds differently per batch
 size). That includes randomised physics
 (``config.randomize``, docs/design.md §8): a trial's physics factors are drawn from the
-run's ask key of that trial (:func:`cpgjax.training.on_device.trial_physics`). The Cacla
+run's ask key of that trial (:func:`cpgjax.training.step.trial_physics`). The Cacla
 critic starts at the return of theta0 on the nominal model in either case.
 
 Progress reaches the caller through ``callback(TrialReport)`` outside the maths.
@@ -35,107 +35,28 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpgjax import learners as L
+from cpgjax.physics import rewards
 from cpgjax.physics.engine import Engine
+from cpgjax.physics.randomize import parse_spec
 from cpgjax.training import on_device
+from cpgjax.training.build import (
+    check_engine,
+    cross_runs,
+    make_engine,
+    make_learner,
+    run_keys,
+    stack_hypers,
+)
 from cpgjax.training.checkpoint import HISTORY_KEYS
 from cpgjax.training.config import (  # TrainConfig re-exported: it lived here
     RUN_KEYS,
     TRACED_KEYS,  # noqa: F401 -- re-exported: the batchable config fields
     ConfigError,
     TrainConfig,
-    check_rollouts,
-    frequency_learning,
     learner_kwargs,
     traced_keys,
 )
-
-
-def robot_for_task(task: str):
-    """Map a task name to a robot: crawl -> nao, gallop -> ghostdog, else a robot/spec."""
-    from cpgjax.physics.robot import load_robot
-
-    alias = {"crawl": "nao", "gallop": "ghostdog"}
-    return load_robot(alias.get(task, task))
-
-
-def make_engine(config: TrainConfig, robot=None, batch_hint: int | None = None) -> Engine:
-    """The engine of a config; ``batch_hint`` (rollouts per trial over all runs) lets
-    ``backend="auto"`` pick the backend measured faster for that batch. With
-    ``learn_frequency`` the engine's theta ends with the two frequency coordinates
-    (:func:`cpgjax.training.config.frequency_learning`)."""
-    from cpgjax.physics import rewards
-
-    robot = robot if robot is not None else robot_for_task(config.task)
-    reward = None
-    if config.target_spine_angle is not None:
-        if robot.reward_kind != "crawl":
-            raise ValueError(
-                f"target_spine_angle applies to the crawl reward; robot {robot.name!r} uses "
-                f"{robot.reward_kind!r}"
-            )
-        reward = rewards.crawl(config.target_spine_angle)
-    return Engine(
-        robot,
-        config.backend,
-        batch_hint=batch_hint if batch_hint is not None else config.n_rollouts,
-        seconds=config.seconds,
-        reward=reward,
-        amp_mode=config.amp_mode,
-        n_basis=config.n_basis,
-        ascending_freq=config.ascending_freq,
-        descending_freq=config.descending_freq,
-        frequency=frequency_learning(config),
-        feedback=config.feedback,
-        feedback_gain=config.feedback_gain,
-        mjx_impl=config.mjx_impl,
-    )
-
-
-def check_engine(config: TrainConfig, engine: Engine) -> None:
-    """Refuse an engine whose theta does not match the config's frequency learning (an
-    engine built without ``frequency=`` for a ``learn_frequency`` run, or the reverse)."""
-    want = frequency_learning(config)
-    have = getattr(engine, "frequency", None)
-    if want != have:
-        raise ValueError(
-            f"the engine's frequency learning ({have}) does not match the config's ({want}); "
-            "build the engine with make_engine(config)"
-        )
-
-
-def make_learner(
-    config: TrainConfig, engine: Engine | None = None, *, per_run_feature: bool = False
-) -> L.Learner:
-    """The Cacla-gated learner of a config, built by name through
-    :func:`cpgjax.learners.make_learner` with only the settings that learner has
-    (:func:`cpgjax.training.config.learner_kwargs`); eNAC's ``paper`` feature gets the
-    episode's basis Gram matrix from ``engine``, as does an eNAC whose runs choose their
-    feature each (``per_run_feature``)."""
-    config.validate()
-    kw = learner_kwargs(config)
-    if "gram" in kw or per_run_feature:
-        if engine is None:
-            raise ValueError("eNAC feature='paper' needs the engine's basis Gram matrix")
-        kw["gram"] = engine.basis_gram()
-    return L.make_learner(f"cacla_{config.learner}", **kw)
-
-
-def make_hyper(learner: L.Learner, values: dict[str, float]):
-    """The Cacla hyper NamedTuple with the inner learner's traced fields and ``beta`` taken
-    from ``values``."""
-    h = learner.default_hyper
-    inner = h.inner
-    fields = {
-        k: jnp.asarray(v, jnp.float32)
-        for k, v in values.items()
-        if k in inner._fields and k != "feature"
-    }
-    if "feature" in values and "paper_feature" in inner._fields:  # eNAC's per-run feature
-        fields["paper_feature"] = jnp.asarray(values["feature"] == "paper", jnp.float32)
-    inner = inner._replace(**fields)
-    beta = jnp.asarray(values.get("beta", h.beta), jnp.float32)
-    return h._replace(inner=inner, beta=beta)
-
+from cpgjax.training.step import HostSteps, RunGroup, advance, run_trials
 
 #: Memory budget of one batch: this fraction of the available memory.
 MEMORY_FRACTION = 0.5
@@ -195,8 +116,8 @@ def max_rollouts(engine: Engine, n_runs: int) -> int:
 
 
 def check_batch(engine: Engine, n_rollouts: int, n_runs: int) -> None:
-    """Refuse an H whose batch of ``n_runs x H`` rollouts would not fit in memory."""
-    check_rollouts(n_rollouts)
+    """Refuse an H (a validated count, :meth:`TrainConfig.validate`) whose batch of
+    ``n_runs x H`` rollouts would not fit in memory."""
     top = max_rollouts(engine, n_runs)
     if n_rollouts > top:
         per = rollout_bytes(engine)
@@ -257,49 +178,30 @@ def select_runs(result: TrainResult, index, config: TrainConfig | None = None) -
     )
 
 
-def cross_runs(config: TrainConfig, seeds: Sequence[int], grid: Sequence[dict] | None) -> list:
-    """Every (grid point, seed) combination as a run dict: ``seed`` and the learner's traced
-    hyperparameters (the grid's value, else the config's), grid-major. A grid key that is
-    not a traced hyperparameter of the learner is refused."""
-    config = config.resolved()  # the learner's defaults for hyperparameters left at None
-    grid = list(grid) if grid else [{}]
-    traced = traced_keys(config.learner)
-    for g in grid:
-        bad = sorted(set(g) - set(traced))
-        if bad:
-            raise ValueError(
-                f"grid keys {bad} are not batchable for learner {config.learner!r}; "
-                f"batchable keys: {', '.join(traced)}"
-            )
-    return [
-        {"seed": int(s), **{k: float(g.get(k, getattr(config, k))) for k in traced}}
-        for g in grid
-        for s in seeds
-    ]
-
-
 class Trainer:
-    """A batch of learning runs sharing compiled steps (see module docstring)."""
+    """A batch of learning runs sharing compiled steps (see module docstring). Without an
+    ``engine`` the trainer builds its config's (:func:`cpgjax.training.build.make_engine`)
+    for ``n_runs`` runs of H rollouts a trial (``backend="auto"`` picks for that batch)."""
 
     def __init__(
-        self, config: TrainConfig, engine: Engine | None = None, *, on_device: bool | None = None
+        self,
+        config: TrainConfig,
+        engine: Engine | None = None,
+        *,
+        on_device: bool | None = None,
+        n_runs: int = 1,
     ):
         config = config.resolved()  # validates; records the learner defaults actually used
         self.config = config
-        self.engine = engine if engine is not None else make_engine(config)
+        if engine is None:
+            engine = make_engine(config, batch_hint=n_runs * config.n_rollouts)
+        self.engine = engine
         check_engine(config, self.engine)
         self._set_learner(make_learner(config, self.engine))
         self._per_run_feature = False  # the learner holds the Gram matrix for per-run features
         self.n_params = self.engine.n_params
         self.batch_engine = self.engine  # this batch's: with per-rollout rewards where runs differ
-        self.physics = None
-        if config.randomize is not None:
-            from cpgjax.physics.randomize import parse_spec
-
-            self.physics = parse_spec(config.randomize)
-            from cpgjax.training.on_device import trial_physics_jit  # (`on_device`: an argument)
-
-            self._trial_physics = trial_physics_jit
+        self.physics = None if config.randomize is None else parse_spec(config.randomize)
         # MJX: whole chunks of trials as one compiled program (None = on the MJX backend).
         self.on_device = self.engine.backend == "mjx" if on_device is None else bool(on_device)
         if self.on_device and self.engine.backend != "mjx":
@@ -313,34 +215,24 @@ class Trainer:
         every = self.config.checkpoint_every
         return min(every - trial % every, self.config.n_trials - trial)
 
-    def _advance(self, states, keys, hypers, n: int):
-        """``n`` trials from ``(states, keys)``: (states, keys, per-trial metrics (n, R))."""
-        if self.on_device:
-            while True:  # again with larger buffers if MuJoCo Warp's overflowed (pure: same keys)
-                if n not in self._chunks:
-                    self._chunks[n] = on_device.make_chunk(
-                        self.batch_engine, self.learner, n, self.physics
-                    )
-                out_states, out_keys, metrics = self._chunks[n](states, keys, hypers)
-                if not np.any(np.asarray(metrics.pop("overflow"))):
-                    return out_states, out_keys, metrics
-                self.engine.grow_warp_capacity()
-                self._chunks.clear()
-        keys, ask_keys = on_device.split_keys(keys)
-        pop, states = self._ask(ask_keys, states, hypers)
-        factors = None
-        if self.physics is not None:
-            h, n_body = int(pop.shape[1]), int(self.engine.model.nbody)
-            factors = self._trial_physics(ask_keys, self.physics, h, n_body)
-        ret = jnp.asarray(self.batch_engine.rollout(pop, physics=factors).ret, jnp.float32)
-        states, m = self._tell(pop, ret, states, hypers)
-        metrics = {k: m[k] for k in ("accepted", "delta", "value")}
-        metrics.update(
-            mean_return=jnp.mean(ret, axis=1),
-            stopped=states.stopped,
-            n_accepted=states.n_accepted,
-        )
-        return states, keys, {k: jnp.asarray(v)[None] for k, v in metrics.items()}
+    def _advance(self, group: RunGroup, n: int) -> dict:
+        """``n`` trials of ``group``: its per-trial metrics (n, R). The host advances one
+        trial (:func:`cpgjax.training.step.advance`); on the MJX backend ``n`` trials run as
+        one on-device chunk."""
+        if not self.on_device:
+            (metrics,) = advance([group], self.batch_engine.rollout, self.engine.model.nbody)
+            return metrics
+        while True:  # again with larger buffers if MuJoCo Warp's overflowed (pure: same keys)
+            if n not in self._chunks:
+                self._chunks[n] = on_device.make_chunk(
+                    self.batch_engine, self.learner, n, self.physics
+                )
+            states, keys, metrics = self._chunks[n](group.states, group.keys, group.hypers)
+            if not np.any(np.asarray(metrics.pop("overflow"))):
+                group.states, group.keys = states, keys
+                return {k: np.asarray(v) for k, v in metrics.items()}
+            self.engine.grow_warp_capacity()
+            self._chunks.clear()
 
     def _check_runs(self, runs: Sequence[dict]) -> list[dict]:
         """Explicit runs, completed from the config and checked: every key a traced
@@ -385,8 +277,6 @@ class Trainer:
     def _set_batch(self, runs: list[dict]) -> None:
         """This batch's engine (a per-rollout crawl reward where the runs' x0 differ) and
         learner (with the basis Gram matrix where the runs choose their eNAC feature)."""
-        from cpgjax.physics import rewards
-
         engine = self.engine
         if "target_spine_angle" in runs[0]:
             h = self.learner_rollouts()
@@ -401,14 +291,12 @@ class Trainer:
 
     def _set_learner(self, learner: L.Learner) -> None:
         self.learner = learner
-        self._ask = jax.jit(jax.vmap(learner.ask))
-        self._tell = jax.jit(on_device.per_run(learner.tell))  # batch-size-independent bits
-        self._init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, 0, 0)))
+        self._steps = HostSteps(learner)  # compiled once, for every batch of this trainer
         self._chunks = {}  # compiled on-device chunks by length
 
     def learner_rollouts(self) -> int:
         """H, the rollouts per trial."""
-        return int(self.config.n_rollouts)
+        return self.config.n_rollouts
 
     def physics_steps_per_episode(self) -> int:
         return self.engine.n_steps * self.engine.robot.n_substeps
@@ -444,102 +332,99 @@ class Trainer:
         cfg = self.config
         runs = cross_runs(cfg, seeds, grid) if runs is None else self._check_runs(runs)
         self._set_batch(runs)
-        hypers = jax.tree.map(
-            lambda *xs: jnp.stack(xs), *[make_hyper(self.learner, r) for r in runs]
-        )
         n_runs = len(runs)
-        check_batch(self.engine, self.learner_rollouts(), n_runs)  # before anything is written
+        h = self.learner_rollouts()
+        check_batch(self.engine, h, n_runs)  # before anything is written
         ckpt = None
         if checkpoint_dir is not None:  # refuse a foreign checkpoint before any simulation
             from cpgjax.training import checkpoint as C
 
             ckpt = C.RunCheckpointer(checkpoint_dir, cfg, runs)
+        group = RunGroup(
+            self.learner,
+            stack_hypers(self.learner, runs),
+            run_keys([r["seed"] for r in runs]),
+            self.physics,
+            self._steps,
+        )
         theta0 = jnp.zeros((self.n_params,), jnp.float32)
         t_start = time.perf_counter()
         steps_per_episode = self.physics_steps_per_episode()
         physics_steps = steps_per_episode
 
         start_trial = 0
-        history = {k: [] for k in HISTORY_KEYS}
-        keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
         restored = None
         if ckpt is not None and resume:  # a corrupt step fails here too, before any physics
-            restored = ckpt.restore_latest(
-                self._init(_init_keys(keys), theta0, hypers, jnp.zeros(n_runs, jnp.float32)), keys
-            )
+            like = group.initial_states(theta0, np.zeros(n_runs))
+            restored = ckpt.restore_latest(like, group.keys)
         # The unperturbed theta0's return, rolled out in the trials' batch shape so the
         # engine compiles once for the whole run.
-        batch0 = jnp.broadcast_to(theta0, (n_runs, self.learner_rollouts(), self.n_params))
+        batch0 = jnp.broadcast_to(theta0, (n_runs, h, self.n_params))
         r0 = np.asarray(self.batch_engine.rollout(batch0).ret, np.float32)
         r0 = r0.reshape(n_runs, -1)[:, 0]
-        states = self._init(_init_keys(keys), theta0, hypers, jnp.asarray(r0))
+        group.start(theta0, r0)
         if restored is not None:
-            start_trial, states, keys, history, physics_steps = restored
+            start_trial, group.states, group.keys, history, physics_steps = restored
+            group.history = {k: list(v) for k, v in history.items()}
         best = np.full(n_runs, -np.inf)
-        for v in history["mean_return"]:
+        for v in group.history.get("mean_return", []):
             best = np.maximum(best, v)
 
-        trial = start_trial
-        stopped = np.asarray(states.stopped) if hasattr(states, "stopped") else np.zeros(n_runs)
-        h = self.learner_rollouts()
-        while trial < cfg.n_trials and not np.all(stopped):
-            t0 = time.perf_counter()
-            n = self._chunk_length(trial)
-            states, keys, metrics = self._advance(states, keys, hypers, n)
-            metrics = {k: np.asarray(v) for k, v in metrics.items()}
-            dt = (time.perf_counter() - t0) / n
-            for i in range(n):
-                mean_ret = metrics["mean_return"][i]
-                for k in HISTORY_KEYS:
-                    history[k].append(metrics[k][i])
-                physics_steps += int(n_runs * h * steps_per_episode)
-                stopped = metrics["stopped"][i]
-                best = np.maximum(best, mean_ret)
-                trial += 1
-                if callback is not None:
-                    callback(
-                        TrialReport(
-                            trial,
-                            cfg.n_trials,
-                            mean_ret,
-                            best,
-                            metrics["n_accepted"][i],
-                            stopped,
-                            n_runs * h * steps_per_episode / max(dt, 1e-9),
-                        )
+        per_trial = n_runs * h * steps_per_episode
+
+        def on_trial(trial, _, metrics, dt):
+            nonlocal best, physics_steps
+            (m,) = metrics
+            physics_steps += int(per_trial)
+            best = np.maximum(best, m["mean_return"])
+            if callback is not None:
+                callback(
+                    TrialReport(
+                        trial,
+                        cfg.n_trials,
+                        m["mean_return"],
+                        best,
+                        m["n_accepted"],
+                        m["stopped"],
+                        per_trial / max(dt, 1e-9),
                     )
-                if np.all(stopped):  # the rest of a device chunk only repeats masked states
-                    break
+                )
+
+        def after_chunk(trial) -> bool:
             interrupted = should_stop is not None and should_stop()
             if ckpt is not None and (
                 trial % cfg.checkpoint_every == 0
                 or interrupted
-                or np.all(stopped)
+                or group.all_stopped()
                 or trial == cfg.n_trials
             ):
-                ckpt.save(trial, states, keys, history, physics_steps)
-            if interrupted:
-                break
+                ckpt.save(trial, group.states, group.keys, group.history, physics_steps)
+            return interrupted
+
+        trial = run_trials(
+            [group],
+            lambda live, n: [self._advance(group, n)],
+            cfg.n_trials,
+            start=start_trial,
+            chunk=self._chunk_length,
+            on_trial=on_trial,
+            after_chunk=after_chunk,
+        )
         wall = time.perf_counter() - t_start
-        hist = {k: np.asarray(v).reshape(len(v), n_runs) for k, v in history.items()}
+        hist = {k: np.asarray(group.history.get(k, [])).reshape(-1, n_runs) for k in HISTORY_KEYS}
         return TrainResult(
             config=cfg,
             hypers=runs,
             theta0=np.asarray(theta0),
-            thetas=np.asarray(L.current_theta(states)),
+            thetas=group.theta(),
             initial_return=float(r0[0]),
             history=hist,
-            accepted_updates=np.asarray(states.n_accepted),
+            accepted_updates=np.asarray(group.states.n_accepted),
             n_trials_run=trial,
             wall_s=wall,
             physics_steps=physics_steps,
             initial_returns=r0,
         )
-
-
-def _init_keys(keys):
-    """Per-run keys for ``init``, folded off the run keys so the trials' keys stay as they were."""
-    return jax.vmap(lambda k: jax.random.fold_in(k, 0x1417))(keys)
 
 
 def summary(result: TrainResult) -> dict:
