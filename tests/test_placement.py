@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from cpgjax.training import placement as pl
-from cpgjax.training.trainer import TrainConfig, Trainer, cross_runs, make_engine
+from cpgjax.training.build import cross_runs, make_engine
+from cpgjax.training.trainer import TrainConfig, Trainer
 
 # Seconds per batch, shaped as measured on an H200 host: the GPU's time per trial is nearly
 # flat in the batch (launch latency), native's grows with it.

@@ -40,7 +40,8 @@ from cpgjax.experiments.runs import learned_joint_columns, train_run
 from cpgjax.experiments.transfer import paper_transfer
 from cpgjax.io import atomic_write_text, dumps_json, jsonable
 from cpgjax.physics.engine import Engine
-from cpgjax.training.trainer import TrainConfig, make_engine
+from cpgjax.training.build import cross_runs, make_engine, robot_for_task
+from cpgjax.training.config import TrainConfig
 
 
 @dataclasses.dataclass
@@ -92,19 +93,16 @@ _ENGINES: dict = {}
 def engine_for(cfg: TrainConfig, batch: int | None = None) -> Engine:
     """One engine per (robot, backend, episode, DMP settings), re-rewarded per job: rewards
     are applied outside the compiled episode, so the posture test's two x0 and the
-    reshaping test share one compilation per batch shape. ``backend="auto"`` is resolved
-    for the job's ``batch`` (rollouts per trial) first."""
+    reshaping test share one compilation per batch shape. ``backend="auto"`` is resolved by
+    the engine (:func:`cpgjax.training.build.make_engine`) for the job's ``batch``
+    (rollouts per trial), so an auto engine is one per batch size."""
     from cpgjax.physics import rewards
-    from cpgjax.physics.engine import default_reward, resolve_backend
-    from cpgjax.training.trainer import robot_for_task
+    from cpgjax.physics.engine import default_reward
 
-    backend = cfg.backend
-    if backend == "auto":
-        backend = resolve_backend("auto", robot_for_task(cfg.task), batch or cfg.n_rollouts)
-    cfg = cfg.replace(backend=backend)
     key = (
         cfg.task,
         cfg.backend,
+        batch if cfg.backend == "auto" else None,
         cfg.mjx_impl,
         cfg.seconds,
         cfg.amp_mode,
@@ -113,7 +111,7 @@ def engine_for(cfg: TrainConfig, batch: int | None = None) -> Engine:
         cfg.descending_freq,
     )
     if key not in _ENGINES:
-        _ENGINES[key] = make_engine(cfg.replace(target_spine_angle=None))
+        _ENGINES[key] = make_engine(cfg.replace(target_spine_angle=None), batch_hint=batch)
     base = _ENGINES[key]
     if cfg.target_spine_angle is not None:
         return base.with_reward(rewards.crawl(cfg.target_spine_angle))
@@ -182,10 +180,9 @@ LR_GRID = (0.1, 0.2, 0.3, 0.4, 0.5)
 
 
 def job_runs(job: Job) -> list[dict]:
-    """The job's runs, grid-major as :func:`cpgjax.training.trainer.cross_runs`, each with
+    """The job's runs, grid-major as :func:`cpgjax.training.build.cross_runs`, each with
     its posture target (crawl) and eNAC feature, so runs of several jobs can share a batch."""
     from cpgjax.training.config import learner_kwargs
-    from cpgjax.training.trainer import cross_runs, robot_for_task
 
     cfg = job.config
     runs = cross_runs(cfg, job.seeds, list(job.grid) if job.grid else None)
@@ -255,7 +252,7 @@ def train_batches(settings: Settings, out: Path, names: list[str]) -> list[dict]
     records = []
     for b, (result, rows) in zip(batches, trained, strict=True):
         cfg, group, name = b["cfg"], b["group"], b["name"]
-        n_rollouts = len(b["runs"]) * int(cfg.n_rollouts)
+        n_rollouts = len(b["runs"]) * cfg.n_rollouts
         physics = sorted({r["physics"] for r in rows})
         record = {
             "name": name,
@@ -284,7 +281,7 @@ def train_batches(settings: Settings, out: Path, names: list[str]) -> list[dict]
                 settings.trained[job.dir] = write_sweep(
                     job.config,
                     list(job.grid),
-                    [(int(cfg.n_rollouts), sub, len(b["runs"]))],
+                    [(cfg.n_rollouts, sub, len(b["runs"]))],
                     record["backend"],
                     out / job.dir,
                     batch={k: record[k] for k in ("name", "runs", "jobs")},
@@ -317,7 +314,7 @@ def train_placed(settings: Settings, out: Path, batches: list[dict]) -> list[tup
     from cpgjax.physics import calibrate
     from cpgjax.physics.engine import auto_models
     from cpgjax.training import placement as pl
-    from cpgjax.training.trainer import robot_for_task
+    from cpgjax.training.build import robot_for_task
 
     candidates = placement_candidates(settings)
     models = {}
@@ -337,7 +334,7 @@ def train_placed(settings: Settings, out: Path, batches: list[dict]) -> list[tup
             if not models:  # one candidate: the plan's order alone matters
                 return float(n * cfg.n_rollouts)
             model = models[cfg.task][candidate]
-            return model.seconds(n * int(cfg.n_rollouts), steps * trials)
+            return model.seconds(n * cfg.n_rollouts, steps * trials)
 
         return pl.Work(b["name"], len(b["runs"]), seconds)
 
@@ -347,7 +344,7 @@ def train_placed(settings: Settings, out: Path, batches: list[dict]) -> list[tup
     for p in placements:  # built here, before the threads, so no two threads build one
         backend, impl = calibrate.CANDIDATES[p.candidate]
         cfg = batches[p.work]["cfg"].replace(backend=backend, mjx_impl=impl)
-        engines[p] = engine_for(cfg, p.n_runs * int(cfg.n_rollouts))
+        engines[p] = engine_for(cfg, p.n_runs * cfg.n_rollouts)
     concurrent = len({p.device for p in placements}) > 1
     for p in placements:
         print(

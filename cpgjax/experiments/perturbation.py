@@ -35,8 +35,8 @@ from cpgjax.io import atomic_write_text, dumps_json
 from cpgjax.physics import episode as ep
 from cpgjax.physics import perturb
 from cpgjax.physics.geometry import tilt_angle
+from cpgjax.training.build import make_engine
 from cpgjax.training.config import TrainConfig
-from cpgjax.training.trainer import make_engine
 
 #: Pushes come after the gait has settled, at a random phase of the next cycle.
 PUSH_SETTLE_S = 3.0

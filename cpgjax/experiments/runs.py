@@ -53,7 +53,8 @@ from cpgjax.io import atomic_path, atomic_write_text, dumps_json
 from cpgjax.physics import render
 from cpgjax.physics.engine import Engine
 from cpgjax.physics.randomize import parse_spec
-from cpgjax.training.trainer import TrainConfig, Trainer, TrainResult, cross_runs, make_engine
+from cpgjax.training.build import cross_runs, make_engine
+from cpgjax.training.trainer import TrainConfig, Trainer, TrainResult
 
 #: How the figures name the learners.
 LABELS = {
@@ -145,11 +146,12 @@ def train_run(
         raise ValueError("--seeds must be at least 1")
     config.validate()
     check_run_dir(out, config, seeds, resume)
-    batch = len(seeds) * len(grid or [{}]) * int(config.n_rollouts)
-    engine = engine if engine is not None else make_engine(config, batch_hint=batch)
+    runs = cross_runs(config, seeds, grid)
+    if engine is None:
+        engine = make_engine(config, batch_hint=len(runs) * config.n_rollouts)
     result = train_batch(
         config,
-        cross_runs(config, seeds, grid),
+        runs,
         out,
         engine,
         resume=resume,
@@ -163,7 +165,7 @@ def train_batch(
     config: TrainConfig,
     runs: list[dict],
     out: Path,
-    engine: Engine,
+    engine: Engine | None = None,
     *,
     resume: bool = False,
     progress: bool = True,
@@ -176,7 +178,7 @@ def train_batch(
     checkpoint and :class:`Interrupted`; no other artefacts. ``bar`` (``update(report)``,
     ``close()``) replaces the progress bar and ``should_stop`` (a :class:`SignalFlag`
     entered by the caller) the signal handling, for batches trained in threads."""
-    trainer = Trainer(config, engine)
+    trainer = Trainer(config, engine, n_runs=len(runs))
     raise_if_interrupted()  # a Ctrl-C during start-up that Python dropped
     start = max(saved_trials(out), default=0) if resume and checkpoints else 0
     if bar is None and progress:
@@ -253,7 +255,7 @@ def write_results(
         "n_params": int(engine.n_params),
         "episode_seconds": engine.seconds,
         "initial_return": result.initial_return,
-        "n_rollouts": int(cfg.n_rollouts),
+        "n_rollouts": cfg.n_rollouts,
         "returns": [[float(v) for v in hist[:, i]] for i in range(len(seeds))],
         "accepted_updates": [int(a) for a in result.accepted_updates],
         "accepted_history": [

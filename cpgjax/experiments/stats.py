@@ -113,3 +113,15 @@ def format_ci(values, fmt: str = "{:.2f}", level: float = 0.95) -> str:
     if math.isnan(lo):
         return fmt.format(m)
     return f"{fmt.format(m)} [{fmt.format(lo)}, {fmt.format(hi)}]"
+
+
+def fmt(v, digits: int = 4) -> str:
+    """A number for a table (``–`` for None)."""
+    return "–" if v is None else f"{v:.{digits}g}"
+
+
+def fmt_interval(d: dict, digits: int = 4) -> str:
+    """``"mean [lo, hi]"`` of an :func:`interval_dict` (the mean alone without an interval)."""
+    if d["lo"] is None:
+        return fmt(d["mean"], digits)
+    return f"{fmt(d['mean'], digits)} [{fmt(d['lo'], digits)}, {fmt(d['hi'], digits)}]"

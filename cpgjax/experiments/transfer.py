@@ -54,7 +54,8 @@ from cpgjax.physics import randomize
 from cpgjax.physics.check import FALL_HEIGHT_FRACTION, FALL_TILT_RAD, fallen
 from cpgjax.physics.engine import Engine
 from cpgjax.physics.robot import load_robot
-from cpgjax.training.trainer import TrainConfig, make_engine
+from cpgjax.training.build import make_engine
+from cpgjax.training.config import TrainConfig
 
 #: Success threshold: the fraction of the same policy's nominal distance a variant must keep.
 SUCCESS_FRACTION = 0.5
