@@ -14,19 +14,6 @@ _spec = importlib.util.spec_from_file_location("import_graph", ROOT / "tools" / 
 G = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(G)
 
-#: Edges of a known circle, each with why it is still there; remove an entry when its circle
-#: is gone (the test fails while an entry names an edge that no longer closes a circle).
-KNOWN_CIRCLE_EDGES = {
-    ("cpgjax.physics.calibrate", "cpgjax.physics.engine"): (
-        "calibrate builds an Engine to measure while the engine resolves 'auto' through "
-        "calibrate; calibrate is to take its measuring function from the caller"
-    ),
-    ("cpgjax.training.on_device", "cpgjax.training.trainer"): (
-        "the on-device program builds its engine and learner with the trainer's "
-        "make_engine/make_learner; those are moving to a builder module of training"
-    ),
-}
-
 
 @pytest.fixture(scope="module")
 def graph():
@@ -43,16 +30,8 @@ def test_no_import_goes_up_a_layer(graph):
     assert G.upward(graph) == []
 
 
-def test_no_circles_but_the_known_ones(graph):
-    pruned = {m: set(ts) for m, ts in graph.items()}
-    for a, b in KNOWN_CIRCLE_EDGES:
-        pruned[a].discard(b)
-    assert G.cycles(pruned) == []
-    circles = G.cycles(graph)
-    for a, b in KNOWN_CIRCLE_EDGES:
-        assert b in graph[a] and any({a, b} <= set(c) for c in circles), (
-            f"{a} -> {b} closes no circle any more: remove it from KNOWN_CIRCLE_EDGES"
-        )
+def test_no_circles(graph):
+    assert G.cycles(graph) == []
 
 
 def test_the_graph_sees_function_level_imports_and_both_rules(tmp_path):

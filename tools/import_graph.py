@@ -34,6 +34,7 @@ _LAYER_OF_PREFIX = (
     ("cpgjax.learners", 0),
     ("cpgjax.io", 0),
     ("cpgjax.machine", 0),
+    ("cpgjax.progress", 0),
     ("cpgjax.physics", 1),
     ("cpgjax.training", 2),
     ("cpgjax.experiments", 3),

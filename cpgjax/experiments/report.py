@@ -348,10 +348,22 @@ def contrast_text(rgba) -> str:
     return "white" if float(linear @ (0.2126, 0.7152, 0.0722)) < 0.179 else "black"
 
 
+def timing_line(results: dict) -> str:
+    """How long training took and its physics steps/s (as defined in
+    :mod:`cpgjax.experiments.runs`), in one sentence."""
+    rate = results.get("steps_per_s")
+    if "trials_wall_s" not in results:  # a results.json from before that definition
+        return f"{results['physics_steps']:,} physics steps in {results['wall_s']:.1f} s"
+    if rate is None:
+        return f"trained {results['wall_s']:.1f} s; no trial ran (resumed after the last one)"
+    return (
+        f"trained {results['wall_s']:.1f} s: {results['trials_physics_steps']:,} physics steps "
+        f"in {results['trials_wall_s']:.1f} s of trials ({rate / 1e3:.0f}k steps/s)"
+    )
+
+
 def write_run_html(out: Path, results: dict) -> Path:
     """``report.html`` of one training run: settings, the per-seed table, figures, video."""
-    from cpgjax.experiments.runs import timing_line  # runs imports this module
-
     out = Path(out)
     has_spine = any(a is not None for a in results.get("spine_angle_after") or [])
     header = ["seed", "accepted updates", "trials", "return before", "return after"]

@@ -48,7 +48,7 @@ from cpgjax.experiments.interrupts import (  # noqa: F401 (re-exported)
     raise_if_interrupted,
     saved_trials,
 )
-from cpgjax.experiments.report import write_run_html
+from cpgjax.experiments.report import timing_line, write_run_html  # noqa: F401 (re-exported)
 from cpgjax.io import atomic_path, atomic_write_text, dumps_json
 from cpgjax.physics import render
 from cpgjax.physics.engine import Engine
@@ -306,19 +306,6 @@ def write_results(
 
     tblog.write_runs(out, tblog.train_histories(results))
     return results
-
-
-def timing_line(results: dict) -> str:
-    """How long training took and its physics steps/s (module docstring), in one sentence."""
-    rate = results.get("steps_per_s")
-    if "trials_wall_s" not in results:  # written before the steps/s definition above
-        return f"{results['physics_steps']:,} physics steps in {results['wall_s']:.1f} s"
-    if rate is None:
-        return f"trained {results['wall_s']:.1f} s; no trial ran (resumed after the last one)"
-    return (
-        f"trained {results['wall_s']:.1f} s: {results['trials_physics_steps']:,} physics steps "
-        f"in {results['trials_wall_s']:.1f} s of trials ({rate / 1e3:.0f}k steps/s)"
-    )
 
 
 def frequency_report(engine: Engine, thetas) -> dict:
