@@ -20,7 +20,8 @@
 #            robots, under each CUDA-graph capture mode (warp, warp_staged, warp_staged_ex, jax)
 #   wide     paper_<gpu>_wide30.json: `cpgjax paper --seeds-per-condition 30`
 # Knobs: OUT (default ./gpu_out), PYTHON, SITE (/tmp/site), PARTS, STEPS (default
-# "warp bench paper arena"), ARENA_TRIALS (5), GAIT_TRIALS (40), T_* per-step limits (s).
+# "warp bench paper arena"), ARENA_TRIALS (5), GAIT_TRIALS (40), T_* per-step limits (s),
+# BENCH_NAO=0 / BENCH_NATIVE=0 (skip those bench rows), PAPER_RUNS (default "first second").
 set -u
 PY=${PYTHON:-python3}
 OUT=${OUT:-./gpu_out}
@@ -90,14 +91,14 @@ if has bench; then
   f=$OUT/bench_${tag}_warp.json
   step bench_warp "${T_BENCH:-200}" "${bench[@]}" --backend mjx --impl warp --robot ghostdog \
     --batch 10 1024 16384 --partial "$f"
-  step bench_warp_nao "${T_BENCH_NAO:-90}" "${bench[@]}" --backend mjx --impl warp --robot nao \
+  [[ ${BENCH_NAO:-1} == 1 ]] && step bench_warp_nao "${T_BENCH_NAO:-90}" "${bench[@]}" --backend mjx --impl warp --robot nao \
     --batch 10 1024 --partial "$OUT/bench_${tag}_warp_nao.json"
-  step bench_native "${T_NATIVE:-60}" "${bench[@]}" --backend native --robot ghostdog \
+  [[ ${BENCH_NATIVE:-1} == 1 ]] && step bench_native "${T_NATIVE:-60}" "${bench[@]}" --backend native --robot ghostdog \
     --batch 10 1024 16384 --partial "$OUT/bench_${tag}_native.json"
   for g in "$f" "$OUT/bench_${tag}_warp_nao.json" "$OUT/bench_${tag}_native.json"; do stamp "$g"; done
 fi
 if has paper; then
-  for run in first second; do
+  for run in ${PAPER_RUNS:-first second}; do
     rm -rf "/tmp/paper_$run"
     t0=$(date +%s)
     step "paper_$run" "$([[ $run == first ]] && echo "${T_PAPER:-260}" || echo "${T_PAPER2:-150}")" "$PY" -m cpgjax paper --backend auto --no-video \
