@@ -131,13 +131,13 @@ def test_interrupt_after_a_checkpoint_says_how_to_resume(tmp_path):
 
 
 def test_an_existing_folder_is_kept_and_freed_on_interrupt(tmp_path):
-    from cpgjax.experiments.runs import after_interrupt, check_out_dir
+    from cpgjax.experiments.runs import after_interrupt, check_run_dir
 
     (tmp_path / "checkpoints").mkdir()
     (tmp_path / "checkpoints" / "run.json").write_text("{}")
     assert "nothing is saved" in after_interrupt(tmp_path, created=False)
     assert tmp_path.is_dir() and not (tmp_path / "checkpoints").exists()
-    check_out_dir(tmp_path, None, [0], resume=False)  # a rerun is accepted
+    check_run_dir(tmp_path, None, [0], resume=False)  # a rerun is accepted
 
 
 def _help(*argv) -> str:

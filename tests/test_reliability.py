@@ -483,9 +483,9 @@ def test_learner_settings_are_valid_or_refused(lr, sigma, beta, h):
         )
         learners.cacla(learners.power(sigma=sigma, n_rollouts=h), beta=beta)
     except ValueError:
-        assert not (valid and 0 < beta <= 1)
+        assert not (valid and positive32(beta) and beta <= 1)
         return
-    assert valid and 0 < beta <= 1
+    assert valid and positive32(beta) and beta <= 1
 
 
 @SETTINGS

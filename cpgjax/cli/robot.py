@@ -77,7 +77,9 @@ def check(
 def _check(robot, seconds, gait, compare_steps, mjx, mjx_budget, as_json):
     from cpgjax import progress
     from cpgjax.cli.common import emit_json
+    from cpgjax.physics.bundled import resolve_spec
 
+    resolve_spec(robot)  # a wrong name or path: one line, before anything is loaded
     progress.note(f"robot check: loading MuJoCo, JAX and robot {robot}")
     from cpgjax.physics.check import check_robot
 

@@ -1,5 +1,6 @@
-"""Where the bundled robots are, and their names: no MuJoCo or JAX, so ``cpgjax robot list``
-starts in a fraction of a second."""
+"""Where the bundled robots are, their names, and which spec file a robot name or path means:
+no MuJoCo or JAX, so ``cpgjax robot list`` starts, and a wrong name is refused, in a fraction
+of a second."""
 
 from __future__ import annotations
 
@@ -18,3 +19,22 @@ def list_robots() -> list[str]:
     if not ROBOTS_DIR.is_dir():
         return []
     return sorted(p.name for p in ROBOTS_DIR.iterdir() if (p / SPEC_FILE).is_file())
+
+
+def resolve_spec(name_or_path: str | Path) -> Path:
+    """A robot name (folder of ``robots/``) or a path to a ``robot.toml`` (or its folder)."""
+    p = Path(name_or_path).expanduser()
+    looks_like_path = p.suffix == ".toml" or len(p.parts) > 1 or str(name_or_path).startswith(".")
+    if looks_like_path or p.exists():
+        if p.is_dir():
+            p = p / SPEC_FILE
+        if not p.is_file():
+            raise FileNotFoundError(f"robot spec {p} does not exist")
+        return p
+    bundled = ROBOTS_DIR / str(name_or_path) / SPEC_FILE
+    if bundled.is_file():
+        return bundled
+    raise ValueError(
+        f"unknown robot {str(name_or_path)!r}; bundled robots: {', '.join(list_robots()) or '-'}"
+        " (or give the path of a robot.toml)"
+    )

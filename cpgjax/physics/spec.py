@@ -27,7 +27,12 @@ import numpy as np
 
 from cpgjax.control import controller
 from cpgjax.control.gaits import GAITS, Gait, get_gait
-from cpgjax.physics.bundled import ROBOTS_DIR, SPEC_FILE, list_robots  # noqa: F401 (re-exported)
+from cpgjax.physics.bundled import (  # noqa: F401 (re-exported)
+    ROBOTS_DIR,
+    SPEC_FILE,
+    list_robots,
+    resolve_spec,
+)
 
 REWARD_KINDS = ("crawl", "gallop")
 
@@ -71,25 +76,6 @@ class Foot(NamedTuple):
     geoms: tuple[int, ...]  # ids of the collidable geoms whose ground contact is this foot's
     cells: tuple[int, ...]  # 0-based CPG cells a touchdown shifts; cells[0] is the reference
     phase_reset: float | None  # rad, the reference cell's set phase; None = measured
-
-
-def resolve_spec(name_or_path: str | Path) -> Path:
-    """A robot name (folder of ``robots/``) or a path to a ``robot.toml`` (or its folder)."""
-    p = Path(name_or_path).expanduser()
-    looks_like_path = p.suffix == ".toml" or len(p.parts) > 1 or str(name_or_path).startswith(".")
-    if looks_like_path or p.exists():
-        if p.is_dir():
-            p = p / SPEC_FILE
-        if not p.is_file():
-            raise FileNotFoundError(f"robot spec {p} does not exist")
-        return p
-    bundled = ROBOTS_DIR / str(name_or_path) / SPEC_FILE
-    if bundled.is_file():
-        return bundled
-    raise ValueError(
-        f"unknown robot {str(name_or_path)!r}; bundled robots: {', '.join(list_robots()) or '-'}"
-        " (or give the path of a robot.toml)"
-    )
 
 
 def _names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
