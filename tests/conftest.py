@@ -6,14 +6,51 @@ without help a worker keeps every program it ever compiled: its memory grew from
 3 GB over the suite, and with the CLI subprocesses beside the two workers a 5 GB limit was
 crossed late in the run. So after each module the compiled programs and their caches are
 dropped and the freed heap returned to the system; the next module compiles what it uses.
+
+Many modules compile the same programs (one robot's episode at one batch shape, a learner's
+update). So the suite runs with JAX's persistent compilation cache in a directory of its own,
+made empty for each session and shared by the xdist workers and the CLI subprocesses: a
+program compiled once is loaded from disk by every later module instead of compiled again.
 """
 
 from __future__ import annotations
 
 import ctypes
 import gc
+import os
+import shutil
+import sys
+import tempfile
 
 import pytest
+
+_CACHE_VARS = {
+    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0.2",
+    "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
+}
+
+
+def pytest_configure(config):
+    """One empty compilation cache per session, made by the controller (the xdist workers and
+    every subprocess inherit its environment); ``CPGJAX_TEST_JAX_CACHE=off`` runs without."""
+    if hasattr(config, "workerinput") or os.environ.get("CPGJAX_TEST_JAX_CACHE") == "off":
+        return
+    path = tempfile.mkdtemp(prefix="cpgjax-test-jax-cache-")
+    config._cpgjax_jax_cache = path
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = path
+    os.environ.update(_CACHE_VARS)
+    if "jax" in sys.modules:  # imported by a plugin before this hook: set its config too
+        import jax
+
+        jax.config.update("jax_compilation_cache_dir", path)
+        for name, value in _CACHE_VARS.items():
+            jax.config.update(name.lower(), float(value) if "TIME" in name else int(value))
+
+
+def pytest_unconfigure(config):
+    path = getattr(config, "_cpgjax_jax_cache", None)
+    if path:
+        shutil.rmtree(path, ignore_errors=True)
 
 
 def _trim_heap() -> None:

@@ -103,9 +103,15 @@ def test_discretisation_error_against_solve_ivp():
         jw = controller.joint_weights(params, weights)
         flat, unravel = jax.flatten_util.ravel_pytree(state)
 
+        # compiled once: DOP853 at rtol 1e-10 calls it thousands of times
+        deriv = jax.jit(
+            lambda x: jax.flatten_util.ravel_pytree(
+                controller.derivatives(params, unravel(x), jw)
+            )[0]
+        )
+
         def rhs(t, x):
-            d = controller.derivatives(params, unravel(jnp.asarray(x)), jw)
-            return np.asarray(jax.flatten_util.ravel_pytree(d)[0])
+            return np.asarray(deriv(jnp.asarray(x)))
 
         sol = solve_ivp(rhs, (0, t_end), np.asarray(flat), method="DOP853", rtol=1e-10, atol=1e-10)
         ref = unravel(jnp.asarray(sol.y[:, -1]))

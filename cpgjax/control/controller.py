@@ -229,8 +229,13 @@ def step(
     """Advance CPG + DMPs by ``dt`` seconds in ``substeps`` RK4 steps; return the targets."""
     jw = joint_weights(params, weights)
     h = dt / substeps
-    for _ in range(substeps):  # static unroll: substeps is a small Python int
-        state = cpg.rk4(lambda s: derivatives(params, s, jw), state, h)
+
+    def substep(_, s):
+        return cpg.rk4(lambda x: derivatives(params, x, jw), s, h)
+
+    # A loop, not an unrolled Python for: XLA compiles one RK4 step instead of ``substeps``
+    # copies (GhostDog's 7 substeps made the controller 7x slower to compile, same values).
+    state = jax.lax.fori_loop(0, substeps, substep, state) if substeps > 1 else substep(0, state)
     return state, targets(params, state)
 
 
