@@ -256,3 +256,13 @@ def test_affine_controls_equal_the_controller_scan(robots):
         affine = engine.affine_controls()
         got = affine.targets(affine.row_weights(th.astype(np.float64)), 0, engine.n_steps)
         np.testing.assert_allclose(got, np.asarray(out.targets), atol=2e-5, err_msg=name)
+        rec = affine.records(affine.row_weights(th, affine.joint_rows), 0, engine.n_steps)
+        for key in ("y", "y_dot"):
+            want = np.asarray(getattr(out, key))
+            scale = np.abs(want).max()
+            assert scale > 0.1, (name, key)  # the records are not trivially zero
+            np.testing.assert_allclose(rec[key], want, atol=2e-5 * scale, err_msg=(name, key))
+        # a recorded episode steps exactly the controls of the unrecorded one
+        plain, recorded = engine.rollout(th[:2]), engine.rollout(th[:2], record=True)
+        np.testing.assert_array_equal(recorded.distance, plain.distance)
+        np.testing.assert_array_equal(recorded.trajectories["targets"], got[:2].astype(np.float32))

@@ -848,11 +848,13 @@ class Engine:
     def _rollout_native(self, thetas, record, physics=None):
         # Learned frequencies make the controls non-affine in theta: the vmapped scan computes
         # them (docs/design.md §7); otherwise the affine map is exact and much cheaper.
-        if record or self.frequency is not None:
+        if self.frequency is not None:
             segments = native.scan_segments(self.spec, self.controls_fn, thetas, self.segment_steps)
         else:
             affine = self.affine_controls()
-            segments = native.affine_segments(self.spec, affine, thetas, self.segment_steps)
+            segments = native.affine_segments(
+                self.spec, affine, thetas, self.segment_steps, record=record
+            )
         models = None
         if physics is not None:
             models = self._randomized_models(physics)

@@ -117,6 +117,11 @@ class AffineControls(NamedTuple):
     :mod:`cpgjax.control.frequency`) change the CPG's clock, and so every target, non-linearly
     in theta; :meth:`build` refuses such a spec and the engine computes those controls by the
     batched controller scan (:func:`scan_segments`).
+
+    The DMP outputs ``y`` and ``y_dot`` are affine in the weights too (same argument), so a
+    recorded episode's controller records come from the same probes (:meth:`records`): a
+    recorded native episode needs no controller compilation of its own and steps exactly
+    the controls of the unrecorded one.
     """
 
     f0: np.ndarray  # (T, K) targets at theta = 0
@@ -124,6 +129,11 @@ class AffineControls(NamedTuple):
     rows: np.ndarray  # (K,) learned row of each target, -1 = none
     n_rows: int
     n_basis: int
+    y0: np.ndarray  # (T, J) DMP outputs at theta = 0
+    y_jac: np.ndarray  # (T, J, N) d y / d weight of the joint's row
+    y_dot0: np.ndarray  # (T, J)
+    y_dot_jac: np.ndarray  # (T, J, N)
+    joint_rows: np.ndarray  # (J,) learned row of each DMP joint, -1 = none
 
     @classmethod
     def build(cls, spec: EpisodeSpec, controls: Callable) -> AffineControls:
@@ -141,20 +151,29 @@ class AffineControls(NamedTuple):
         _, out = controls(
             batch_state0(spec, n_basis + 1), jnp.asarray(probes.reshape(n_basis + 1, -1))
         )
-        t = np.asarray(out.targets, np.float64)  # (N + 1, T, K)
         params = spec.ctrl_params
-        rows = np.asarray(params.weight_row)
-        rows = np.concatenate([rows, rows[np.asarray(params.follower_leader)]])
-        jac = np.moveaxis(t[1:] - t[0], 0, -1)  # (T, K, N)
-        jac[:, rows < 0, :] = 0.0
-        return cls(t[0], np.ascontiguousarray(jac), rows, n_rows, n_basis)
+        joint_rows = np.asarray(params.weight_row)
+        rows = np.concatenate([joint_rows, joint_rows[np.asarray(params.follower_leader)]])
 
-    def row_weights(self, thetas):
-        """(B, K, N) weights read by each target (zeros for unlearned ones)."""
+        def affine(values, rows):  # (N + 1, T, X) probe outputs -> value at 0, Jacobian
+            v = np.asarray(values, np.float64)
+            jac = np.moveaxis(v[1:] - v[0], 0, -1)  # (T, X, N)
+            jac[:, rows < 0, :] = 0.0
+            return v[0], np.ascontiguousarray(jac)
+
+        f0, jac = affine(out.targets, rows)
+        y0, y_jac = affine(out.y, joint_rows)
+        y_dot0, y_dot_jac = affine(out.y_dot, joint_rows)
+        return cls(f0, jac, rows, n_rows, n_basis, y0, y_jac, y_dot0, y_dot_jac, joint_rows)
+
+    def row_weights(self, thetas, rows=None):
+        """(B, K, N) weights read by each target (zeros for unlearned ones); ``rows``: other
+        per-output rows (e.g. :attr:`joint_rows`)."""
         np_ = xp(thetas)
+        rows = self.rows if rows is None else rows
         w = thetas.reshape(thetas.shape[0], self.n_rows, self.n_basis)
         w = np_.concatenate([w, np_.zeros_like(w[:, :1])], axis=1)
-        return w[:, np.where(self.rows >= 0, self.rows, self.n_rows)]
+        return w[:, np.where(rows >= 0, rows, self.n_rows)]
 
     def targets(self, weights, start: int, stop: int):
         """(B, stop - start, K) targets of control steps start..stop-1."""
@@ -162,24 +181,45 @@ class AffineControls(NamedTuple):
         jac = self.jac[start:stop]
         return self.f0[start:stop] + np_.einsum("tkn,bkn->btk", jac, weights)
 
+    def records(self, joint_weights, start: int, stop: int) -> dict:
+        """The controller's records ``y`` and ``y_dot`` (B, stop - start, J), float32 as the
+        scan's, from ``row_weights(thetas, joint_rows)``."""
+        out = {}
+        for name, v0, jac in (
+            ("y", self.y0, self.y_jac),
+            ("y_dot", self.y_dot0, self.y_dot_jac),
+        ):
+            v = v0[start:stop] + np.einsum("tjn,bjn->btj", jac[start:stop], joint_weights)
+            out[name] = v.astype(np.float32)
+        return out
+
 
 def _spans(n_steps: int, segment_steps: int) -> Iterator[tuple[int, int]]:
     for start in range(0, n_steps, segment_steps):
         yield start, min(start + segment_steps, n_steps)
 
 
-def affine_segments(spec: EpisodeSpec, affine: AffineControls, thetas, segment_steps: int):
-    """Full ctrl (B, seg, nu) per time segment from :class:`AffineControls`; no records."""
-    weights = affine.row_weights(np.asarray(thetas, np.float64))
+def affine_segments(
+    spec: EpisodeSpec, affine: AffineControls, thetas, segment_steps: int, record: bool = False
+):
+    """Full ctrl (B, seg, nu) per time segment from :class:`AffineControls`; with ``record``,
+    the controller's records (``y``, ``y_dot``, ``targets``, as :func:`scan_segments`)."""
+    thetas = np.asarray(thetas, np.float64)
+    weights = affine.row_weights(thetas)
+    joint_weights = affine.row_weights(thetas, affine.joint_rows) if record else None
     for start, stop in _spans(spec.n_steps, segment_steps):
         targets = affine.targets(weights, start, stop)
-        yield ctrl_from_targets(spec.ctrl0, spec.ctrl_index, targets), None
+        rec = None
+        if record:
+            rec = affine.records(joint_weights, start, stop)
+            rec["targets"] = targets.astype(np.float32)
+        yield ctrl_from_targets(spec.ctrl0, spec.ctrl_index, targets), rec
 
 
 def scan_segments(spec: EpisodeSpec, controls: Callable[[int], Callable], thetas, segment_steps):
     """Full ctrl (B, seg, nu) per time segment from the controller scan, with its records
-    (``y``, ``y_dot``, ``targets``); the path for recorded episodes and for learned
-    frequencies, where the controls are not affine in theta. ``controls(n)`` is the
+    (``y``, ``y_dot``, ``targets``); the path for learned frequencies, where the controls are
+    not affine in theta. ``controls(n)`` is the
     (compiled) batched controller of ``n`` steps, a function
     ``(state, thetas) -> (state, ControllerOutput)``."""
     spans = list(_spans(spec.n_steps, segment_steps))
