@@ -58,7 +58,7 @@ def enable_compilation_cache(path: str | None = None, min_compile_seconds: float
 _CACHES = (
     ("cpgjax.learners.base", "_compiled_run"),  # compiled learner runs
     ("cpgjax.learners.es", "_strategy"),  # evosax strategies
-    ("cpgjax.experiments.paper", "_ENGINES"),  # the paper's engines, one per robot setting
+    ("cpgjax.experiments.batches", "_ENGINES"),  # the batch runner's engines, one per robot setting
     ("cpgjax.physics.feedback", "_MEASURED"),  # touchdown phases measured per robot
 )
 

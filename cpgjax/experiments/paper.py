@@ -34,13 +34,20 @@ import mujoco
 import numpy as np
 
 from cpgjax.experiments import plots
+from cpgjax.experiments.batches import (  # noqa: F401 (_ENGINES re-exported: the engine cache)
+    _ENGINES,
+    Batch,
+    RunnerSettings,
+    engine_for,
+    train_placed,
+)
 from cpgjax.experiments.claims import EXPERIMENTS
 from cpgjax.experiments.report import write_report
 from cpgjax.experiments.runs import learned_joint_columns, train_run
 from cpgjax.experiments.transfer import paper_transfer
 from cpgjax.io import atomic_write_text, dumps_json, jsonable
 from cpgjax.physics.engine import Engine
-from cpgjax.training.build import cross_runs, make_engine, robot_for_task
+from cpgjax.training.build import cross_runs, robot_for_task
 from cpgjax.training.config import TrainConfig
 
 
@@ -63,8 +70,21 @@ class Settings:
     # True: every run of one robot and learner in one batch (train_batches); False: one
     # batch per experiment part.
     joint: bool = True
+    # a Ray address (ray://host:port, auto, local): every batch a task on that cluster
+    cluster: str | None = None
     # job directory -> its results, filled by train_batches (not a setting: not reported)
     trained: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    def runner(self) -> RunnerSettings:
+        """How the paper's batches run (:func:`cpgjax.experiments.batches.train_placed`)."""
+        return RunnerSettings(
+            backend=self.backend,
+            mjx_impl=self.mjx_impl,
+            progress=self.progress,
+            checkpoints=self.checkpoints,
+            label="paper",
+            cluster=self.cluster,
+        )
 
     def config(self, **kw) -> TrainConfig:
         return TrainConfig(
@@ -85,37 +105,6 @@ def seeds_for(settings: Settings, paper_seeds: list[int]) -> list[int]:
     if isinstance(n, bool) or int(n) != n or n < 1:
         raise ValueError(f"--seeds-per-condition must be an integer >= 1, got {n!r}")
     return [paper_seeds[0] + i for i in range(int(n))]
-
-
-_ENGINES: dict = {}
-
-
-def engine_for(cfg: TrainConfig, batch: int | None = None) -> Engine:
-    """One engine per (robot, backend, episode, DMP settings), re-rewarded per job: rewards
-    are applied outside the compiled episode, so the posture test's two x0 and the
-    reshaping test share one compilation per batch shape. ``backend="auto"`` is resolved by
-    the engine (:func:`cpgjax.training.build.make_engine`) for the job's ``batch``
-    (rollouts per trial), so an auto engine is one per batch size."""
-    from cpgjax.physics import rewards
-    from cpgjax.physics.engine import default_reward
-
-    key = (
-        cfg.task,
-        cfg.backend,
-        batch if cfg.backend == "auto" else None,
-        cfg.mjx_impl,
-        cfg.seconds,
-        cfg.amp_mode,
-        cfg.n_basis,
-        cfg.ascending_freq,
-        cfg.descending_freq,
-    )
-    if key not in _ENGINES:
-        _ENGINES[key] = make_engine(cfg.replace(target_spine_angle=None), batch_hint=batch)
-    base = _ENGINES[key]
-    if cfg.target_spine_angle is not None:
-        return base.with_reward(rewards.crawl(cfg.target_spine_angle))
-    return base.with_reward(default_reward(base.robot))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -248,7 +237,11 @@ def train_batches(settings: Settings, out: Path, names: list[str]) -> list[dict]
             }
         )
     t0 = time.perf_counter()
-    trained = train_placed(settings, out, batches)
+    trained = train_placed(
+        settings.runner(),
+        out,
+        [Batch(b["name"], b["cfg"], b["runs"]) for b in batches],
+    )
     records = []
     for b, (result, rows) in zip(batches, trained, strict=True):
         cfg, group, name = b["cfg"], b["group"], b["name"]
@@ -293,95 +286,6 @@ def train_batches(settings: Settings, out: Path, names: list[str]) -> list[dict]
     return records
 
 
-def placement_candidates(settings: Settings) -> list[str]:
-    """The physics the paper's batches may be placed on: with ``auto``, every candidate
-    measured on this machine (:func:`cpgjax.physics.engine.auto_candidates`, native alone
-    without an accelerator); else the one asked for."""
-    from cpgjax.physics.engine import accelerator_available, auto_candidates, default_mjx_impl
-
-    if settings.backend == "auto":
-        return auto_candidates() if accelerator_available() else ["native"]
-    if settings.backend == "native":
-        return ["native"]
-    return [f"mjx-{settings.mjx_impl or default_mjx_impl()}"]
-
-
-def train_placed(settings: Settings, out: Path, batches: list[dict]) -> list[tuple]:
-    """Train ``batches`` (dicts of ``name``, ``cfg``, ``runs``) placed on the host's devices
-    (:func:`cpgjax.training.placement.plan`), concurrently; per batch ``(TrainResult, plan
-    rows)``, its parts joined where it was split."""
-    from cpgjax.experiments.runs import BatchProgress, SignalFlag, train_batch
-    from cpgjax.physics import calibrate
-    from cpgjax.physics.engine import auto_models
-    from cpgjax.training import placement as pl
-    from cpgjax.training.build import robot_for_task
-
-    candidates = placement_candidates(settings)
-    models = {}
-    if len(candidates) > 1:
-        by_robot: dict[str, list[int]] = {}
-        for b in batches:
-            by_robot.setdefault(b["cfg"].task, []).append(len(b["runs"]) * b["cfg"].n_rollouts)
-        models = {t: auto_models(robot_for_task(t), sizes) for t, sizes in by_robot.items()}
-
-    def work(b):
-        cfg = b["cfg"]
-        robot = robot_for_task(cfg.task)
-        steps = robot.n_steps(cfg.seconds or robot.episode_seconds) * robot.n_substeps
-        trials = int(cfg.n_trials)
-
-        def seconds(candidate, n):
-            if not models:  # one candidate: the plan's order alone matters
-                return float(n * cfg.n_rollouts)
-            model = models[cfg.task][candidate]
-            return model.seconds(n * cfg.n_rollouts, steps * trials)
-
-        return pl.Work(b["name"], len(b["runs"]), seconds)
-
-    works = [work(b) for b in batches]
-    placements = pl.plan(works, candidates)
-    engines = {}
-    for p in placements:  # built here, before the threads, so no two threads build one
-        backend, impl = calibrate.CANDIDATES[p.candidate]
-        cfg = batches[p.work]["cfg"].replace(backend=backend, mjx_impl=impl)
-        engines[p] = engine_for(cfg, p.n_runs * cfg.n_rollouts)
-    concurrent = len({p.device for p in placements}) > 1
-    for p in placements:
-        print(
-            f"paper: batch {works[p.work].name} runs {p.start}-{p.stop - 1} on {p.device} "
-            f"({p.candidate}), predicted {p.predicted_s:.0f} s",
-            flush=True,
-        )
-
-    def run(p):
-        b = batches[p.work]
-        bdir = out / "batches" / b["name"]
-        if p.n_runs != len(b["runs"]):
-            bdir = bdir / f"runs{p.start}-{p.stop - 1}"
-        return train_batch(
-            b["cfg"].replace(backend=engines[p].backend, mjx_impl=engines[p].mjx_impl),
-            b["runs"][p.start : p.stop],
-            bdir,
-            engines[p],
-            resume=(bdir / "checkpoints" / "run.json").exists(),
-            progress=settings.progress and not concurrent,
-            bar=bars.bar(f"{b['name']} {p.start}-{p.stop - 1} {p.candidate}", b["cfg"].n_trials),
-            checkpoints=settings.checkpoints,
-            should_stop=flag,
-        )
-
-    with SignalFlag() as flag, BatchProgress(enabled=concurrent and settings.progress) as bars:
-        done = pl.run_plan(placements, run)
-    measured = [d["measured_s"] for d in done]
-    rows = pl.plan_record(works, placements, measured)
-    out_list = []
-    for i, _ in enumerate(batches):
-        parts = [d["result"] for d, p in zip(done, placements, strict=True) if p.work == i]
-        mine = [r for r, p in zip(rows, placements, strict=True) if p.work == i]
-        out_list.append((pl.join_results(parts), mine))
-    return out_list
-
-
 def _train(settings: Settings, out: Path, job: Job) -> dict:
     """The job's results (``results.json``, or a sweep's table): from its robot's batch when
     :func:`train_batches` trained it, else trained now as a batch of its own."""
@@ -394,7 +298,14 @@ def _train(settings: Settings, out: Path, job: Job) -> dict:
         from cpgjax.experiments.sweeps import run_sweep
 
         return run_sweep(
-            cfg, list(job.grid), list(job.seeds), d, progress=settings.progress, engine=engine
+            cfg,
+            list(job.grid),
+            list(job.seeds),
+            d,
+            progress=settings.progress,
+            engine=engine,
+            checkpoints=settings.checkpoints,
+            resume=(d / "batches").is_dir(),
         )
     return train_run(
         cfg,
@@ -589,11 +500,14 @@ def run_paper(
     checkpoints: bool = True,
     seeds_per_condition: int | None = None,
     joint: bool = True,
+    cluster: str | None = None,
 ) -> Path:
     """Run the experiments (all, or ``only``) and write ``out/report.md``; return its path.
     ``seeds_per_condition`` runs every condition with that many seeds (a wide study; the
     report gives means with 95 % Student-t intervals). ``joint``: every run of one robot and
-    learner in one batch (:func:`train_batches`); False trains each experiment part alone."""
+    learner in one batch (:func:`train_batches`); False trains each experiment part alone.
+    ``cluster``: a Ray address; every batch trains as a task there
+    (:mod:`cpgjax.experiments.cluster`), the report is written here."""
     only = list(only or EXPERIMENTS)
     bad = [o for o in only if o not in RUNNERS]
     if bad:
@@ -611,6 +525,7 @@ def run_paper(
         checkpoints=checkpoints,
         seeds_per_condition=seeds_per_condition,
         joint=joint,
+        cluster=cluster,
     )
     seeds_for(settings, [0])  # refuse a bad count before any simulation
     settings.config().validate()  # and a bad backend / implementation

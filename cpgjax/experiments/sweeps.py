@@ -19,7 +19,7 @@ import numpy as np
 
 from cpgjax.experiments import tblog
 from cpgjax.io import atomic_write_text, dumps_json
-from cpgjax.training.build import make_engine
+from cpgjax.training.build import cross_runs
 from cpgjax.training.config import (
     GRID_NAMES,
     TRACED_KEYS,
@@ -30,7 +30,7 @@ from cpgjax.training.config import (
     grid_name,
     traced_keys,
 )
-from cpgjax.training.trainer import Trainer, check_batch
+from cpgjax.training.trainer import check_batch
 
 #: Grid key -> config field (``rollouts`` -> ``n_rollouts``).
 GRID_FIELDS = {v: k for k, v in GRID_NAMES.items()}
@@ -91,35 +91,64 @@ def run_sweep(
     fail_below: int = 20,
     progress: bool = True,
     engine=None,
+    resume: bool = False,
+    checkpoints: bool = True,
+    cluster: str | None = None,
 ) -> dict:
     """Run the grid x seeds, one batch per H; write ``sweep.json`` and ``sweep.md`` to
-    ``out``. Every grid point and every batch's size is checked before any simulation."""
+    ``out``. Every grid point and every batch's size is checked before any simulation.
+
+    The batches (one per H) go through :func:`cpgjax.experiments.batches.train_placed`:
+    placed on the host's devices by their predicted times (or, with ``cluster``, a Ray
+    address, each a task on that cluster), checkpointed in ``out/batches/H<h>``
+    (``checkpoints``), and continued from there with ``resume``. The plan (batch, device,
+    physics, predicted and measured s) is ``sweep.json``'s ``placement``. ``engine``: one
+    engine for every batch (then nothing is placed)."""
+    from cpgjax.experiments.batches import Batch, RunnerSettings, engine_for, train_placed
+
     out = Path(out)
     grid = list(grid) or [{}]
     by_h: dict[int, list[dict]] = {}
     for point in grid:
         h = _check_point(config, point).n_rollouts
         by_h.setdefault(h, []).append({k: v for k, v in point.items() if k != "rollouts"})
-    if engine is None:  # one engine for every batch: auto picks for the largest
-        batch = max(h * len(points) * len(seeds) for h, points in by_h.items())
-        engine = make_engine(config, batch_hint=batch)
+    held = (out / "batches").is_dir()
+    if resume and not held:
+        raise ValueError(
+            f"--resume: {out} holds no sweep checkpoints, so there is nothing to resume"
+        )
+    if held and not resume:
+        raise ValueError(
+            f"output directory {out} holds a sweep's checkpoints (batches/); pass --resume to "
+            "continue it or choose a new --out"
+        )
+    probe = engine
+    if probe is None:  # for the size checks: auto picks for the largest batch
+        biggest = max(h * len(points) * len(seeds) for h, points in by_h.items())
+        probe = engine_for(config, biggest)
     for h, points in by_h.items():
-        check_batch(engine, h, len(points) * len(seeds))
-    parts = []
+        check_batch(probe, h, len(points) * len(seeds))
+    batches = []
     for h, points in by_h.items():
-        trainer = Trainer(config.replace(n_rollouts=h), engine)
-        bar = None
-        if progress:
-            from cpgjax.experiments.runs import _Progress
-
-            bar = _Progress(config.n_trials, len(points) * len(seeds))
-        try:
-            result = trainer.run(seeds, points, callback=bar.update if bar else None)
-        finally:
-            if bar:
-                bar.close()
-        parts.append((h, result, len(points) * len(seeds)))
-    return write_sweep(config, grid, parts, engine.backend, out, fail_below=fail_below)
+        cfg = config.replace(n_rollouts=h)
+        batches.append(Batch(f"H{h}", cfg, cross_runs(cfg, seeds, points)))
+    settings = RunnerSettings(
+        backend=config.backend,
+        mjx_impl=config.mjx_impl,
+        progress=progress,
+        checkpoints=checkpoints,
+        label="sweep",
+        cluster=cluster,
+    )
+    trained = train_placed(settings, out, batches, engine=engine)
+    parts = [
+        (b.cfg.n_rollouts, result, len(b.runs))
+        for b, (result, _) in zip(batches, trained, strict=True)
+    ]
+    rows = [row for _, batch_rows in trained for row in batch_rows]
+    physics = sorted({row["physics"] for row in rows})
+    backend = "+".join("native" if p == "native" else "mjx" for p in physics)
+    return write_sweep(config, grid, parts, backend, out, fail_below=fail_below, placement=rows)
 
 
 def write_sweep(
@@ -131,12 +160,15 @@ def write_sweep(
     *,
     fail_below: int = 20,
     batch: dict | None = None,
+    placement: list[dict] | None = None,
 ) -> dict:
     """The sweep's outcome table from its trained batches ``parts`` ((H, TrainResult, batch
     runs) each), written as ``sweep.json`` and ``sweep.md`` in ``out``; returned. ``batch``
-    (recorded as is) describes the larger batch the runs trained in, if any."""
+    (recorded as is) describes the larger batch the runs trained in, if any; ``placement``
+    the plan rows of :func:`cpgjax.experiments.batches.train_placed`. ``thetas``: each run's
+    final parameters, in the order of ``runs``."""
     out = Path(out)
-    rows, returns, wall, steps, trials = [], [], 0.0, 0, 0
+    rows, returns, thetas, wall, steps, trials = [], [], [], 0.0, 0, 0
     for h, result, _ in parts:
         hist = result.history["mean_return"]
         wall += float(result.wall_s)
@@ -157,6 +189,7 @@ def write_sweep(
                 }
             )
             returns.append(col.tolist())
+            thetas.append([float(v) for v in np.asarray(result.thetas)[i]])
     keys = sorted({k for p in grid for k in p})
     by_point = {}
     for r in rows:
@@ -188,9 +221,12 @@ def write_sweep(
         "runs": rows,
         "summary": summary,
         "returns": returns,
+        "thetas": thetas,
     }
     if batch is not None:
         table["batch"] = batch
+    if placement is not None:
+        table["placement"] = placement
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "sweep.json", dumps_json(table))
     atomic_write_text(out / "sweep.md", sweep_markdown(table, keys))

@@ -47,6 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpgjax.experiments import tblog
+from cpgjax.experiments.batches import RunnerSettings, engine_for, train_placed
 from cpgjax.experiments.plots import png_bytes as _png
 from cpgjax.experiments.plots import pyplot as _plt
 from cpgjax.experiments.stats import fmt, fmt_interval, interval_dict, t_band
@@ -54,13 +55,21 @@ from cpgjax.io import atomic_write_bytes, atomic_write_text, check_out_dir, dump
 from cpgjax.learners.base import check_positive
 from cpgjax.learners.enac import enac_features, solve_regression
 from cpgjax.machine import machine_info
-from cpgjax.training.build import make_engine, train_config
+from cpgjax.training.build import train_config
 from cpgjax.training.config import check_count, parse_learners, parse_seeds
 from cpgjax.training.step import advance, make_group, run_trials
-from cpgjax.training.trainer import check_batch
+from cpgjax.training.trainer import TrialReport, check_batch
 
 SCHEMA = "cpgjax.width/1"
-FILES = ("width.json", "width.md", "width_trials.png", "width_time.png", "width_cosine.png", "tb")
+FILES = (
+    "width.json",
+    "width.md",
+    "width_trials.png",
+    "width_time.png",
+    "width_cosine.png",
+    "tb",
+    "batches",
+)
 #: What a width study may replace in its output directory (:func:`cpgjax.io.check_out_dir`).
 OUT_DIR_RULE = "a width study only replaces a previous study's width.* files"
 DEFAULT_ROLLOUTS = "10,50,P+1,1000"
@@ -194,11 +203,13 @@ def run_condition(
     sigma: float | None = None,
     gate: bool = True,
     progress: Callable[[str], Any] | None = None,
+    bar=None,
 ) -> dict:
     """One (learner, H) condition over ``seeds`` for ``n_trials`` trials; the parameters are
     kept at each trial count of ``snapshots`` ({label: trial}) and rolled out unperturbed at
     the end. A gated seed that stopped keeps its parameters (as in the trainer). ``sigma``:
-    None = the training default."""
+    None = the training default. ``bar``: a progress bar fed a
+    :class:`cpgjax.training.trainer.TrialReport` per trial (``update``, ``close``)."""
     p = engine.n_params
     cfg = train_config(
         engine.robot.name, learner_name, n_trials=n_trials, n_rollouts=n_rollouts, sigma=sigma
@@ -216,8 +227,25 @@ def run_condition(
     kept: dict[str, np.ndarray] = {}
     seconds = []
 
+    steps_per_trial = 0
+    if bar is not None:
+        steps_per_trial = len(seeds) * n_rollouts * engine.n_steps * engine.robot.n_substeps
+
     def on_trial(trial, _, metrics, dt):
         seconds.append((seconds[-1] if seconds else 0.0) + dt)
+        if bar is not None:
+            m = metrics[0]
+            bar.update(
+                TrialReport(
+                    trial,
+                    n_trials,
+                    np.asarray(m["mean_return"]),
+                    np.asarray(m["mean_return"]),
+                    np.asarray(m.get("n_accepted", 0)),
+                    np.asarray(m.get("stopped", False)),
+                    steps_per_trial / max(dt, 1e-9),
+                )
+            )
         for label, at in snapshots.items():
             if at == trial:
                 kept[label] = group.theta()
@@ -227,12 +255,16 @@ def run_condition(
                 f"{float(metrics[0]['mean_distance'].mean()):.3f} m, {seconds[-1]:.1f} s"
             )
 
-    run_trials(
-        [group],
-        lambda live, _: advance(live, engine.rollout, outcomes=True),
-        n_trials,
-        on_trial=on_trial,
-    )
+    try:
+        run_trials(
+            [group],
+            lambda live, _: advance(live, engine.rollout, outcomes=True),
+            n_trials,
+            on_trial=on_trial,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
     for label in snapshots:
         kept.setdefault(label, group.theta())  # every seed stopped earlier: frozen parameters
     labels = list(snapshots)
@@ -269,6 +301,97 @@ def run_condition(
     }
 
 
+def say_to_stderr(message: str) -> None:
+    """A condition's progress line, on stderr."""
+    import sys
+
+    print(message, file=sys.stderr, flush=True)
+
+
+def condition_batches(
+    task, names, hs, seeds, trials, budget, sigma, gate, seconds, backend, resume=False, say=None
+) -> list:
+    """The study's (learner, H) conditions as batches of
+    :func:`cpgjax.experiments.batches.train_placed`, in the study's order (learner-major),
+    each trained by :func:`train_condition` and never split: a condition's seconds are its
+    own. A batch's name carries a digest of its settings, so a resumed study never takes a
+    condition of other settings."""
+    import hashlib
+    import json
+
+    from cpgjax.experiments.batches import Batch
+
+    out = []
+    for name in names:
+        for h in hs:
+            n_budget = math.ceil(budget / h)
+            n_trials = max(trials, n_budget)
+            args = {
+                "learner": name,
+                "n_rollouts": int(h),
+                "n_trials": int(n_trials),
+                "snapshots": {"same_trials": int(trials), "same_rollouts": int(n_budget)},
+                "sigma": sigma,
+                "gate": gate,
+                "resume": bool(resume),
+                "say": say,
+            }
+            cfg = train_config(
+                task,
+                name,
+                n_trials=n_trials,
+                n_rollouts=h,
+                sigma=sigma,
+                backend=backend,
+                seconds=seconds,
+            )
+            key = {k: v for k, v in args.items() if k not in ("resume", "say")}
+            key.update(task=task, seeds=list(seeds), seconds=seconds)
+            digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:8]
+            out.append(
+                Batch(
+                    f"{name}_H{h}_{digest}",
+                    cfg,
+                    [{"seed": int(s)} for s in seeds],
+                    train=train_condition,
+                    split=False,
+                    args=args,
+                )
+            )
+    return out
+
+
+def train_condition(batch, runs, bdir, engine, *, progress, bar, checkpoints, should_stop):
+    """The ``train`` of a condition's batch: :func:`run_condition` on ``engine``; with
+    ``checkpoints`` the finished condition is written to ``bdir/condition.json``, and read
+    back from there when the study is resumed."""
+    import json
+
+    from cpgjax.io import atomic_write_text
+
+    done = Path(bdir) / "condition.json"
+    a = batch.args
+    if checkpoints and a["resume"] and done.is_file():
+        return json.loads(done.read_text())
+    cd = run_condition(
+        engine,
+        a["learner"],
+        a["n_rollouts"],
+        [int(r["seed"]) for r in runs],
+        a["n_trials"],
+        a["snapshots"],
+        sigma=a["sigma"],
+        gate=a["gate"],
+        progress=a.get("say"),
+        bar=bar,
+    )
+    if checkpoints:
+        done.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(done, dumps_json(cd))
+        cd = json.loads(done.read_text())  # as a resumed study reads it: the same numbers
+    return cd
+
+
 def run_width(
     task: str,
     rollouts: str | Sequence = DEFAULT_ROLLOUTS,
@@ -287,6 +410,8 @@ def run_width(
     progress: bool | Callable[[str], Any] = True,
     *,
     engine=None,
+    resume: bool = False,
+    cluster: str | None = None,
 ) -> dict:
     """The width study on ``task`` (see the module docstring); returns ``width.json``'s dict
     and, with ``out``, writes the study's files there after the whole job succeeded.
@@ -295,9 +420,18 @@ def run_width(
     ``budget``: the equal-rollouts comparison (each condition runs ``max(trials,
     ceil(budget / H))`` trials and is read at both points); ``cosine_samples = 0`` skips the
     gradient measurement. ``engine``: an existing engine (then ``seconds``/``backend`` are
-    ignored)."""
-    import sys
+    ignored).
 
+    Each (learner, H) condition is a batch of :func:`cpgjax.experiments.batches.train_placed`
+    (:func:`condition_batches`). Conditions placed on one device run one after another, so
+    a condition's seconds per trial are its own, not shared with another condition; on an
+    accelerated host a GPU condition and a native one may run at the same time, each on its
+    own device. With ``cluster`` (a Ray address) each condition is a task on that cluster:
+    conditions then run side by side on the nodes, and a condition's seconds are those of
+    the cores its task was given (``width.json``'s ``placement`` names the node of each);
+    compare seconds only between conditions of one node. With ``out``, each finished
+    condition is kept in ``out/batches/<name>/condition.json`` and ``resume`` takes it from
+    there instead of training it again."""
     names = parse_learners(learners)
     seed_list = parse_seeds(seeds)
     trials = check_count("trials", trials, 1)
@@ -310,33 +444,37 @@ def run_width(
     out = Path(out) if out is not None else None
     if out is not None:
         check_out_dir(out, FILES, OUT_DIR_RULE)
+    given_engine = engine is not None
     if engine is None:
-        engine = make_engine(train_config(task, names[0], backend=backend, seconds=seconds))
+        engine = engine_for(train_config(task, names[0], backend=backend, seconds=seconds))
+    if resume and (out is None or not (out / "batches").is_dir()):
+        raise ValueError(
+            f"--resume: {out} holds no finished conditions, so there is nothing to resume"
+        )
     hs = parse_rollouts(rollouts, engine.n_params)
     for h in hs:
         check_batch(engine, h, len(seed_list))
-    say = (
-        (lambda m: print(m, file=sys.stderr, flush=True)) if progress is True else progress or None
-    )
+    say = say_to_stderr if progress is True else progress or None
 
     t_start = time.perf_counter()
-    conditions = []
-    for name in names:
-        for h in hs:
-            n_budget = math.ceil(budget / h)
-            conditions.append(
-                run_condition(
-                    engine,
-                    name,
-                    h,
-                    seed_list,
-                    max(trials, n_budget),
-                    {"same_trials": trials, "same_rollouts": n_budget},
-                    sigma=sigma,
-                    gate=gate,
-                    progress=say,
-                )
-            )
+    batches = condition_batches(
+        task, names, hs, seed_list, trials, budget, sigma, gate, seconds, backend, resume, say
+    )
+    runner = RunnerSettings(
+        backend=engine.backend if given_engine else backend,
+        progress=False,  # the conditions print their own lines
+        checkpoints=out is not None,  # a finished condition is kept in out/batches/
+        label="width",
+        cluster=cluster,
+    )
+    trained = train_placed(
+        runner,
+        out if out is not None else Path("."),
+        batches,
+        engine=engine if given_engine else None,
+    )
+    conditions = [cd for cd, _ in trained]
+    placement = [row for _, rows in trained for row in rows]
     cos = None
     if cosine_samples > 0:
         if say:
@@ -403,6 +541,7 @@ def run_width(
         },
         "conditions": conditions,
         "gradient_cosine": cos,
+        "placement": placement,
         "wall_s": wall,
         "machine": machine_info(),
     }

@@ -41,11 +41,14 @@ def robot_for_task(task: str):
     return load_robot(TASK_ROBOTS.get(task, task))
 
 
-def make_engine(config: TrainConfig, robot=None, batch_hint: int | None = None) -> Engine:
+def make_engine(
+    config: TrainConfig, robot=None, batch_hint: int | None = None, nthread: int | None = None
+) -> Engine:
     """The engine of a config; ``batch_hint`` (rollouts per engine call over all runs, default
     H) lets ``backend="auto"`` pick the backend measured faster for that batch (the engine
     resolves it, once). With ``learn_frequency`` the engine's theta ends with the two
-    frequency coordinates (:func:`cpgjax.training.config.frequency_learning`)."""
+    frequency coordinates (:func:`cpgjax.training.config.frequency_learning`). ``nthread``:
+    native threads (default all cores)."""
     robot = robot if robot is not None else robot_for_task(config.task)
     reward = None
     if config.target_spine_angle is not None:
@@ -69,6 +72,7 @@ def make_engine(config: TrainConfig, robot=None, batch_hint: int | None = None) 
         feedback=config.feedback,
         feedback_gain=config.feedback_gain,
         mjx_impl=config.mjx_impl,
+        nthread=nthread,
     )
 
 

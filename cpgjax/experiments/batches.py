@@ -1,0 +1,292 @@
+"""One runner for every job of several batches: ``cpgjax paper``, a sweep over H, a width study.
+
+A *batch* (:class:`Batch`) is a group of runs of one robot and learner that train together:
+one engine call per trial and, on MJX, one compiled program. A job of several batches hands
+them to :func:`train_placed`, which
+
+1. predicts each batch's wall time on every candidate physics from the measured step models
+   (:func:`cpgjax.physics.engine.auto_models`; native alone on a machine without an
+   accelerator, where nothing is measured);
+2. plans them over the devices (:func:`cpgjax.training.placement.plan`: GPU batches and
+   native-thread batches at once, a batch split between both where that is faster);
+3. trains each placement with its batch's ``train`` function (by default
+   :func:`cpgjax.experiments.runs.train_batch`: checkpoints in ``out/batches/<name>``, resumed
+   where a checkpoint exists, SIGINT/SIGTERM turned into a checkpoint), each device's queue
+   in a thread of its own (:func:`cpgjax.training.placement.run_plan`), or, with
+   ``settings.cluster``, each placement as a task on a Ray cluster
+   (:mod:`cpgjax.experiments.cluster`);
+4. returns per batch its result (the parts of a split batch joined) and its plan rows (batch,
+   runs, device, physics, predicted and measured seconds), which the job writes beside its
+   results (``summary.json``, ``sweep.json``, ``width.json``).
+
+Results do not depend on the plan: on one backend a run's bits do not depend on the batch it
+trained in (:mod:`cpgjax.training.trainer`), and between backends they agree to the stated
+tolerance (docs/design.md §5). On a CPU machine native is the only candidate, so a job's
+answers are the same bits however its batches are placed, on this host or on a cluster.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from cpgjax.physics.engine import Engine
+from cpgjax.training.build import make_engine
+from cpgjax.training.config import TrainConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class RunnerSettings:
+    """How :func:`train_placed` runs a job's batches.
+
+    ``backend``/``mjx_impl``: the physics asked for (``auto`` plans over every candidate
+    measured on this machine). ``progress``: bars on stderr. ``checkpoints``: orbax
+    checkpoints per batch (resume after an interruption or a lost worker). ``label``: the
+    prefix of the plan's print lines (the command's name). ``cluster``: a Ray address
+    (``ray://host:port``, ``auto``, ``local``) to run the placements as Ray tasks; None
+    trains on this host. ``cpus_per_task``: native threads (Ray ``num_cpus``) of one
+    cluster task (None: 1). ``max_retries``: Ray's retries of a task whose worker died."""
+
+    backend: str = "auto"
+    mjx_impl: str | None = None
+    progress: bool = True
+    checkpoints: bool = True
+    label: str = "batches"
+    cluster: str | None = None
+    cpus_per_task: int | None = None
+    max_retries: int = 3
+
+
+def train_runs(batch: Batch, runs: list[dict], bdir: Path, engine: Engine, **kw) -> Any:
+    """The default ``train`` of a batch: :func:`cpgjax.experiments.runs.train_batch` of
+    ``runs`` on ``engine``, resumed from ``bdir/checkpoints`` where one exists."""
+    from cpgjax.experiments.runs import train_batch
+
+    cfg = batch.cfg.replace(backend=engine.backend, mjx_impl=engine.mjx_impl)
+    return train_batch(
+        cfg,
+        runs,
+        bdir,
+        engine,
+        resume=(bdir / "checkpoints" / "run.json").exists(),
+        progress=kw["progress"],
+        bar=kw["bar"],
+        checkpoints=kw["checkpoints"],
+        should_stop=kw["should_stop"],
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Batch:
+    """A batch of a job: its ``name`` (its folder under ``out/batches``), the ``cfg`` its
+    time is predicted and its engine built from, its ``runs`` (run dicts, or any list whose
+    length is the batch's run count), and ``train(batch, runs, bdir, engine, *, progress,
+    bar, checkpoints, should_stop)``, a module-level function (a cluster task imports it by
+    name) returning the batch's result. ``split``: whether the plan may split the batch
+    between devices (its results are then joined by
+    :func:`cpgjax.training.placement.join_results`). ``args``: what ``train`` needs beyond
+    the runs."""
+
+    name: str
+    cfg: TrainConfig
+    runs: list
+    train: Callable = train_runs
+    split: bool = True
+    args: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def n_rollouts(self) -> int:
+        return int(self.cfg.n_rollouts) * len(self.runs)
+
+
+#: Physics steps/s assumed for a batch's predicted time where only one candidate is planned
+#: (nothing is measured then; the figure only orders the plan and fills ``predicted_s``).
+NOMINAL_STEPS_PER_S = 2e5
+
+_ENGINES: dict = {}
+
+
+def engine_for(cfg: TrainConfig, batch: int | None = None, nthread: int | None = None) -> Engine:
+    """One engine per (robot, backend, episode, DMP settings), re-rewarded per job: rewards
+    are applied outside the compiled episode, so the posture test's two x0 and the
+    reshaping test share one compilation per batch shape. ``backend="auto"`` is resolved by
+    the engine (:func:`cpgjax.training.build.make_engine`) for the job's ``batch``
+    (rollouts per trial), so an auto engine is one per batch size. ``nthread``: native
+    threads (default all cores; a cluster task gets its share)."""
+    from cpgjax.physics import rewards
+    from cpgjax.physics.engine import default_reward
+
+    key = (
+        cfg.task,
+        cfg.backend,
+        batch if cfg.backend == "auto" else None,
+        cfg.mjx_impl,
+        cfg.seconds,
+        cfg.amp_mode,
+        cfg.n_basis,
+        cfg.ascending_freq,
+        cfg.descending_freq,
+        # the learned frequencies' scale follows sigma (training.config.frequency_learning)
+        (cfg.frequency_sigma, cfg.sigma, cfg.frequency_min, cfg.frequency_max)
+        if cfg.learn_frequency
+        else None,
+        cfg.feedback,
+        cfg.feedback_gain,
+        nthread,
+    )
+    if key not in _ENGINES:
+        _ENGINES[key] = make_engine(
+            cfg.replace(target_spine_angle=None), batch_hint=batch, nthread=nthread
+        )
+    base = _ENGINES[key]
+    if cfg.target_spine_angle is not None:
+        return base.with_reward(rewards.crawl(cfg.target_spine_angle))
+    return base.with_reward(default_reward(base.robot))
+
+
+def placement_candidates(settings: RunnerSettings) -> list[str]:
+    """The physics a job's batches may be placed on: with ``auto``, every candidate measured
+    on this machine (:func:`cpgjax.physics.engine.auto_candidates`, native alone without an
+    accelerator); else the one asked for."""
+    from cpgjax.physics.engine import accelerator_available, auto_candidates, default_mjx_impl
+
+    if settings.backend == "auto":
+        return auto_candidates() if accelerator_available() else ["native"]
+    if settings.backend == "native":
+        return ["native"]
+    return [f"mjx-{settings.mjx_impl or default_mjx_impl()}"]
+
+
+def candidate_of(engine: Engine) -> str:
+    """The candidate name (:data:`cpgjax.physics.calibrate.CANDIDATES`) of a built engine."""
+    return "native" if engine.backend == "native" else f"mjx-{engine.mjx_impl or 'jax'}"
+
+
+def plan_batches(settings: RunnerSettings, batches: list[Batch], candidates: list[str]):
+    """``(works, placements)``: the batches as :class:`cpgjax.training.placement.Work` with
+    their predicted times, and the plan over the devices of ``candidates``."""
+    from cpgjax.physics.engine import auto_models
+    from cpgjax.training import placement as pl
+    from cpgjax.training.build import robot_for_task
+
+    models = {}
+    if len(candidates) > 1:
+        by_robot: dict[str, list[int]] = {}
+        for b in batches:
+            by_robot.setdefault(b.cfg.task, []).append(b.n_rollouts)
+        models = {t: auto_models(robot_for_task(t), sizes) for t, sizes in by_robot.items()}
+
+    def work(b: Batch) -> pl.Work:
+        cfg = b.cfg
+        robot = robot_for_task(cfg.task)
+        steps = robot.n_steps(cfg.seconds or robot.episode_seconds) * robot.n_substeps
+        trials = int(cfg.n_trials)
+
+        def seconds(candidate, n):
+            if not models:  # one candidate, not measured: a nominal rate orders the plan
+                return float(n * cfg.n_rollouts * steps * trials) / NOMINAL_STEPS_PER_S
+            return models[cfg.task][candidate].seconds(n * cfg.n_rollouts, steps * trials)
+
+        return pl.Work(b.name, len(b.runs), seconds)
+
+    works = [work(b) for b in batches]
+    split = all(b.split for b in batches)
+    return works, pl.plan(works, candidates, split=split)
+
+
+def batch_dir(out: Path, batch: Batch, placement) -> Path:
+    """Where a placement keeps its checkpoints: ``out/batches/<name>``, and a sub-folder per
+    run range where the batch was split."""
+    bdir = Path(out) / "batches" / batch.name
+    if placement.n_runs != len(batch.runs):
+        bdir = bdir / f"runs{placement.start}-{placement.stop - 1}"
+    return bdir
+
+
+def placement_line(settings: RunnerSettings, works, p) -> str:
+    return (
+        f"{settings.label}: batch {works[p.work].name} runs {p.start}-{p.stop - 1} on "
+        f"{p.device} ({p.candidate}), predicted {p.predicted_s:.0f} s"
+    )
+
+
+def train_placed(
+    settings: RunnerSettings,
+    out: str | Path,
+    batches: list[Batch],
+    *,
+    engine: Engine | None = None,
+) -> list[tuple]:
+    """Train ``batches`` placed on the host's devices (:func:`plan_batches`), concurrently, or
+    on a Ray cluster with ``settings.cluster``; per batch ``(result, plan rows)``, its parts
+    joined where it was split. ``engine``: one engine for every batch (no placement: its
+    physics is the only candidate)."""
+    from cpgjax.experiments.runs import BatchProgress, SignalFlag
+    from cpgjax.physics import calibrate
+    from cpgjax.training import placement as pl
+
+    out = Path(out)
+    if not batches:
+        return []
+    if settings.cluster is not None and engine is not None:
+        raise ValueError("--cluster builds each batch's engine on its worker; pass no engine")
+    candidates = [candidate_of(engine)] if engine is not None else placement_candidates(settings)
+    works, placements = plan_batches(settings, batches, candidates)
+    for p in placements:
+        print(placement_line(settings, works, p), flush=True)
+    if settings.cluster is not None:
+        from cpgjax.experiments import cluster
+
+        done = cluster.run_placements(settings, out, batches, works, placements)
+    else:
+        engines = {}
+        for p in placements:  # built here, before the threads, so no two threads build one
+            if engine is not None:
+                engines[p] = engine
+                continue
+            backend, impl = calibrate.CANDIDATES[p.candidate]
+            cfg = batches[p.work].cfg.replace(backend=backend, mjx_impl=impl)
+            engines[p] = engine_for(cfg, p.n_runs * cfg.n_rollouts)
+        concurrent = len({p.device for p in placements}) > 1
+
+        def run(p):
+            b = batches[p.work]
+            return b.train(
+                b,
+                b.runs[p.start : p.stop],
+                batch_dir(out, b, p),
+                engines[p],
+                progress=settings.progress and not concurrent,
+                bar=bars.bar(f"{b.name} {p.start}-{p.stop - 1} {p.candidate}", b.cfg.n_trials),
+                checkpoints=settings.checkpoints,
+                should_stop=flag,
+            )
+
+        enabled = concurrent and settings.progress
+        with SignalFlag() as flag, BatchProgress(enabled=enabled) as bars:
+            done = pl.run_plan(placements, run)
+    measured = [d["measured_s"] for d in done]
+    rows = pl.plan_record(works, placements, measured)
+    for row, d in zip(rows, done, strict=True):
+        if "node" in d:
+            row["node"] = d["node"]
+    out_list = []
+    for i, _ in enumerate(batches):
+        parts = [d["result"] for d, p in zip(done, placements, strict=True) if p.work == i]
+        mine = [r for r, p in zip(rows, placements, strict=True) if p.work == i]
+        out_list.append((pl.join_results(parts), mine))
+    return out_list
+
+
+__all__ = [
+    "Batch",
+    "RunnerSettings",
+    "batch_dir",
+    "engine_for",
+    "placement_candidates",
+    "plan_batches",
+    "train_placed",
+    "train_runs",
+]

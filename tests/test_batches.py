@@ -1,0 +1,101 @@
+"""The batch runner (cpgjax.experiments.batches) behind every job of several batches: a sweep
+over H runs one batch per H through it, and its answers do not depend on the batching; the
+plan rows reach sweep.json and width.json; a width study keeps each finished condition and
+--resume takes it from there."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from cpgjax.experiments import batches as B
+from cpgjax.experiments import width as W
+from cpgjax.experiments.sweeps import run_sweep
+from cpgjax.training.config import TrainConfig
+
+CFG = TrainConfig(task="gallop", learner="power", n_trials=3, seconds=0.2, backend="native")
+SEEDS = [0, 1]
+
+
+def _sweep(out, grid, **kw):
+    return run_sweep(CFG, grid, SEEDS, out, progress=False, **kw)
+
+
+@pytest.fixture(scope="module")
+def two_h(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "both"
+    grid = [{"rollouts": h, "sigma": s} for h in (4, 6) for s in (0.1, 0.2)]
+    return out, _sweep(out, grid)
+
+
+def test_a_sweep_over_two_h_equals_each_h_trained_alone(two_h, tmp_path):
+    _, both = two_h
+    alone = {
+        h: _sweep(tmp_path / f"h{h}", [{"rollouts": h, "sigma": s} for s in (0.1, 0.2)])
+        for h in (4, 6)
+    }
+    rows = [r for h in (4, 6) for r in alone[h]["runs"]]
+    assert both["runs"] == rows  # returns, accepted updates, failure flags: the same numbers
+    assert both["returns"] == [v for h in (4, 6) for v in alone[h]["returns"]]
+    assert both["thetas"] == [v for h in (4, 6) for v in alone[h]["thetas"]]
+    thetas = np.asarray(both["thetas"])
+    assert thetas.shape == (8, 100) and np.ptp(thetas, axis=0).max() > 0  # runs differ
+
+
+def test_the_plan_reaches_sweep_json_one_batch_per_h(two_h):
+    out, both = two_h
+    plan = both["placement"]
+    assert [(r["batch"], r["runs"], r["device"], r["physics"]) for r in plan] == [
+        ("H4", [0, 4], "cpu", "native"),
+        ("H6", [0, 4], "cpu", "native"),
+    ]
+    assert all(r["measured_s"] > 0 and r["predicted_s"] >= 0 for r in plan)
+    assert json.loads((out / "sweep.json").read_text())["placement"] == plan
+    for h in (4, 6):  # each batch checkpointed where --resume finds it
+        assert (out / "batches" / f"H{h}" / "checkpoints" / "run.json").is_file()
+
+
+def test_resume_continues_from_the_checkpoints_and_a_second_run_is_refused(two_h, tmp_path):
+    out, both = two_h
+    grid = [{"rollouts": h, "sigma": s} for h in (4, 6) for s in (0.1, 0.2)]
+    with pytest.raises(ValueError, match="pass --resume"):
+        _sweep(out, grid)
+    again = _sweep(out, grid, resume=True)  # every batch finished: read back, not retrained
+    assert again["runs"] == both["runs"] and again["thetas"] == both["thetas"]
+    with pytest.raises(ValueError, match="nothing to resume"):
+        _sweep(tmp_path / "none", grid, resume=True)
+
+
+def test_batches_are_planned_longest_first_on_one_device():
+    small = B.Batch("small", CFG.replace(n_rollouts=4), [{"seed": 0}])
+    big = B.Batch("big", CFG.replace(n_rollouts=8), [{"seed": 0}, {"seed": 1}])
+    works, placements = B.plan_batches(B.RunnerSettings(backend="native"), [small, big], ["native"])
+    assert [w.name for w in works] == ["small", "big"]
+    assert works[1].seconds("native", 2) == pytest.approx(4 * works[0].seconds("native", 1))
+    assert [(p.work, p.device, p.candidate) for p in placements] == [
+        (0, "cpu", "native"),
+        (1, "cpu", "native"),
+    ]
+
+
+def test_width_conditions_are_batches_kept_for_resume(tmp_path):
+    out = tmp_path / "w"
+    kw = dict(
+        rollouts="3,4",
+        learners="power",
+        seeds=2,
+        trials=2,
+        budget=8,
+        seconds=0.2,
+        backend="native",
+        cosine_samples=0,
+        progress=False,
+    )
+    first = W.run_width("gallop", out=out, **kw)
+    names = [r["batch"] for r in first["placement"]]
+    assert len(names) == 2 and names[0].startswith("power_H3_") and names[1].startswith("power_H4_")
+    assert all((out / "batches" / n / "condition.json").is_file() for n in names)
+    again = W.run_width("gallop", out=out, resume=True, **kw)
+    assert again["conditions"] == first["conditions"]  # taken from disk: the same numbers
