@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-HEAVY = ("jax", "mujoco", "matplotlib", "mujoco.mjx", "orbax", "optax")
+HEAVY = ("jax", "mujoco", "matplotlib", "mujoco.mjx", "orbax", "optax", "ray")
 
 
 def _modules_after(code: str) -> set[str]:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from cpgjax.cli.common import UserError, emit_json, user_errors
+from cpgjax.cli.common import UserError, check_cluster, cluster_option, emit_json, user_errors
 
 # The commands import the library (JAX, MuJoCo, matplotlib) inside their bodies: `cpgjax
 # --help` and the light commands must start without them (tests/test_cli_startup.py).
@@ -31,9 +31,11 @@ def register(app: typer.Typer) -> None:
         rollouts: int = typer.Option(10, help="H, rollouts per trial, the same for all"),
         gate: bool = typer.Option(True, help="wrap every learner in the Cacla gate (paper)"),
         out: Path = typer.Option(None, help="output directory (default runs/arena-<task>)"),
+        cluster: str = cluster_option(),
         as_json: bool = typer.Option(False, "--json", help="print arena.json to stdout"),
     ):
         """Compare learners under one budget; write arena.json, arena.png, arena.md to --out."""
+        cluster = check_cluster(cluster)
         from cpgjax.experiments.arena import parse_learners, run_arena
 
         names = parse_learners(learners)  # refuse a bad name before anything is built
@@ -54,6 +56,7 @@ def register(app: typer.Typer) -> None:
             n_rollouts=rollouts,
             out=out,
             progress=sys.stderr.isatty() or not as_json,
+            cluster=cluster,
         )
         if as_json:
             emit_json(result)

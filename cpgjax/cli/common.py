@@ -28,7 +28,12 @@ def user_errors(fn):
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
-        except (UserError, *USER_ERRORS) as exc:
+        except Exception as exc:
+            if getattr(exc, "one_line", False):  # a job that failed, said in one line
+                typer.echo(f"error: {exc}", err=True)
+                raise typer.Exit(1) from None
+            if not isinstance(exc, (UserError, *USER_ERRORS)):
+                raise
             # a refused setting names its flag (--trials), not the config field (n_trials)
             text = exc.cli_message() if hasattr(exc, "cli_message") else str(exc)
             msg = text.strip().splitlines()[0] if text.strip() else type(exc).__name__
@@ -38,6 +43,30 @@ def user_errors(fn):
             raise typer.Exit(2) from None
 
     return wrapper
+
+
+CLUSTER_HELP = (
+    "run the job's batches as tasks on a Ray cluster: ray://HOST:PORT, auto (the cluster "
+    "this machine joined with `ray start`) or local (one started on this machine); needs "
+    "pip install 'cpgjax\\[cluster]'; --out must be on storage every node shares"
+)
+
+
+def cluster_option():
+    """The ``--cluster ADDRESS`` option of the multi-batch commands."""
+    return typer.Option(None, "--cluster", metavar="ADDRESS", help=CLUSTER_HELP)
+
+
+def check_cluster(address: str | None) -> str | None:
+    """``--cluster``'s address checked, and Ray importable (else one line saying how to
+    install it), before anything is built; None stays None."""
+    if address is None:
+        return None
+    from cpgjax.experiments import cluster  # no Ray, no JAX: the module imports them lazily
+
+    address = cluster.check_address(address)
+    cluster.import_ray()
+    return address
 
 
 def usage_error_line(exc: ClickException) -> str:

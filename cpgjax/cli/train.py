@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from cpgjax.cli.common import UserError, emit_json, user_errors
+from cpgjax.cli.common import UserError, check_cluster, cluster_option, emit_json, user_errors
 
 # The commands import the library (JAX, MuJoCo, matplotlib) inside their bodies: `cpgjax
 # --help` and the light commands must start without them (tests/test_cli_startup.py).
@@ -309,10 +309,20 @@ def sweep(
     feedback: str = _FEEDBACK_OPT,
     feedback_gain: float = _FEEDBACK_GAIN_OPT,
     out: Path = typer.Option(Path("runs/sweep")),
+    resume: bool = typer.Option(
+        False, help="continue the sweep in --out from its checkpoints (out/batches/)"
+    ),
+    checkpoints: bool = typer.Option(
+        True, help="orbax checkpoints per batch (needed for --resume)"
+    ),
+    cluster: str = cluster_option(),
     as_json: bool = typer.Option(False, "--json"),
 ):
     """A hyperparameter grid x seeds, one batched job per H; writes sweep.json + sweep.md.
     Learned frequencies, randomised physics and contact feedback apply to every run."""
+    if resume and not checkpoints:
+        raise UserError("--resume needs checkpoints; drop --no-checkpoints or --resume")
+    cluster = check_cluster(cluster)
     from cpgjax.experiments.sweeps import parse_grid, run_sweep
 
     cfg = _config(
@@ -331,6 +341,9 @@ def sweep(
         out,
         fail_below=fail_below,
         progress=not as_json,
+        resume=resume,
+        checkpoints=checkpoints,
+        cluster=cluster,
     )
     if as_json:
         emit_json(table)
@@ -406,8 +419,10 @@ def paper(
     seeds_per_condition: int = typer.Option(
         None, help="seeds for every condition (default: the paper's 2-5); a wide study"
     ),
+    cluster: str = cluster_option(),
 ):
     """The paper's section 3 experiments, one batch per robot and learner; writes report.md."""
+    cluster = check_cluster(cluster)
     from cpgjax.experiments.paper import run_paper
 
     report = run_paper(
@@ -421,6 +436,7 @@ def paper(
         video=video,
         checkpoints=checkpoints,
         seeds_per_condition=seeds_per_condition,
+        cluster=cluster,
     )
     typer.echo(f"report: {report}")
 

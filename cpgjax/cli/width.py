@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from cpgjax.cli.common import UserError, emit_json, user_errors
+from cpgjax.cli.common import UserError, check_cluster, cluster_option, emit_json, user_errors
 
 # The commands import the library (JAX, MuJoCo, matplotlib) inside their bodies: `cpgjax
 # --help` and the light commands must start without them (tests/test_cli_startup.py).
@@ -36,9 +36,14 @@ def register(app: typer.Typer) -> None:
             2000, help="rollouts of the reference gradient estimate"
         ),
         out: Path = typer.Option(None, help="output directory (default runs/width-<task>)"),
+        resume: bool = typer.Option(
+            False, help="take the conditions finished in --out (out/batches/) from there"
+        ),
+        cluster: str = cluster_option(),
         as_json: bool = typer.Option(False, "--json", help="print width.json to stdout"),
     ):
         """Learn with each H under equal trials and equal rollouts; write width.json/md/png."""
+        cluster = check_cluster(cluster)
         from cpgjax.experiments.arena import parse_learners
         from cpgjax.experiments.width import run_width
 
@@ -68,6 +73,8 @@ def register(app: typer.Typer) -> None:
             reference_rollouts=reference_rollouts,
             out=out,
             progress=sys.stderr.isatty() or not as_json,
+            resume=resume,
+            cluster=cluster,
         )
         if as_json:
             emit_json(result)

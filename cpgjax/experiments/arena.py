@@ -137,6 +137,7 @@ def run_arena(
     engine=None,
     enac_feature: str | None = None,
     on_rollout: Callable[[int], Any] | None = None,
+    cluster: str | None = None,
 ) -> dict:
     """Run every learner on ``task`` as one batched job; return the arena dict (arena.json).
 
@@ -154,6 +155,12 @@ def run_arena(
     ``engine``: an existing :class:`Engine` to use (then ``seconds``/``backend`` are ignored
     and ``task`` only labels the outputs). ``on_rollout(batch_size)`` is called before each
     engine call (tests count calls with it).
+    ``cluster``: a Ray address; the arena is then one batch of
+    :func:`cpgjax.experiments.batches.train_placed`, a task on that cluster (its learners
+    still share one engine call per trial), and the outputs are written here. The arena is
+    one task whatever its size: its learners' groups share every engine call, and splitting
+    its seeds into tasks would cut a gated learner's curve where its last seed of a task
+    stopped, not where its last seed of the arena did.
     """
     names = parse_learners(learners)
     seed_list = parse_seeds(seeds)
@@ -178,6 +185,26 @@ def run_arena(
     if out is not None:
         check_out_dir(out, FILES, OUT_DIR_RULE)
     n_seeds = len(seed_list)
+    if cluster is not None:
+        if engine is not None or on_rollout is not None:
+            raise ValueError("--cluster builds the arena's engine on its worker; pass no engine")
+        result = _arena_on_cluster(
+            cluster,
+            progress is not False and progress is not None,
+            task=task,
+            learners=list(names),
+            seeds=list(seed_list),
+            trials=n_trials,
+            seconds=seconds,
+            backend=backend,
+            gate=gate,
+            sigma=sigma,
+            n_rollouts=n_rollouts,
+            enac_feature=enac_feature,
+        )
+        if out is not None:
+            write_arena(result, out)
+        return result
     if engine is None:
         engine = make_engine(first, batch_hint=len(names) * n_seeds * first.n_rollouts)
     report = _progress_printer() if progress is True else (progress or None)
@@ -265,6 +292,62 @@ def run_arena(
     if out is not None:
         write_arena(result, out)
     return result
+
+
+def _arena_on_cluster(cluster: str, progress: bool, **args) -> dict:
+    """The arena ``args`` (:func:`run_arena`'s) as one batch on the cluster; its result with
+    the plan rows as ``placement``."""
+    from cpgjax.experiments.batches import Batch, RunnerSettings, train_placed
+
+    cfg = train_config(
+        args["task"],
+        args["learners"][0],
+        n_trials=args["trials"],
+        sigma=args["sigma"],
+        n_rollouts=args["n_rollouts"],
+        backend=args["backend"],
+        seconds=args["seconds"],
+    )
+    runs = [{"learner": n, "seed": s} for n in args["learners"] for s in args["seeds"]]
+    batch = Batch(f"arena_{Path(args['task']).stem}", cfg, runs, train_arena, False, args)
+    settings = RunnerSettings(
+        backend=args["backend"], progress=progress, checkpoints=False, label="arena",
+        cluster=cluster,
+    )  # fmt: skip
+    ((result, rows),) = train_placed(settings, Path("."), [batch])
+    return {**result, "placement": rows}
+
+
+def train_arena(batch, runs, bdir, engine, *, progress, bar, checkpoints, should_stop) -> dict:
+    """The ``train`` of an arena's batch: :func:`run_arena` of ``batch.args`` on ``engine``
+    (no checkpoints: an arena keeps nothing until it is done), trials reported to ``bar``."""
+    from cpgjax.training.trainer import TrialReport
+
+    a = dict(batch.args)
+    steps = len(a["seeds"]) * engine.n_steps * engine.robot.n_substeps * batch.cfg.n_rollouts
+
+    def report(trial, n_trials, means, dt):
+        if bar is not None:
+            m = np.asarray(list(means.values()))
+            rate = len(means) * steps / max(dt, 1e-9)
+            bar.update(TrialReport(trial, n_trials, m, m, np.zeros(0), np.zeros(0), rate))
+
+    try:
+        return run_arena(
+            a["task"],
+            a["learners"],
+            seeds=a["seeds"],
+            trials=a["trials"],
+            gate=a["gate"],
+            sigma=a["sigma"],
+            n_rollouts=a["n_rollouts"],
+            enac_feature=a["enac_feature"],
+            progress=report,
+            engine=engine,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def _summarise(*, task, engine, groups: dict[str, RunGroup], final, r0, d0, settings) -> dict:

@@ -237,9 +237,7 @@ def train_placed(
     for p in placements:
         print(placement_line(settings, works, p), flush=True)
     if settings.cluster is not None:
-        from cpgjax.experiments import cluster
-
-        done = cluster.run_placements(settings, out, batches, works, placements)
+        done = _run_on_cluster(settings, out, batches, placements)
     else:
         engines = {}
         for p in placements:  # built here, before the threads, so no two threads build one
@@ -280,10 +278,59 @@ def train_placed(
     return out_list
 
 
+def _run_on_cluster(settings: RunnerSettings, out: Path, batches: list[Batch], placements):
+    """Every placement as one Ray task (:mod:`cpgjax.experiments.cluster`): a native one on
+    ``cpus_per_task`` cores and as many threads, a GPU one on one GPU."""
+    from cpgjax.experiments import cluster
+
+    cluster.check_address(settings.cluster)
+    tasks, labels, names = [], [], []
+    for p in placements:
+        b = batches[p.work]
+        label = f"{b.name} {p.start}-{p.stop - 1} {p.candidate}"
+        cpus = int(settings.cpus_per_task or 1)
+        gpu = p.device == "gpu"
+        resources = {"num_cpus": 1, "num_gpus": 1} if gpu else {"num_cpus": cpus}
+        bdir = str(batch_dir(Path(out).resolve(), b, p))
+        args = (b, p.start, p.stop, p.candidate, bdir, settings.checkpoints, None if gpu else cpus)
+        tasks.append(((*args, label), resources))
+        labels.append(label)
+        names.append(b.name)
+    return cluster.run_placements(settings, tasks, labels, names, cluster_task)
+
+
+def cluster_task(batch, start, stop, candidate, bdir, checkpoints, nthread, label, board) -> dict:
+    """One placement trained on a cluster worker: its engine built there (``nthread`` native
+    threads), its runs trained by the batch's ``train``, resumed from ``bdir``'s checkpoint
+    where a lost worker left one. Returns the result, the seconds it took and where it ran."""
+    import time
+
+    from cpgjax.experiments import cluster
+    from cpgjax.physics import calibrate
+
+    t0 = time.perf_counter()
+    backend, impl = calibrate.CANDIDATES[candidate]
+    cfg = batch.cfg.replace(backend=backend, mjx_impl=impl)
+    engine = engine_for(cfg, (stop - start) * cfg.n_rollouts, nthread=nthread)
+    bar = cluster.RemoteBar(board, label, cfg.n_trials) if board is not None else None
+    result = batch.train(
+        batch,
+        batch.runs[start:stop],
+        Path(bdir),
+        engine,
+        progress=False,
+        bar=bar,
+        checkpoints=checkpoints,
+        should_stop=cluster.NeverStop(),
+    )
+    return {"result": result, "measured_s": time.perf_counter() - t0, "node": cluster.where()}
+
+
 __all__ = [
     "Batch",
     "RunnerSettings",
     "batch_dir",
+    "cluster_task",
     "engine_for",
     "placement_candidates",
     "plan_batches",

@@ -458,11 +458,22 @@ def run_width(
 
     t_start = time.perf_counter()
     batches = condition_batches(
-        task, names, hs, seed_list, trials, budget, sigma, gate, seconds, backend, resume, say
+        task,
+        names,
+        hs,
+        seed_list,
+        trials,
+        budget,
+        sigma,
+        gate,
+        seconds,
+        backend,
+        resume,
+        say if cluster is None else None,  # on a cluster the driver's display shows progress
     )
     runner = RunnerSettings(
         backend=engine.backend if given_engine else backend,
-        progress=False,  # the conditions print their own lines
+        progress=cluster is not None and say is not None,  # else the conditions print lines
         checkpoints=out is not None,  # a finished condition is kept in out/batches/
         label="width",
         cluster=cluster,
