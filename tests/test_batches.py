@@ -99,3 +99,33 @@ def test_width_conditions_are_batches_kept_for_resume(tmp_path):
     assert all((out / "batches" / n / "condition.json").is_file() for n in names)
     again = W.run_width("gallop", out=out, resume=True, **kw)
     assert again["conditions"] == first["conditions"]  # taken from disk: the same numbers
+
+
+CLUSTER_COMMANDS = [
+    ["sweep", "gallop", "--grid", "sigma=0.1", "--backend", "native"],
+    ["arena", "gallop", "--backend", "native"],
+    ["width", "gallop", "--backend", "native"],
+    ["paper", "--backend", "native"],
+]
+
+
+@pytest.mark.parametrize("argv", CLUSTER_COMMANDS, ids=lambda a: a[0])
+def test_cluster_without_ray_is_one_line_exit_2_naming_the_extra(argv, tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from cpgjax.cli import app
+
+    monkeypatch.setitem(__import__("sys").modules, "ray", None)  # import ray fails
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, [*argv, "--out", str(out), "--cluster", "local"])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert lines == ["error: --cluster needs Ray, which is not installed: pip install "
+                     "'cpgjax[cluster]'"], res.stderr  # fmt: skip
+    assert not out.exists()
+    res = CliRunner().invoke(app, [*argv, "--out", str(out), "--cluster", "ray://host"])
+    assert res.exit_code == 2 and not out.exists(), res.output
+    assert res.stderr.strip().splitlines() == [
+        "error: --cluster 'ray://host' is not a Ray address; use ray://HOST:PORT, auto (the "
+        "cluster this machine is attached to) or local"
+    ]

@@ -268,8 +268,7 @@ def train_placed(
     measured = [d["measured_s"] for d in done]
     rows = pl.plan_record(works, placements, measured)
     for row, d in zip(rows, done, strict=True):
-        if "node" in d:
-            row["node"] = d["node"]
+        row.update({k: d[k] for k in ("node", "attempts") if k in d})
     out_list = []
     for i, _ in enumerate(batches):
         parts = [d["result"] for d, p in zip(done, placements, strict=True) if p.work == i]
@@ -309,6 +308,7 @@ def cluster_task(batch, start, stop, candidate, bdir, checkpoints, nthread, labe
     from cpgjax.physics import calibrate
 
     t0 = time.perf_counter()
+    attempt = record_attempt(Path(bdir))
     backend, impl = calibrate.CANDIDATES[candidate]
     cfg = batch.cfg.replace(backend=backend, mjx_impl=impl)
     engine = engine_for(cfg, (stop - start) * cfg.n_rollouts, nthread=nthread)
@@ -323,7 +323,39 @@ def cluster_task(batch, start, stop, candidate, bdir, checkpoints, nthread, labe
         checkpoints=checkpoints,
         should_stop=cluster.NeverStop(),
     )
-    return {"result": result, "measured_s": time.perf_counter() - t0, "node": cluster.where()}
+    return {
+        "result": result,
+        "measured_s": time.perf_counter() - t0,
+        "node": cluster.where(),
+        "attempts": attempt["attempt"],
+    }
+
+
+def record_attempt(bdir: Path) -> dict:
+    """Write ``bdir/task.json`` as a cluster task starts: where it runs (host, pid), which
+    attempt this is (Ray retries a task whose worker died) and the trial its checkpoint lets
+    it start from. Returned."""
+    import json
+    import os
+
+    from cpgjax.experiments import cluster
+    from cpgjax.experiments.interrupts import saved_trials
+    from cpgjax.io import atomic_write_text
+
+    path = bdir / "task.json"
+    try:
+        before = json.loads(path.read_text())["attempt"]
+    except (OSError, ValueError, KeyError, TypeError):
+        before = 0
+    row = {
+        "node": cluster.where(),
+        "pid": os.getpid(),
+        "attempt": int(before) + 1,
+        "start_trial": max(saved_trials(bdir), default=0),
+    }
+    bdir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(row))
+    return row
 
 
 __all__ = [
