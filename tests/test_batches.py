@@ -129,3 +129,17 @@ def test_cluster_without_ray_is_one_line_exit_2_naming_the_extra(argv, tmp_path,
         "error: --cluster 'ray://host' is not a Ray address; use ray://HOST:PORT, auto (the "
         "cluster this machine is attached to) or local"
     ]
+
+
+@pytest.mark.parametrize("argv", CLUSTER_COMMANDS, ids=lambda a: a[0])
+def test_task_cpus_needs_a_cluster(argv, tmp_path):
+    from typer.testing import CliRunner
+
+    from cpgjax.cli import app
+
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, [*argv, "--out", str(out), "--task-cpus", "2"])
+    assert res.exit_code == 2 and not out.exists(), res.output
+    assert res.stderr.strip().splitlines() == [
+        "error: --task-cpus applies to a --cluster job; add --cluster ADDRESS"
+    ]

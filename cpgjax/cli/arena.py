@@ -7,7 +7,15 @@ from pathlib import Path
 
 import typer
 
-from cpgjax.cli.common import UserError, check_cluster, cluster_option, emit_json, user_errors
+from cpgjax.cli.common import (
+    UserError,
+    check_cluster,
+    check_task_cpus,
+    cluster_option,
+    emit_json,
+    task_cpus_option,
+    user_errors,
+)
 
 # The commands import the library (JAX, MuJoCo, matplotlib) inside their bodies: `cpgjax
 # --help` and the light commands must start without them (tests/test_cli_startup.py).
@@ -32,9 +40,11 @@ def register(app: typer.Typer) -> None:
         gate: bool = typer.Option(True, help="wrap every learner in the Cacla gate (paper)"),
         out: Path = typer.Option(None, help="output directory (default runs/arena-<task>)"),
         cluster: str = cluster_option(),
+        task_cpus: int = task_cpus_option(),
         as_json: bool = typer.Option(False, "--json", help="print arena.json to stdout"),
     ):
         """Compare learners under one budget; write arena.json, arena.png, arena.md to --out."""
+        task_cpus = check_task_cpus(task_cpus, cluster)
         cluster = check_cluster(cluster)
         from cpgjax.experiments.arena import parse_learners, run_arena
 
@@ -57,6 +67,7 @@ def register(app: typer.Typer) -> None:
             out=out,
             progress=sys.stderr.isatty() or not as_json,
             cluster=cluster,
+            task_cpus=task_cpus,
         )
         if as_json:
             emit_json(result)

@@ -57,6 +57,27 @@ def cluster_option():
     return typer.Option(None, "--cluster", metavar="ADDRESS", help=CLUSTER_HELP)
 
 
+def task_cpus_option():
+    """The ``--task-cpus N`` option beside ``--cluster``."""
+    return typer.Option(
+        None,
+        "--task-cpus",
+        metavar="N",
+        help="with --cluster: cores (and native threads) of each batch's task (default 1)",
+    )
+
+
+def check_task_cpus(cpus: int | None, address: str | None) -> int | None:
+    """``--task-cpus`` checked: an integer >= 1, given only with ``--cluster``."""
+    if cpus is None:
+        return None
+    if address is None:
+        raise UserError("--task-cpus applies to a --cluster job; add --cluster ADDRESS")
+    if cpus < 1:
+        raise UserError(f"--task-cpus must be >= 1, got {cpus}")
+    return cpus
+
+
 def check_cluster(address: str | None) -> str | None:
     """``--cluster``'s address checked, and Ray importable (else one line saying how to
     install it), before anything is built; None stays None."""

@@ -8,7 +8,15 @@ from pathlib import Path
 
 import typer
 
-from cpgjax.cli.common import UserError, check_cluster, cluster_option, emit_json, user_errors
+from cpgjax.cli.common import (
+    UserError,
+    check_cluster,
+    check_task_cpus,
+    cluster_option,
+    emit_json,
+    task_cpus_option,
+    user_errors,
+)
 
 # The commands import the library (JAX, MuJoCo, matplotlib) inside their bodies: `cpgjax
 # --help` and the light commands must start without them (tests/test_cli_startup.py).
@@ -316,12 +324,14 @@ def sweep(
         True, help="orbax checkpoints per batch (needed for --resume)"
     ),
     cluster: str = cluster_option(),
+    task_cpus: int = task_cpus_option(),
     as_json: bool = typer.Option(False, "--json"),
 ):
     """A hyperparameter grid x seeds, one batched job per H; writes sweep.json + sweep.md.
     Learned frequencies, randomised physics and contact feedback apply to every run."""
     if resume and not checkpoints:
         raise UserError("--resume needs checkpoints; drop --no-checkpoints or --resume")
+    task_cpus = check_task_cpus(task_cpus, cluster)
     cluster = check_cluster(cluster)
     from cpgjax.experiments.sweeps import parse_grid, run_sweep
 
@@ -344,6 +354,7 @@ def sweep(
         resume=resume,
         checkpoints=checkpoints,
         cluster=cluster,
+        task_cpus=task_cpus,
     )
     if as_json:
         emit_json(table)
@@ -420,8 +431,10 @@ def paper(
         None, help="seeds for every condition (default: the paper's 2-5); a wide study"
     ),
     cluster: str = cluster_option(),
+    task_cpus: int = task_cpus_option(),
 ):
     """The paper's section 3 experiments, one batch per robot and learner; writes report.md."""
+    task_cpus = check_task_cpus(task_cpus, cluster)
     cluster = check_cluster(cluster)
     from cpgjax.experiments.paper import run_paper
 
@@ -437,6 +450,7 @@ def paper(
         checkpoints=checkpoints,
         seeds_per_condition=seeds_per_condition,
         cluster=cluster,
+        task_cpus=task_cpus,
     )
     typer.echo(f"report: {report}")
 

@@ -7,7 +7,15 @@ from pathlib import Path
 
 import typer
 
-from cpgjax.cli.common import UserError, check_cluster, cluster_option, emit_json, user_errors
+from cpgjax.cli.common import (
+    UserError,
+    check_cluster,
+    check_task_cpus,
+    cluster_option,
+    emit_json,
+    task_cpus_option,
+    user_errors,
+)
 
 # The commands import the library (JAX, MuJoCo, matplotlib) inside their bodies: `cpgjax
 # --help` and the light commands must start without them (tests/test_cli_startup.py).
@@ -40,9 +48,11 @@ def register(app: typer.Typer) -> None:
             False, help="take the conditions finished in --out (out/batches/) from there"
         ),
         cluster: str = cluster_option(),
+        task_cpus: int = task_cpus_option(),
         as_json: bool = typer.Option(False, "--json", help="print width.json to stdout"),
     ):
         """Learn with each H under equal trials and equal rollouts; write width.json/md/png."""
+        task_cpus = check_task_cpus(task_cpus, cluster)
         cluster = check_cluster(cluster)
         from cpgjax.experiments.arena import parse_learners
         from cpgjax.experiments.width import run_width
@@ -75,6 +85,7 @@ def register(app: typer.Typer) -> None:
             progress=sys.stderr.isatty() or not as_json,
             resume=resume,
             cluster=cluster,
+            task_cpus=task_cpus,
         )
         if as_json:
             emit_json(result)

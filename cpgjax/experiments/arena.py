@@ -138,6 +138,7 @@ def run_arena(
     enac_feature: str | None = None,
     on_rollout: Callable[[int], Any] | None = None,
     cluster: str | None = None,
+    task_cpus: int | None = None,
 ) -> dict:
     """Run every learner on ``task`` as one batched job; return the arena dict (arena.json).
 
@@ -158,9 +159,9 @@ def run_arena(
     ``cluster``: a Ray address; the arena is then one batch of
     :func:`cpgjax.experiments.batches.train_placed`, a task on that cluster (its learners
     still share one engine call per trial), and the outputs are written here. The arena is
-    one task whatever its size: its learners' groups share every engine call, and splitting
-    its seeds into tasks would cut a gated learner's curve where its last seed of a task
-    stopped, not where its last seed of the arena did.
+    one task (of ``task_cpus`` cores, default 1) whatever its size: its learners' groups
+    share every engine call, and splitting its seeds into tasks would cut a gated learner's
+    curve where its last seed of a task stopped, not where its last seed of the arena did.
     """
     names = parse_learners(learners)
     seed_list = parse_seeds(seeds)
@@ -191,6 +192,7 @@ def run_arena(
         result = _arena_on_cluster(
             cluster,
             progress is not False and progress is not None,
+            task_cpus,
             task=task,
             learners=list(names),
             seeds=list(seed_list),
@@ -294,7 +296,7 @@ def run_arena(
     return result
 
 
-def _arena_on_cluster(cluster: str, progress: bool, **args) -> dict:
+def _arena_on_cluster(cluster: str, progress: bool, task_cpus: int | None, **args) -> dict:
     """The arena ``args`` (:func:`run_arena`'s) as one batch on the cluster; its result with
     the plan rows as ``placement``."""
     from cpgjax.experiments.batches import Batch, RunnerSettings, train_placed
@@ -312,7 +314,7 @@ def _arena_on_cluster(cluster: str, progress: bool, **args) -> dict:
     batch = Batch(f"arena_{Path(args['task']).stem}", cfg, runs, train_arena, False, args)
     settings = RunnerSettings(
         backend=args["backend"], progress=progress, checkpoints=False, label="arena",
-        cluster=cluster,
+        cluster=cluster, cpus_per_task=task_cpus,
     )  # fmt: skip
     ((result, rows),) = train_placed(settings, Path("."), [batch])
     return {**result, "placement": rows}

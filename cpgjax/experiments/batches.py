@@ -283,6 +283,9 @@ def _run_on_cluster(settings: RunnerSettings, out: Path, batches: list[Batch], p
     from cpgjax.experiments import cluster
 
     cluster.check_address(settings.cluster)
+    cpus = settings.cpus_per_task
+    if cpus is not None and (isinstance(cpus, bool) or int(cpus) != cpus or cpus < 1):
+        raise ValueError(f"--task-cpus must be an integer >= 1, got {cpus!r}")
     tasks, labels, names = [], [], []
     for p in placements:
         b = batches[p.work]
@@ -308,7 +311,8 @@ def cluster_task(batch, start, stop, candidate, bdir, checkpoints, nthread, labe
     from cpgjax.physics import calibrate
 
     t0 = time.perf_counter()
-    attempt = record_attempt(Path(bdir))
+    # a job without checkpoints keeps nothing in bdir (an arena, a width study without --out)
+    attempt = record_attempt(Path(bdir)) if checkpoints else {"attempt": None}
     backend, impl = calibrate.CANDIDATES[candidate]
     cfg = batch.cfg.replace(backend=backend, mjx_impl=impl)
     engine = engine_for(cfg, (stop - start) * cfg.n_rollouts, nthread=nthread)

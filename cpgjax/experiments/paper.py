@@ -72,6 +72,7 @@ class Settings:
     joint: bool = True
     # a Ray address (ray://host:port, auto, local): every batch a task on that cluster
     cluster: str | None = None
+    task_cpus: int | None = None  # cores (native threads) of one cluster task; None: 1
     # job directory -> its results, filled by train_batches (not a setting: not reported)
     trained: dict = dataclasses.field(default_factory=dict, repr=False)
 
@@ -84,6 +85,7 @@ class Settings:
             checkpoints=self.checkpoints,
             label="paper",
             cluster=self.cluster,
+            cpus_per_task=self.task_cpus,
         )
 
     def config(self, **kw) -> TrainConfig:
@@ -501,13 +503,14 @@ def run_paper(
     seeds_per_condition: int | None = None,
     joint: bool = True,
     cluster: str | None = None,
+    task_cpus: int | None = None,
 ) -> Path:
     """Run the experiments (all, or ``only``) and write ``out/report.md``; return its path.
     ``seeds_per_condition`` runs every condition with that many seeds (a wide study; the
     report gives means with 95 % Student-t intervals). ``joint``: every run of one robot and
     learner in one batch (:func:`train_batches`); False trains each experiment part alone.
     ``cluster``: a Ray address; every batch trains as a task there
-    (:mod:`cpgjax.experiments.cluster`), the report is written here."""
+    (:mod:`cpgjax.experiments.cluster`) of ``task_cpus`` cores, the report is written here."""
     only = list(only or EXPERIMENTS)
     bad = [o for o in only if o not in RUNNERS]
     if bad:
@@ -526,6 +529,7 @@ def run_paper(
         seeds_per_condition=seeds_per_condition,
         joint=joint,
         cluster=cluster,
+        task_cpus=task_cpus,
     )
     seeds_for(settings, [0])  # refuse a bad count before any simulation
     settings.config().validate()  # and a bad backend / implementation

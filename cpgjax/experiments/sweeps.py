@@ -94,16 +94,17 @@ def run_sweep(
     resume: bool = False,
     checkpoints: bool = True,
     cluster: str | None = None,
+    task_cpus: int | None = None,
 ) -> dict:
     """Run the grid x seeds, one batch per H; write ``sweep.json`` and ``sweep.md`` to
     ``out``. Every grid point and every batch's size is checked before any simulation.
 
     The batches (one per H) go through :func:`cpgjax.experiments.batches.train_placed`:
     placed on the host's devices by their predicted times (or, with ``cluster``, a Ray
-    address, each a task on that cluster), checkpointed in ``out/batches/H<h>``
-    (``checkpoints``), and continued from there with ``resume``. The plan (batch, device,
-    physics, predicted and measured s) is ``sweep.json``'s ``placement``. ``engine``: one
-    engine for every batch (then nothing is placed)."""
+    address, each a task of ``task_cpus`` cores on that cluster), checkpointed in
+    ``out/batches/H<h>`` (``checkpoints``), and continued from there with ``resume``. The
+    plan (batch, device, physics, predicted and measured s) is ``sweep.json``'s
+    ``placement``. ``engine``: one engine for every batch (then nothing is placed)."""
     from cpgjax.experiments.batches import Batch, RunnerSettings, engine_for, train_placed
 
     out = Path(out)
@@ -139,6 +140,7 @@ def run_sweep(
         checkpoints=checkpoints,
         label="sweep",
         cluster=cluster,
+        cpus_per_task=task_cpus,
     )
     trained = train_placed(settings, out, batches, engine=engine)
     parts = [

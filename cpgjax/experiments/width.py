@@ -412,6 +412,7 @@ def run_width(
     engine=None,
     resume: bool = False,
     cluster: str | None = None,
+    task_cpus: int | None = None,
 ) -> dict:
     """The width study on ``task`` (see the module docstring); returns ``width.json``'s dict
     and, with ``out``, writes the study's files there after the whole job succeeded.
@@ -426,7 +427,8 @@ def run_width(
     (:func:`condition_batches`). Conditions placed on one device run one after another, so
     a condition's seconds per trial are its own, not shared with another condition; on an
     accelerated host a GPU condition and a native one may run at the same time, each on its
-    own device. With ``cluster`` (a Ray address) each condition is a task on that cluster:
+    own device. With ``cluster`` (a Ray address) each condition is a task on that cluster
+    (of ``task_cpus`` cores, default 1):
     conditions then run side by side on the nodes, and a condition's seconds are those of
     the cores its task was given (``width.json``'s ``placement`` names the node of each);
     compare seconds only between conditions of one node. With ``out``, each finished
@@ -477,6 +479,7 @@ def run_width(
         checkpoints=out is not None,  # a finished condition is kept in out/batches/
         label="width",
         cluster=cluster,
+        cpus_per_task=task_cpus,
     )
     trained = train_placed(
         runner,
