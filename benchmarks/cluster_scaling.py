@@ -13,9 +13,12 @@ Measures, on this machine (the load average is recorded before and after):
 3. ``task_overhead``: one batch as one Ray task on a 1-CPU cluster, from the driver's
    submission to its result, against the training time inside the task
    (``TrainResult.wall_s``), for the first task of a fresh worker (``cold``: the worker
-   starts and imports JAX and MuJoCo) and for the next one (``warm``); the same difference
-   for the batch trained in this process is ``in_process`` (the engine and trainer set-up
-   every batch has);
+   starts, imports JAX and MuJoCo, and its first trial loads the learner's compiled
+   programs) and for the next one (``warm``); the same difference for the batch trained in
+   this process is ``in_process`` (the engine and trainer set-up every batch has);
+
+JAX's persistent compilation cache is on, as the ``cpgjax`` command has it, in a fresh
+folder that the one-machine run fills first.
 4. ``reference``: the wall time of a 30-trial gallop batch (3 seeds, H = 10, 10 s episodes)
    trained in this process, the figure the per-task overhead is compared with (target:
    under 5 %).
@@ -84,11 +87,19 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/cpu2_cluster.json"))
     ap.add_argument("--batches", type=int, default=4)
-    ap.add_argument("--trials", type=int, default=10)
-    ap.add_argument("--seconds", type=float, default=2.0)
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--ref-trials", type=int, default=30)
     ap.add_argument("--ref-seconds", type=float, default=10.0)
     args = ap.parse_args()
+
+    import cpgjax
+
+    # as the `cpgjax` command: JAX's persistent compilation cache, here a fresh one that the
+    # one-machine run fills (the workers get its variables from the environment)
+    cache = tempfile.mkdtemp(prefix="cpgjax-bench-cache-")
+    os.environ["CPGJAX_CACHE"] = cache
+    cpgjax.enable_compilation_cache()
 
     import ray
 
@@ -101,6 +112,7 @@ def main() -> None:
         "cpu_count": os.cpu_count(),
         "ray": ray.__version__,
         "load_average_before": os.getloadavg(),
+        "compilation_cache": "on, fresh: filled by the one-machine run, read by the workers",
         "job": {
             "batches": args.batches,
             "learner": "power",

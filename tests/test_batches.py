@@ -143,3 +143,18 @@ def test_task_cpus_needs_a_cluster(argv, tmp_path):
     assert res.stderr.strip().splitlines() == [
         "error: --task-cpus applies to a --cluster job; add --cluster ADDRESS"
     ]
+
+
+def test_sweep_json_on_stdout_is_one_document_with_the_plan_lines_on_stderr(tmp_path):
+    from typer.testing import CliRunner
+
+    from cpgjax.cli import app
+
+    argv = ["sweep", "gallop", "--learner", "power", "--grid", "rollouts=4,5", "--seeds", "1"]
+    argv += ["--trials", "2", "--seconds", "0.2", "--backend", "native", "--no-checkpoints"]
+    res = CliRunner().invoke(app, [*argv, "--out", str(tmp_path / "s"), "--json"])
+    assert res.exit_code == 0, res.output
+    table = json.loads(res.stdout)
+    assert [r["batch"] for r in table["placement"]] == ["H4", "H5"]
+    assert "sweep: batch H4 runs 0-0 on cpu (native)" in res.stderr
+    assert not (tmp_path / "s" / "batches").exists()  # --no-checkpoints keeps nothing

@@ -28,6 +28,7 @@ answers are the same bits however its batches are placed, on this host or on a c
 from __future__ import annotations
 
 import dataclasses
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -234,8 +235,8 @@ def train_placed(
         raise ValueError("--cluster builds each batch's engine on its worker; pass no engine")
     candidates = [candidate_of(engine)] if engine is not None else placement_candidates(settings)
     works, placements = plan_batches(settings, batches, candidates)
-    for p in placements:
-        print(placement_line(settings, works, p), flush=True)
+    for p in placements:  # on stderr: stdout may carry a command's --json
+        print(placement_line(settings, works, p), file=sys.stderr, flush=True)
     if settings.cluster is not None:
         done = _run_on_cluster(settings, out, batches, placements)
     else:

@@ -34,6 +34,9 @@ import socket
 INSTALL_HINT = "--cluster needs Ray, which is not installed: pip install 'cpgjax[cluster]'"
 #: The addresses ``--cluster`` takes.
 ADDRESS_HELP = "ray://HOST:PORT, auto (the cluster this machine is attached to) or local"
+#: Environment variables (by prefix) every task gets from the driver: JAX's settings (the
+#: persistent compilation cache the ``cpgjax`` command turns on) and cpgjax's own.
+FORWARDED_ENV = ("JAX_", "CPGJAX_", "MUJOCO_GL")
 #: Seconds between two polls of the progress board.
 POLL_S = 0.5
 
@@ -75,7 +78,11 @@ def connect(address: str):
     if ray.is_initialized():
         return ray, False
     # the workers import cpgjax as this process does (a checkout on PYTHONPATH, or installed)
+    # and get the driver's JAX and cpgjax settings (the compilation cache, CPGJAX_CACHE)
     kw = {"include_dashboard": False, "log_to_driver": True}
+    forwarded = {k: v for k, v in os.environ.items() if k.startswith(FORWARDED_ENV)}
+    if forwarded:
+        kw["runtime_env"] = {"env_vars": forwarded}
     if address == "local":
         ray.init(**kw)
     else:
