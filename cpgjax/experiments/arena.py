@@ -315,6 +315,7 @@ def _arena_on_cluster(cluster: str, progress: bool, task_cpus: int | None, **arg
     settings = RunnerSettings(
         backend=args["backend"], progress=progress, checkpoints=False, label="arena",
         cluster=cluster, cpus_per_task=task_cpus,
+        after_failure="an arena keeps nothing until it is done: rerun the same command",
     )  # fmt: skip
     ((result, rows),) = train_placed(settings, Path("."), [batch])
     return {**result, "placement": rows}

@@ -48,7 +48,9 @@ class RunnerSettings:
     prefix of the plan's print lines (the command's name). ``cluster``: a Ray address
     (``ray://host:port``, ``auto``, ``local``) to run the placements as Ray tasks; None
     trains on this host. ``cpus_per_task``: native threads (Ray ``num_cpus``) of one
-    cluster task (None: 1). ``max_retries``: Ray's retries of a task whose worker died."""
+    cluster task (None: 1). ``max_retries``: Ray's retries of a task whose worker died.
+    ``after_failure``: the end of the line that reports a batch failed on a cluster (how to
+    continue)."""
 
     backend: str = "auto"
     mjx_impl: str | None = None
@@ -58,6 +60,7 @@ class RunnerSettings:
     cluster: str | None = None
     cpus_per_task: int | None = None
     max_retries: int = 3
+    after_failure: str = "the other batches' checkpoints are kept: rerun with --resume"
 
 
 def train_runs(batch: Batch, runs: list[dict], bdir: Path, engine: Engine, **kw) -> Any:

@@ -238,8 +238,8 @@ def run_placements(settings, tasks: list[tuple], labels: list[str], names: list[
         if failed:
             i, exc = failed[0]
             raise BatchFailed(
-                f"batch {names[i]} failed on the cluster: {failure_cause(exc)}; the other "
-                f"batches' checkpoints are kept, rerun with --resume to continue"
+                f"batch {names[i]} failed on the cluster: {failure_cause(exc)}; "
+                f"{settings.after_failure}"
             )
         return [done[i] for i in range(len(tasks))]
     finally:

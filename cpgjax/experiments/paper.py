@@ -86,6 +86,7 @@ class Settings:
             label="paper",
             cluster=self.cluster,
             cpus_per_task=self.task_cpus,
+            after_failure="the other batches' checkpoints are kept: rerun the same command",
         )
 
     def config(self, **kw) -> TrainConfig:
