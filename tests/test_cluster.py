@@ -103,10 +103,10 @@ def test_a_batch_that_keeps_failing_ends_the_job_in_one_line_and_resume_continue
     args = ["sweep", "gallop", *CLI_GRID, *CLI, "--out", str(out), "--cluster", "local"]
     res = CliRunner().invoke(app, [*args, "--resume"])
     assert res.exit_code == 1, res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1, res.stderr
-    assert lines[0].startswith("error: batch H4 failed on the cluster: ValueError")
-    assert "unreadable" in lines[0] and "--resume" in lines[0]
+    lines = res.stderr.strip().splitlines()  # the plan's lines, then the error's one line
+    assert [ln for ln in lines if not ln.startswith("sweep: batch ")] == lines[-1:], res.stderr
+    assert lines[-1].startswith("error: batch H4 failed on the cluster: ValueError")
+    assert "unreadable" in lines[-1] and "--resume" in lines[-1]
     assert not (out / "sweep.json").exists()
     kept = out / "batches" / "H6"
     assert (kept / "checkpoints" / "steps" / "3").is_dir()  # the other batch finished
