@@ -34,9 +34,9 @@ def test_default_setup_and_demo_install_no_warp():
         assert "warp" not in plan, plan
 
 
-def test_make_test_installs_the_warp_extra():
+def test_make_test_installs_the_warp_and_cluster_extras():
     plan = _plan("test")
-    assert "pip install -q -e '.[dev,warp]'" in plan, plan
+    assert "pip install -q -e '.[dev,warp,cluster]'" in plan, plan
     assert "pytest" in plan
 
 

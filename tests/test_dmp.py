@@ -105,9 +105,9 @@ def test_discretisation_error_against_solve_ivp():
 
         # compiled once: DOP853 at rtol 1e-10 calls it thousands of times
         deriv = jax.jit(
-            lambda x: jax.flatten_util.ravel_pytree(
-                controller.derivatives(params, unravel(x), jw)
-            )[0]
+            lambda x: jax.flatten_util.ravel_pytree(controller.derivatives(params, unravel(x), jw))[
+                0
+            ]
         )
 
         def rhs(t, x):

@@ -165,10 +165,10 @@ def test_mjx_from_controls_equals_the_episode(mjx_gallop, thetas):
 
 def test_native_from_controls_equals_the_rollout(native_gallop, thetas):
     th = thetas["ghostdog"]
-    ctrl, _ = native_gallop.controls(th)
+    ctrl = native_gallop.affine_controls().ctrl(native_gallop.spec, th)
     a = native_gallop.rollout(th, record=True)
     b = native_gallop.rollout_controls(ctrl, record=True)
-    np.testing.assert_array_equal(b.ret, a.ret)  # the same scan controls, the same C steps
+    np.testing.assert_array_equal(b.ret, a.ret)  # the same affine controls, the same C steps
     np.testing.assert_array_equal(b.trajectories["qpos"], a.trajectories["qpos"])
 
 

@@ -254,9 +254,8 @@ def test_native_delay_equals_delayed_controls(engine, thetas):
     nb = engine.model.nbody
     physics = R.fixed(nb, delay=2 * dt, n=4)
     assert list(R.delay_steps(physics.delay, dt)) == [2] * 4
-    # record=True: the controls come from the scan, as engine.controls computes them
     got = engine.rollout(thetas, physics=physics, record=True)
-    ctrl, _ = engine.controls(thetas)
+    ctrl = engine.affine_controls().ctrl(engine.spec, thetas)  # what the native rollout steps
     want = engine.rollout_controls(_delayed(ctrl, 2), record=True)
     np.testing.assert_array_equal(got.trajectories["qpos"], want.trajectories["qpos"])
     np.testing.assert_array_equal(got.distance, want.distance)

@@ -172,7 +172,8 @@ class AffineControls(NamedTuple):
         np_ = xp(thetas)
         rows = self.rows if rows is None else rows
         w = thetas.reshape(thetas.shape[0], self.n_rows, self.n_basis)
-        w = np_.concatenate([w, np_.zeros_like(w[:, :1])], axis=1)
+        zero = np_.zeros((thetas.shape[0], 1, self.n_basis), w.dtype)  # row -1 (none learned)
+        w = np_.concatenate([w, zero], axis=1)
         return w[:, np.where(rows >= 0, rows, self.n_rows)]
 
     def targets(self, weights, start: int, stop: int):
@@ -180,6 +181,12 @@ class AffineControls(NamedTuple):
         np_ = xp(weights)
         jac = self.jac[start:stop]
         return self.f0[start:stop] + np_.einsum("tkn,bkn->btk", jac, weights)
+
+    def ctrl(self, spec: EpisodeSpec, thetas) -> np.ndarray:
+        """Full ctrl (B, T, nu) of thetas (B, P): the actuator rows a native episode steps."""
+        thetas = np.asarray(thetas, np.float64)
+        targets = self.targets(self.row_weights(thetas), 0, len(self.f0))
+        return ctrl_from_targets(spec.ctrl0, spec.ctrl_index, targets)
 
     def records(self, joint_weights, start: int, stop: int) -> dict:
         """The controller's records ``y`` and ``y_dot`` (B, stop - start, J), float32 as the
