@@ -11,6 +11,13 @@ Many modules compile the same programs (one robot's episode at one batch shape, 
 update). So the suite runs with JAX's persistent compilation cache in a directory of its own,
 made empty for each session and shared by the xdist workers and the CLI subprocesses: a
 program compiled once is loaded from disk by every later module instead of compiled again.
+
+The suite's programs are tiny episodes (a few control steps, a few worlds): compiling them
+costs far more than running them. So XLA's CPU code generation runs at LLVM optimisation
+level 0, which compiles the MJX episodes about 15 % faster (tests/test_on_device.py and
+tests/test_feedback.py: 310 -> 270 s on 2 cores). The operations and their order are XLA's
+own either way; every comparison of the suite (MJX against C MuJoCo, batch against loop)
+holds at both levels. ``CPGJAX_TEST_XLA_OPT=default`` runs the suite with XLA's defaults.
 """
 
 from __future__ import annotations
@@ -31,9 +38,16 @@ _CACHE_VARS = {
 
 
 def pytest_configure(config):
-    """One empty compilation cache per session, made by the controller (the xdist workers and
-    every subprocess inherit its environment); ``CPGJAX_TEST_JAX_CACHE=off`` runs without."""
-    if hasattr(config, "workerinput") or os.environ.get("CPGJAX_TEST_JAX_CACHE") == "off":
+    """XLA's optimisation level and one empty compilation cache per session, set by the
+    controller (the xdist workers and every subprocess inherit its environment);
+    ``CPGJAX_TEST_JAX_CACHE=off`` runs without the cache."""
+    if hasattr(config, "workerinput"):
+        return
+    if os.environ.get("CPGJAX_TEST_XLA_OPT") != "default" and "jax" not in sys.modules:
+        flags = os.environ.get("XLA_FLAGS", "")
+        if "xla_backend_optimization_level" not in flags:
+            os.environ["XLA_FLAGS"] = f"{flags} --xla_backend_optimization_level=0".strip()
+    if os.environ.get("CPGJAX_TEST_JAX_CACHE") == "off":
         return
     path = tempfile.mkdtemp(prefix="cpgjax-test-jax-cache-")
     config._cpgjax_jax_cache = path

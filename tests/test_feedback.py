@@ -440,12 +440,15 @@ def test_transfer_evaluates_a_feedback_run_on_mjx_with_its_reset(tmp_path, fb_en
     import json
 
     from cpgjax.experiments import transfer as T
-    from cpgjax.experiments.runs import train_run
+    from cpgjax.experiments.runs import write_results
+    from cpgjax.training.trainer import Trainer
 
     run = tmp_path / "run"
     cfg = TrainConfig(task="gallop", learner="power", n_trials=1, backend="mjx")
     cfg = cfg.replace(seconds=SECONDS, feedback="phase-reset")
-    train_run(cfg, [0], run, engine=fb_engine, progress=False, figures=False, video=False)
+    # the host loop: one trial needs no on-device program (a second MJX compilation)
+    result = Trainer(cfg, fb_engine, on_device=False).run(seeds=[0])
+    write_results(result, fb_engine, run, figures=False, video=False)
     doc = T.run_transfer(run, "mass=0.7,1", engine=fb_engine)
     assert doc["evaluated_on"] == "mjx" and doc["feedback"] == "phase-reset"
     assert doc["feedback_gain"] == fbm.DEFAULT_GAIN

@@ -16,10 +16,10 @@ CFG = TrainConfig(
     task="gallop",
     learner="enac",
     backend="mjx",
-    n_trials=5,
+    n_trials=4,
     n_rollouts=3,
     seconds=0.1,
-    checkpoint_every=3,  # chunks of 3 and 2 trials
+    checkpoint_every=2,  # two chunks of 2 trials: one compiled chunk program
     sigma=0.3,
     lr=50.0,  # 0.1 s episodes barely move the robot: a large step so theta visibly changes
 )
