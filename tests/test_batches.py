@@ -158,3 +158,48 @@ def test_sweep_json_on_stdout_is_one_document_with_the_plan_lines_on_stderr(tmp_
     assert [r["batch"] for r in table["placement"]] == ["H4", "H5"]
     assert "sweep: batch H4 runs 0-0 on cpu (native)" in res.stderr
     assert not (tmp_path / "s" / "batches").exists()  # --no-checkpoints keeps nothing
+
+
+def test_auto_times_the_engines_the_batches_train_on(monkeypatch, tmp_path):
+    """With several candidate physics, a batch's predicted times come from timing the very
+    engines it trains on if placed there (engine_for's, whose compiled programs the run then
+    reuses), once per batch size and candidate; a second plan measures nothing."""
+    from cpgjax.physics import engine as E
+
+    monkeypatch.setenv("CPGJAX_CACHE", str(tmp_path))
+    monkeypatch.setattr(E, "auto_candidates", lambda: ["native", "mjx-jax"])
+    timed = []
+
+    def fake_measure(engine, batch):  # s per step: native 1e-6 B, MJX 2e-4 + 1e-8 B
+        timed.append((engine.backend, batch, id(engine._cache)))
+        return 1e-6 * batch if engine.backend == "native" else 2e-4 + 1e-8 * batch
+
+    monkeypatch.setattr(E, "measure_engine", fake_measure)
+    batches = [
+        B.Batch("small", CFG.replace(n_rollouts=4), [{"seed": 0}, {"seed": 1}]),  # 8 rollouts
+        B.Batch("big", CFG.replace(n_rollouts=6), [{"seed": s} for s in range(50)]),  # 300
+    ]
+    settings = B.RunnerSettings(progress=False, checkpoints=False)
+    try:
+        works, placements = B.plan_batches(settings, batches, ["native", "mjx-jax"])
+        assert sorted(t[:2] for t in timed) == [
+            ("mjx", 8),
+            ("mjx", 300),
+            ("native", 8),
+            ("native", 300),
+        ]
+        on = {}
+        for p in placements:  # each placement trains on an engine that was timed
+            b = batches[p.work]
+            backend, impl = ("native", None) if p.candidate == "native" else ("mjx", "jax")
+            cfg = b.cfg.replace(backend=backend, mjx_impl=impl)
+            engine = B.engine_for(cfg, p.n_runs * cfg.n_rollouts)
+            assert (backend, b.n_rollouts, id(engine._cache)) in timed, p
+            on.setdefault(b.name, set()).add(p.candidate)
+        # 8 rollouts: native's 8e-6 s per step beats MJX's 2e-4; 300: MJX's 2.03e-4 beats 3e-4
+        assert on["small"] == {"native"} and "mjx-jax" in on["big"], placements
+        n = len(timed)
+        B.plan_batches(settings, batches, ["native", "mjx-jax"])
+        assert len(timed) == n  # the models are cached on disk: nothing is measured again
+    finally:
+        B._ENGINES.clear()

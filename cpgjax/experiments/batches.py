@@ -171,16 +171,27 @@ def candidate_of(engine: Engine) -> str:
 def plan_batches(settings: RunnerSettings, batches: list[Batch], candidates: list[str]):
     """``(works, placements)``: the batches as :class:`cpgjax.training.placement.Work` with
     their predicted times, and the plan over the devices of ``candidates``."""
-    from cpgjax.physics.engine import auto_models
+    from cpgjax.physics import calibrate
+    from cpgjax.physics.engine import auto_models, measure_engine
     from cpgjax.training import placement as pl
     from cpgjax.training.build import robot_for_task
 
     models = {}
     if len(candidates) > 1:
-        by_robot: dict[str, list[int]] = {}
+        by_robot: dict[str, list[Batch]] = {}
         for b in batches:
-            by_robot.setdefault(b.cfg.task, []).append(b.n_rollouts)
-        models = {t: auto_models(robot_for_task(t), sizes) for t, sizes in by_robot.items()}
+            by_robot.setdefault(b.cfg.task, []).append(b)
+        for task, group in by_robot.items():
+            by_size = {b.n_rollouts: b for b in group}
+
+            def measure(candidate, size, by_size=by_size):
+                # Timed on the engine the batch of that size trains on if placed there
+                # (engine_for caches it): the measurement's compilation is the run's.
+                backend, impl = calibrate.CANDIDATES[candidate]
+                cfg = by_size[size].cfg.replace(backend=backend, mjx_impl=impl)
+                return measure_engine(engine_for(cfg, size), size)
+
+            models[task] = auto_models(robot_for_task(task), sorted(by_size), measure=measure)
 
     def work(b: Batch) -> pl.Work:
         cfg = b.cfg

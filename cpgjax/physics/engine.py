@@ -219,14 +219,22 @@ def auto_candidates() -> list[str]:
     return names
 
 
-def auto_models(robot, batches, *, refresh: bool = False) -> dict:
+def auto_models(robot, batches, *, refresh: bool = False, measure=None) -> dict:
     """Measured step models of every :func:`auto_candidates` for ``robot`` on this machine,
-    measured (lazily, cached) at ``batches`` rollouts (:func:`calibrate.calibrated_models`)."""
+    measured (lazily, cached) at ``batches`` rollouts (:func:`calibrate.calibrated_models`).
+    ``measure(candidate, batch)``: seconds per batched physics step, default
+    :func:`measure_candidate` on short episodes; a job passes one that times the engines it
+    will train on (:func:`measure_engine`), so that a measurement's compilation is the run's."""
+    if measure is None:
+
+        def measure(name, batch):
+            return measure_candidate(robot, name, batch)
+
     return calibrate.calibrated_models(
         calibrate.machine_key(robot.name),
         auto_candidates(),
         batches,
-        lambda name, batch: measure_candidate(robot, name, batch),
+        measure,
         refresh=refresh,
         progress=lambda text: print(f"auto: {text} ({robot.name})", file=sys.stderr, flush=True),
     )
@@ -238,22 +246,29 @@ def measure_candidate(
     """Seconds per batched physics step of ``candidate`` (:data:`calibrate.CANDIDATES`) for
     ``batch`` rollouts of ``robot``: the best of two steady rollouts of ``seconds`` after one
     that compiles (MJX) or warms the thread pool (native)."""
-    import time
-
     backend, impl = calibrate.CANDIDATES[candidate]
     engine = Engine(robot, backend, seconds=seconds, mjx_impl=impl)
     try:
-        steps = engine.n_steps * engine.robot.n_substeps
-        thetas = np.zeros((int(batch), engine.n_params), np.float32)
-        engine.rollout(thetas)
-        best = math.inf
-        for _ in range(2):
-            t0 = time.perf_counter()
-            engine.rollout(thetas)
-            best = min(best, time.perf_counter() - t0)
-        return best / steps
+        return measure_engine(engine, batch)
     finally:
         engine.close()
+
+
+def measure_engine(engine: Engine, batch: int) -> float:
+    """Seconds per batched physics step of ``engine`` for ``batch`` rollouts: the best of two
+    steady episodes after one that compiles (MJX; the program stays in the engine's cache for
+    the run that follows) or warms the thread pool (native)."""
+    import time
+
+    steps = engine.n_steps * engine.robot.n_substeps
+    thetas = np.zeros((int(batch), engine.n_params), np.float32)
+    engine.rollout(thetas)
+    best = math.inf
+    for _ in range(2):
+        t0 = time.perf_counter()
+        engine.rollout(thetas)
+        best = min(best, time.perf_counter() - t0)
+    return best / steps
 
 
 class Engine:
