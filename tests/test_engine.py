@@ -38,18 +38,23 @@ def thetas(robots):
 
 
 @pytest.fixture(scope="module")
-def agreement(robots):
+def agreement(robots, mjx_gallop):
     """Returns of both backends on 8 parameter sets (theta = 0 and 7 draws of 0.3 N(0, 1))
-    over a 2 s episode."""
+    over a 2 s episode (the GhostDog's MJX engine is ``mjx_gallop``: its batch of 8 compiles
+    once for the tests below too)."""
     out = {}
     for name, robot in robots.items():
-        rng = np.random.RandomState(0)
-        th = np.concatenate([np.zeros((1, robot.n_params())), 0.3 * rng.randn(7, robot.n_params())])
-        th = th.astype(np.float32)
+        th = agree_thetas(robot)
         nat = Engine(robot, "native", seconds=AGREE_SECONDS).rollout(th)
-        mjx = Engine(robot, "mjx", seconds=AGREE_SECONDS).rollout(th)
-        out[name] = (nat, mjx)
+        engine = mjx_gallop if name == "ghostdog" else Engine(robot, "mjx", seconds=AGREE_SECONDS)
+        out[name] = (nat, engine.rollout(th))
     return out
+
+
+def agree_thetas(robot) -> np.ndarray:
+    rng = np.random.RandomState(0)
+    th = np.concatenate([np.zeros((1, robot.n_params())), 0.3 * rng.randn(7, robot.n_params())])
+    return th.astype(np.float32)
 
 
 @pytest.mark.parametrize("name", ROBOTS)
@@ -137,30 +142,31 @@ def test_counter_sees_compilations():
 
 @pytest.fixture(scope="module")
 def mjx_gallop(robots):
-    return Engine(robots["ghostdog"], "mjx", seconds=0.2)
+    return Engine(robots["ghostdog"], "mjx", seconds=AGREE_SECONDS)
 
 
-def test_mjx_batched_equals_loop_and_compiles_once(mjx_gallop, thetas):
-    batched = mjx_gallop.rollout(thetas["ghostdog"])
+def test_mjx_batched_equals_loop_and_compiles_once(mjx_gallop, agreement, robots):
+    th8 = agree_thetas(robots["ghostdog"])
+    batched = agreement["ghostdog"][1]  # the batch of 8
     fn = mjx_gallop.mjx_fn(False)
     size = fn._cache_size()
-    singles = [mjx_gallop.rollout(th[None]).ret[0] for th in thetas["ghostdog"]]
-    np.testing.assert_allclose(singles, batched.ret, rtol=1e-5, atol=1e-6)
+    singles = [mjx_gallop.rollout(th[None]).ret[0] for th in th8[:3]]
+    np.testing.assert_allclose(singles, batched.ret[:3], rtol=1e-5, atol=1e-6)
     assert fn._cache_size() == size + 1  # only the batch-1 shape was new
     with count_compiles() as n:
-        _new_trials(mjx_gallop, thetas["ghostdog"].shape)
+        _new_trials(mjx_gallop, th8.shape)
     assert n[0] == 0  # no trace or compilation for new parameter values
 
 
-def test_mjx_from_controls_equals_the_episode(mjx_gallop, thetas):
+def test_mjx_from_controls_equals_the_episode(mjx_gallop, agreement, robots):
     """Physics fed the precomputed controls gives the controller episode's results."""
-    th = thetas["ghostdog"]
+    th = agree_thetas(robots["ghostdog"])
     ctrl, _ = mjx_gallop.controls(th)
-    a = mjx_gallop.rollout(th)
+    a = agreement["ghostdog"][1]
     b = mjx_gallop.rollout_controls(ctrl, record=True)
     np.testing.assert_allclose(b.ret, a.ret, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(b.distance, a.distance, rtol=1e-5, atol=1e-6)
-    assert b.trajectories["qpos"].shape == (3, mjx_gallop.n_steps, mjx_gallop.model.nq)
+    assert b.trajectories["qpos"].shape == (8, mjx_gallop.n_steps, mjx_gallop.model.nq)
 
 
 def test_native_from_controls_equals_the_rollout(native_gallop, thetas):

@@ -688,7 +688,8 @@ def render_cosine_png(result: dict) -> bytes:
     ax.set_xlabel("H (rollouts per estimate)")
     ax.set_ylabel("cosine with the reference")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:  # no cosine measured (e.g. no eNAC): no legend
+        ax.legend(fontsize=8)
     fig.tight_layout()
     return _png(fig)
 
