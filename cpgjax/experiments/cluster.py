@@ -161,15 +161,11 @@ class _Display:
         self.tasks = {}
         if not enabled:
             return
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+        # here, not at the top: the command line imports this module for its address check,
+        # and runs.py brings JAX (`cpgjax --help` must start without it)
+        from cpgjax.experiments.runs import batch_bars
 
-        self.progress = Progress(
-            TextColumn("{task.description}"),
-            TextColumn("[bold]{task.completed}/{task.total}"),
-            BarColumn(),
-            TextColumn("{task.fields[info]}"),
-            TimeElapsedColumn(),
-        )
+        self.progress = batch_bars()
         for label, n in zip(labels, n_trials, strict=True):
             self.tasks[label] = self.progress.add_task(label, total=n, info="queued")
         self.progress.start()

@@ -462,6 +462,20 @@ class _Progress:
         self.progress.stop()
 
 
+def batch_bars():
+    """The rich display of one bar per batch (label, trial/total, bar, info, elapsed) that
+    :class:`BatchProgress` and the cluster's driver show."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(
+        TextColumn("{task.description}"),
+        TextColumn("[bold]{task.completed}/{task.total}"),
+        BarColumn(),
+        TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(),
+    )
+
+
 class BatchProgress:
     """One rich display of several batches training at once (one bar each, fed from their
     threads); ``enabled=False`` hands out no bars."""
@@ -473,15 +487,7 @@ class BatchProgress:
 
     def __enter__(self):
         if self.enabled:
-            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-            self.progress = Progress(
-                TextColumn("{task.description}"),
-                TextColumn("[bold]{task.completed}/{task.total}"),
-                BarColumn(),
-                TextColumn("{task.fields[info]}"),
-                TimeElapsedColumn(),
-            )
+            self.progress = batch_bars()
             self.progress.start()
         return self
 
