@@ -168,10 +168,17 @@ def candidate_of(engine: Engine) -> str:
     return "native" if engine.backend == "native" else f"mjx-{engine.mjx_impl or 'jax'}"
 
 
+def config_on(cfg: TrainConfig, candidate: str) -> TrainConfig:
+    """``cfg`` on a candidate physics (:data:`cpgjax.physics.calibrate.CANDIDATES`)."""
+    from cpgjax.physics import calibrate
+
+    backend, impl = calibrate.CANDIDATES[candidate]
+    return cfg.replace(backend=backend, mjx_impl=impl)
+
+
 def plan_batches(settings: RunnerSettings, batches: list[Batch], candidates: list[str]):
     """``(works, placements)``: the batches as :class:`cpgjax.training.placement.Work` with
     their predicted times, and the plan over the devices of ``candidates``."""
-    from cpgjax.physics import calibrate
     from cpgjax.physics.engine import auto_models, measure_engine
     from cpgjax.training import placement as pl
     from cpgjax.training.build import robot_for_task
@@ -187,8 +194,7 @@ def plan_batches(settings: RunnerSettings, batches: list[Batch], candidates: lis
             def measure(candidate, size, by_size=by_size):
                 # Timed on the engine the batch of that size trains on if placed there
                 # (engine_for caches it): the measurement's compilation is the run's.
-                backend, impl = calibrate.CANDIDATES[candidate]
-                cfg = by_size[size].cfg.replace(backend=backend, mjx_impl=impl)
+                cfg = config_on(by_size[size].cfg, candidate)
                 return measure_engine(engine_for(cfg, size), size)
 
             models[task] = auto_models(robot_for_task(task), sorted(by_size), measure=measure)
@@ -239,7 +245,6 @@ def train_placed(
     joined where it was split. ``engine``: one engine for every batch (no placement: its
     physics is the only candidate)."""
     from cpgjax.experiments.runs import BatchProgress, SignalFlag
-    from cpgjax.physics import calibrate
     from cpgjax.training import placement as pl
 
     out = Path(out)
@@ -259,8 +264,7 @@ def train_placed(
             if engine is not None:
                 engines[p] = engine
                 continue
-            backend, impl = calibrate.CANDIDATES[p.candidate]
-            cfg = batches[p.work].cfg.replace(backend=backend, mjx_impl=impl)
+            cfg = config_on(batches[p.work].cfg, p.candidate)
             engines[p] = engine_for(cfg, p.n_runs * cfg.n_rollouts)
         concurrent = len({p.device for p in placements}) > 1
 
@@ -323,13 +327,11 @@ def cluster_task(batch, start, stop, candidate, bdir, checkpoints, nthread, labe
     import time
 
     from cpgjax.experiments import cluster
-    from cpgjax.physics import calibrate
 
     t0 = time.perf_counter()
     # a job without checkpoints keeps nothing in bdir (an arena, a width study without --out)
     attempt = record_attempt(Path(bdir)) if checkpoints else {"attempt": None}
-    backend, impl = calibrate.CANDIDATES[candidate]
-    cfg = batch.cfg.replace(backend=backend, mjx_impl=impl)
+    cfg = config_on(batch.cfg, candidate)
     engine = engine_for(cfg, (stop - start) * cfg.n_rollouts, nthread=nthread)
     bar = cluster.RemoteBar(board, label, cfg.n_trials) if board is not None else None
     result = batch.train(

@@ -148,8 +148,8 @@ def run_sweep(
         for b, (result, _) in zip(batches, trained, strict=True)
     ]
     rows = [row for _, batch_rows in trained for row in batch_rows]
-    physics = sorted({row["physics"] for row in rows})
-    backend = "+".join("native" if p == "native" else "mjx" for p in physics)
+    backends = {"native" if row["physics"] == "native" else "mjx" for row in rows}
+    backend = "+".join(sorted(backends))  # MJX-JAX and Warp batches are both "mjx"
     return write_sweep(config, grid, parts, backend, out, fail_below=fail_below, placement=rows)
 
 
