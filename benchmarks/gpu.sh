@@ -3,7 +3,7 @@
 # default STEPS), from the repository root on an NVIDIA machine with Python 3.12 and JAX but no
 # package index. What it needs (BENCHMARKS.md "Running on a GPU machine"):
 #   .whl/     the cp312 wheels (mujoco, mujoco-mjx, evosax, typer, ...), installed into $SITE;
-#   $PARTS    warp-lang 1.20.1 in parts (warp_py.tar.xz, warpso.xz.part00.., mujoco_warp wheel),
+#   $PARTS    warp-lang 1.18.0 in parts (warp_py.tar.xz, warpso.xz.part00..),
 #             reassembled into $SITE; default .wparts/, or /tmp/wparts where parts were staged.
 # Steps (STEPS, space-separated; each cut at its own limit; a failing step does not stop the
 # others; every JSON lands in $OUT with a "machine" field naming the GPU and cores):
@@ -37,7 +37,6 @@ if [[ ! -f $SITE/warp/bin/warp.so && -f $PARTS/warpso.xz.part00 ]]; then
   tar -xJf "$PARTS/warp_py.tar.xz" -C "$SITE" || exit 1
   mkdir -p "$SITE/warp/bin"
   cat "$PARTS"/warpso.xz.part0* | xz -d -T0 > "$SITE/warp/bin/warp.so" || exit 1
-  "$PY" -m zipfile -e "$PARTS"/mujoco_warp-3.17.0-py3-none-any.whl "$SITE" || exit 1
 fi
 export PYTHONPATH=$SITE:$PWD MUJOCO_GL=disabled PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/warp_cache
 export CPGJAX_CACHE=${CPGJAX_CACHE:-/tmp/cpgjax_cache}

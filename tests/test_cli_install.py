@@ -40,9 +40,10 @@ def test_make_test_installs_the_warp_and_cluster_extras():
     assert "pytest" in plan
 
 
-def test_the_warp_extra_holds_mujoco_warp_and_warp_lang():
+def test_the_warp_extra_is_mjx_own_warp_extra():
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    warp = {r.split("=")[0].split(">")[0] for r in project["optional-dependencies"]["warp"]}
-    assert warp == {"mujoco-warp", "warp-lang"}
+    # MJX imports its bundled MuJoCo Warp on the warp-lang it pins, not the standalone package
+    assert project["optional-dependencies"]["warp"] == ["mujoco-mjx[warp]==3.17.0"]
+    assert "mujoco-mjx==3.17.0" in project["dependencies"]
     assert not any("warp" in d for d in project["dependencies"])
     assert any(d.startswith("tensorboardX") for d in project["dependencies"])

@@ -65,7 +65,7 @@ def test_make_train_vmaps_over_seeds(engine, host_and_device):
 def test_mujoco_warp_trains_as_mjx_jax(host_and_device):
     """The on-device program with MuJoCo Warp's physics (on the CPU here) makes the same
     accepted updates as with MJX-JAX's."""
-    pytest.importorskip("mujoco_warp")
+    pytest.importorskip("mujoco.mjx.third_party.mujoco_warp")
     _, device = host_and_device
     warp = Trainer(CFG.replace(mjx_impl="warp")).run(seeds=(0, 1))
     np.testing.assert_array_equal(warp.history["accepted"], device.history["accepted"])

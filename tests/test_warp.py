@@ -8,7 +8,8 @@ import warnings
 import numpy as np
 import pytest
 
-pytest.importorskip("mujoco_warp")
+pytest.importorskip("warp")
+pytest.importorskip("mujoco.mjx.third_party.mujoco_warp")
 
 from cpgjax.bench import random_thetas  # noqa: E402
 from cpgjax.physics.engine import Engine  # noqa: E402

@@ -109,11 +109,21 @@ WARP_SIZING_SECONDS = 4.0
 WARP_GRAPH_MODES = ("none", "jax", "warp", "warp_staged", "warp_staged_ex")
 
 
+#: MJX runs MuJoCo Warp from the copy it bundles (``mujoco.mjx.third_party.mujoco_warp``), on
+#: the warp-lang release its ``warp`` extra pins; the standalone ``mujoco-warp`` package is not
+#: what MJX imports.
+MJX_WARP_MODULES = ("warp", "mujoco.mjx.third_party.mujoco_warp")
+
+
 def warp_importable() -> bool:
-    """Whether MuJoCo Warp (``mujoco_warp`` and ``warp``) can be imported."""
+    """Whether MJX's MuJoCo Warp (warp-lang and MJX's bundled ``mujoco_warp``) can be imported,
+    without importing either."""
     import importlib.util
 
-    return all(importlib.util.find_spec(m) is not None for m in ("mujoco_warp", "warp"))
+    try:
+        return all(importlib.util.find_spec(m) is not None for m in MJX_WARP_MODULES)
+    except ModuleNotFoundError:  # a parent package of a dotted name is missing
+        return False
 
 
 def nvidia_gpu_available() -> bool:
@@ -135,8 +145,8 @@ def check_mjx_impl(impl: str | None) -> str | None:
     if impl != "warp":
         raise ValueError(f"unknown MJX implementation {impl!r}; use one of {', '.join(MJX_IMPLS)}")
     try:
-        import mujoco_warp  # noqa: F401
         import warp  # noqa: F401
+        from mujoco.mjx.third_party import mujoco_warp  # noqa: F401
     except ImportError as exc:
         raise ValueError(
             f"mjx_impl='warp' needs MuJoCo Warp ({exc.name} is not installed): "

@@ -110,12 +110,12 @@ class RawEpisode(NamedTuple):
     overflow: Array | None = None  # MuJoCo Warp only: its buffer-overflow bits (0 = none)
 
 
-#: MuJoCo Warp's overflow bits that mean dropped physics (``mujoco_warp.OverflowType``): a
-#: constraint or contact buffer ran out (NEFC, NJMAX_NNZ, BROADPHASE, NARROWPHASE, CCD, HFIELD,
-#: CONTACT_MATCH, NVMAX, EPA_HORIZON, TACTILE). The solver's ITERATIONS (bit 9) and
-#: LS_ITERATIONS (bit 10) bits only say an iteration limit was reached, as it is by design with
-#: the robots' few Newton iterations (C MuJoCo stops there too, silently); a rerun with larger
-#: buffers cannot clear them, so they are not overflows here.
+#: MuJoCo Warp's overflow bits that mean dropped physics (``OverflowType`` of MJX's bundled
+#: ``mujoco_warp``): a constraint or contact buffer ran out (NEFC, NJMAX_NNZ, BROADPHASE,
+#: NARROWPHASE, CCD, HFIELD, CONTACT_MATCH, NVMAX, EPA_HORIZON, TACTILE). The solver's
+#: ITERATIONS (bit 9) and LS_ITERATIONS (bit 10) bits only say an iteration limit was reached,
+#: as it is by design with the robots' few Newton iterations (C MuJoCo stops there too,
+#: silently); a rerun with larger buffers cannot clear them, so they are not overflows here.
 WARP_BUFFER_OVERFLOW_BITS = 0b1111_1111_1111 & ~((1 << 9) | (1 << 10))
 
 
