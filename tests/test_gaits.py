@@ -33,6 +33,10 @@ def test_paper_example_offsets():
         ("bound", [0, 0, PI, PI]),
         ("pronk", [0, 0, 0, 0]),
         ("walk", [0, PI, -PI / 2, PI / 2]),
+        # six legs, cells LF RF LM RM LR RR: rear legs lead the legs in front of them
+        ("tripod", [0, PI, PI, 0, 0, PI]),
+        ("ripple", [0, PI, 2 * PI / 3, -PI / 3, -2 * PI / 3, PI / 3]),
+        ("wave", [0, PI, PI / 3, -2 * PI / 3, 2 * PI / 3, -PI / 3]),
     ],
 )
 def test_target_phases(name, phases):
@@ -80,7 +84,30 @@ def test_unknown_gait_lists_library():
         gaits.get_gait("canter")
 
 
-@pytest.mark.parametrize("name", ["crawl", "gallop"])
+@pytest.mark.parametrize("name", ["tripod", "ripple", "wave"])
+def test_hexapod_gaits_phase_lock_from_random_phases(name):
+    """The six-cell networks lock from random phases onto their targets, and the stepping
+    order is the gait's: in the wave every leg touches down a sixth of a cycle after the one
+    behind it (back to front, left side then right), in the ripple a third."""
+    res = gaits.check_gait(name, seconds=10.0, seed=3)
+    assert res["n_cells"] == 6 and res["max_error_rad"] < 0.01
+    phase = np.asarray(res["measured"])
+    order = np.argsort(np.mod(-phase, 2 * PI)).tolist()  # who reaches a given phase first
+    if name == "wave":  # a cycle: LR, LM, LF, RR, RM, RF
+        k = order.index(4)
+        assert order[k:] + order[:k] == [4, 2, 0, 5, 3, 1]
+    lead = {"tripod": PI, "ripple": 2 * PI / 3, "wave": PI / 3}[name]
+    for behind, front in ((4, 2), (2, 0), (5, 3), (3, 1)):
+        d = np.angle(np.exp(1j * (phase[behind] - phase[front])))
+        assert abs(abs(d) - lead) < 0.01 and (d > 0 or name == "tripod")
+
+
+def test_leg_gaits_have_one_cell_per_leg():
+    for legs, names in gaits.LEG_GAITS.items():
+        assert all(gaits.get_gait(n).n_cells == legs for n in names)
+
+
+@pytest.mark.parametrize("name", ["crawl", "gallop", "tripod"])
 def test_cli_gait_json(name):
     out = subprocess.run(
         [sys.executable, "-m", "cpgjax", "gait", name, "--json"],

@@ -12,6 +12,8 @@ With the CPG coupling ``K_i = sum_j w_ji r_j sin(W_j - W_i - P_ji)`` the locked 
 
 Cells are numbered from 1 in group elements, as in the paper: 1 left shoulder / left front hip,
 2 right shoulder / right front hip, 3 left hip / left rear hip, 4 right hip / right rear hip.
+Six-legged gaits continue the same order, front to rear with left before right: 1 left front,
+2 right front, 3 left middle, 4 right middle, 5 left rear, 6 right rear.
 
 The phase offsets must be consistent: around every cycle of coupled cells they must sum to
 0 mod 2 pi, otherwise no phase-locked solution exists. :func:`check_consistency` refuses an
@@ -223,6 +225,37 @@ def _quad(name, e12, e13, e14, description):
     )
 
 
+_HEX_CELLS = (
+    "left front",
+    "right front",
+    "left middle",
+    "right middle",
+    "left rear",
+    "right rear",
+)
+
+
+def _hexapod(name, ipsilateral, description):
+    """A six-cell gait of the hexapod network (Golubitsky, Stewart, Buono & Collins 1998, "A
+    modular network for legged locomotion", Physica D 115): each left/right pair anti-phase,
+    ``((12), (34), (56), pi)``, and a wave along each side, every leg leading the leg in front
+    of it by ``ipsilateral`` rad, ``((13), (24), s)`` and ``((35), (46), s)``. The rear legs
+    lead, so the stepping wave runs from back to front, as in insects. ``s`` = pi is the
+    tripod (1, 4, 5 against 2, 3, 6), 2 pi/3 the ripple (a third of a cycle between
+    neighbours), pi/3 the wave (one leg after another, a sixth of a cycle apart)."""
+    return Gait(
+        name,
+        6,
+        (
+            element((1, 2), (3, 4), (5, 6), PI),
+            element((1, 3), (2, 4), ipsilateral),
+            element((3, 5), (4, 6), ipsilateral),
+        ),
+        description,
+        _HEX_CELLS,
+    )
+
+
 def crawl8_elements() -> tuple[GroupElement, ...]:
     """The paper's 8-cell crawl network (Fig. 2, right): pitch cells 1-4, roll cells 5-8.
 
@@ -276,7 +309,31 @@ GAITS: dict[str, Gait] = {
             PI / 2,
             "lateral-sequence walk: LH, LF, RH, RF a quarter period apart",
         ),
+        _hexapod(
+            "tripod",
+            PI,
+            "hexapod tripod: left front, right middle, left rear in phase, the other tripod "
+            "anti-phase",
+        ),
+        _hexapod(
+            "ripple",
+            2 * PI / 3,
+            "hexapod ripple: a back-to-front wave on each side, neighbours a third of a cycle "
+            "apart, the two sides half a cycle apart",
+        ),
+        _hexapod(
+            "wave",
+            PI / 3,
+            "hexapod wave (metachronal): one leg at a time, rear to front, left side then right "
+            "side, a sixth of a cycle apart",
+        ),
     )
+}
+
+#: Gaits by number of legs (one CPG cell per leg): what ``cpgjax robot new`` can assign.
+LEG_GAITS = {
+    4: ("crawl", "gallop", "trot", "pace", "bound", "pronk", "walk"),
+    6: ("tripod", "ripple", "wave"),
 }
 
 
