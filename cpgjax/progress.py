@@ -33,6 +33,12 @@ def note(message: str) -> None:
         print(message, file=_stream, flush=True)
 
 
+def warn(message: str) -> None:
+    """One ``warning:`` line, if progress is on: something the user asked for could not be
+    done, and why."""
+    note(f"warning: {message}")
+
+
 class Counter:
     """``tick()`` after each of ``total`` items of ``label``: a line when the first item is
     done, then at most one every ``every_s`` seconds, and one at the last item."""

@@ -12,7 +12,10 @@ from cpgjax.cli.common import emit_json, user_errors
 
 @user_errors
 def gait(
-    name: str = typer.Argument(..., help="gait name, e.g. crawl, crawl8, gallop, trot, walk, tripod, ripple, wave"),
+    name: str = typer.Argument(
+        ...,
+        help="gait name: crawl, crawl8, gallop, trot, walk, ...; tripod, ripple, wave for six legs",
+    ),
     seconds: float = typer.Option(5.0, help="simulated time (s) from random initial phases"),
     seed: int = typer.Option(0, help="seed for the random initial phases"),
     ascending_freq: float = typer.Option(1.0, help="ascending frequency omega1 (Hz)"),

@@ -92,8 +92,11 @@ def _check(robot, seconds, gait, compare_steps, mjx, mjx_budget, as_json):
         gait=gait,
     )
     ok, reasons = verdict(result)
+    from cpgjax.physics.check import warnings_of
+
     result["ok"] = ok
     result["problems"] = reasons
+    result["warnings"] = warnings_of(result)
     if as_json:
         emit_json(result)
     else:
@@ -104,11 +107,22 @@ def _check(robot, seconds, gait, compare_steps, mjx, mjx_budget, as_json):
         table.add_column("figure")
         table.add_column("value", justify="right")
         for k, v in result.items():
-            if k in ("ok", "problems"):
+            if k in ("ok", "problems", "warnings"):
                 continue
             table.add_row(k, _fmt(v))
         console = Console()
         console.print(table)
+        if "mjx_contacts" in result:
+            c = result["contacts"]
+            console.print(
+                f"MJX: {result['mjx_contacts']} contacts per world "
+                f"({c['robot_world_pairs']} robot-world and {c['robot_robot_pairs']} robot-robot "
+                f"candidate pairs, contacts = {c['mode']!r}), {result['mjx_steps_per_s']:.0f} "
+                "steps/s",
+                markup=False,
+            )
+        for w in result["warnings"]:
+            console.print(f"warning: {w}", markup=False)
         if not result.get("mjx_full_span", True):
             console.print(
                 f"note: MJX covered {result['mjx_seconds']:.3g} s of the {result['seconds']:.3g} s "
@@ -145,10 +159,7 @@ def _render(robot, out, width, height, seconds, as_json):
     try:
         result = render_robot(robot, out, width=width, height=height, gait_seconds=seconds)
     except RenderUnavailable as exc:  # no GL: a setup problem, not a bug
-        raise UserError(
-            f"{exc}; or install libegl1-mesa and set MUJOCO_GL=egl (set MUJOCO_GL before "
-            "MuJoCo is imported)"
-        ) from None
+        raise UserError(str(exc)) from None
     if as_json:
         emit_json(result)
     else:

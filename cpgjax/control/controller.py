@@ -12,6 +12,12 @@ maps to a joint target ``offset + scale * y`` (radians; a negative scale mirrors
 * **Followers.** Joints that are not clocked themselves but follow a clocked joint's DMP
   output, ``target = offset + gain * y_leader`` (e.g. the NAO's elbows follow the shoulder
   pitch, paper section 3.1).
+* **Phase lags.** A joint may run ``joint_phase`` rad ahead of its cell (beyond the paper,
+  which clocks every joint of a cell in phase): its DMP sees the clock ``r sin(W + phase)``
+  and its basis functions the phase ``W + phase``, as if clocked by a cell shifted by that
+  much. A knee lagging its hip by a quarter cycle lifts the foot while the hip swings it
+  forward; a learned shape still plays relative to the joint's own phase. 0 (the default)
+  is the paper's controller, value for value.
 
 The CPG and the DMPs are integrated together by one RK4 step per control step, so the DMP
 sees the clock at the RK4 stages too. ``tau = 1/omega_i`` uses the cell's instantaneous
@@ -45,6 +51,7 @@ class ControllerParams(NamedTuple):
     weight_row: Array  # (J,) int, learned-weight row of each joint; -1 = none
     offset: Array  # (J,) rad, target at y = 0
     scale: Array  # (J,) rad per unit y (sign mirrors)
+    joint_phase: Array  # (J,) rad, each joint's phase lead over its cell (0: in phase)
     follower_leader: Array  # (F,) int, index of the DMP joint each follower follows
     follower_gain: Array  # (F,) rad per unit y of the leader
     follower_offset: Array  # (F,) rad
@@ -70,6 +77,7 @@ def make_params(
     offset: Sequence[float],
     scale: Sequence[float],
     *,
+    joint_phase: Sequence[float] | None = None,
     follower_leader: Sequence[int] = (),
     follower_gain: Sequence[float] = (),
     follower_offset: Sequence[float] = (),
@@ -81,7 +89,9 @@ def make_params(
 ) -> ControllerParams:
     """Assemble controller parameters, validating indices and shapes."""
     j = len(joint_cell)
-    for name, seq in (("weight_row", weight_row), ("offset", offset), ("scale", scale)):
+    joint_phase = [0.0] * j if joint_phase is None else list(joint_phase)
+    named = (("weight_row", weight_row), ("offset", offset), ("scale", scale))
+    for name, seq in (*named, ("joint_phase", joint_phase)):
         if len(seq) != j:
             raise ValueError(f"{name} has {len(seq)} entries but there are {j} controlled joints")
     if j == 0:
@@ -113,6 +123,7 @@ def make_params(
         weight_row=arr(weight_row, jnp.int32),
         offset=arr(offset),
         scale=arr(scale),
+        joint_phase=arr(joint_phase),
         follower_leader=arr(follower_leader, jnp.int32),
         follower_gain=arr(follower_gain),
         follower_offset=arr(follower_offset),
@@ -150,12 +161,18 @@ def joint_weights(params: ControllerParams, weights: Array) -> Array:
     return padded[jnp.where(params.weight_row >= 0, params.weight_row, padded.shape[0] - 1)]
 
 
+def joint_phases(params: ControllerParams, cell_phase: Array) -> Array:
+    """Each joint's clock phase, its cell's ``W`` plus its ``joint_phase`` (..., J) from the
+    cells' phases (..., n_cells)."""
+    return cell_phase[..., params.joint_cell] + params.joint_phase
+
+
 def derivatives(params: ControllerParams, state: ControllerState, jw: Array) -> ControllerState:
     """Joint time derivative of CPG and DMPs (``jw``: per-joint weights (J, N))."""
     d_cpg = cpg.derivatives(params.cpg, state.cpg)
     freq = cpg.frequency(params.cpg, state.cpg)[params.joint_cell]
-    clock = cpg.output(state.cpg)[params.joint_cell]
-    phase = state.cpg.phase[params.joint_cell]
+    phase = joint_phases(params, state.cpg.phase)
+    clock = state.cpg.amplitude[params.joint_cell] * jnp.sin(phase)  # A_i at the joint's phase
     d_dmp = dmp.derivatives(state.dmp, clock, phase, freq, jw, params.dmp)
     return ControllerState(cpg=d_cpg, dmp=d_dmp)
 
@@ -265,7 +282,7 @@ def basis_gram(params: ControllerParams, state: ControllerState, dt: float, n_st
     n_rows = n_learned_rows(params)
     n_basis = int(params.dmp.centers.shape[0])
     traj = cpg.simulate(params.cpg, state.cpg, dt, n_steps)
-    psi = dmp.basis(traj.phase[:, params.joint_cell], params.dmp)  # (T, J, N)
+    psi = dmp.basis(joint_phases(params, traj.phase), params.dmp)  # (T, J, N)
     onehot = jax.nn.one_hot(params.weight_row, n_rows)  # (J, L); -1 rows -> all zero
     blocks = jnp.einsum("tjn,tjm,jl->lnm", psi, psi, onehot)  # (L, N, N)
     g = jnp.zeros((n_rows * n_basis, n_rows * n_basis), psi.dtype)

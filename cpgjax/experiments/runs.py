@@ -424,6 +424,7 @@ def write_figures(engine: Engine, results: dict, before, after, out: Path, *, vi
             figs["video"] = str(render.video(engine.robot, qa, out / "video.mp4").name)
     except render.RenderUnavailable as exc:
         figs["render_error"] = str(exc)
+        notes.warn(f"no snapshots.png or video.mp4: {exc}")
     return figs
 
 

@@ -92,6 +92,21 @@ def verdict(result: dict) -> tuple[bool, list[str]]:
     return not bad, bad
 
 
+def warnings_of(result: dict) -> list[str]:
+    """Lines a check prints without failing: robot-robot collision pairs left for MJX (each
+    one costs MJX contacts in every step, touching or not)."""
+    out = []
+    c = result.get("contacts") or {}
+    if c.get("robot_robot_pairs"):
+        ex = c.get("robot_robot_example") or ["?", "?"]
+        out.append(
+            f"{c['robot_robot_pairs']} robot-robot collision pairs remain (e.g. {ex[0]} - "
+            f"{ex[1]}); MJX allocates contacts for each in every step: set contacts = "
+            '"floor" in the robot.toml to keep only the contacts with the floor'
+        )
+    return out
+
+
 def _as_robot(robot: Robot | str | Path) -> Robot:
     return robot if isinstance(robot, Robot) else load_robot(robot)
 
@@ -219,36 +234,14 @@ def baseline_rollout(robot: Robot | str | Path, seconds: float | None = 10.0, **
 
 
 def _contacts_summary(robot: Robot) -> dict:
-    import mujoco
+    """Candidate collision pairs (:func:`cpgjax.physics.contacts.contact_pairs`) and what the
+    spec's ``contacts = "floor"`` removed."""
+    from cpgjax.physics.contacts import contact_pairs
 
-    m = robot.model
-    floor_pairs = 0
-    touching = []
-    for g in range(m.ngeom):
-        if m.geom_bodyid[g] == 0:
-            continue
-        for f in range(m.ngeom):
-            if m.geom_bodyid[f] != 0:
-                continue
-            if (m.geom_contype[g] & m.geom_conaffinity[f]) or (
-                m.geom_contype[f] & m.geom_conaffinity[g]
-            ):
-                floor_pairs += 1
-                touching.append(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}")
-    self_pairs = 0
-    for a in range(m.ngeom):
-        for b in range(a + 1, m.ngeom):
-            if m.geom_bodyid[a] == 0 or m.geom_bodyid[b] == 0:
-                continue
-            if (m.geom_contype[a] & m.geom_conaffinity[b]) or (
-                m.geom_contype[b] & m.geom_conaffinity[a]
-            ):
-                self_pairs += 1
-    return {
-        "floor_pairs": floor_pairs + m.npair,
-        "robot_robot_pairs": self_pairs,
-        "floor_geoms": sorted(set(touching)),
-    }
+    out = {"mode": robot.contacts} | contact_pairs(robot.model, robot.torso_body_id)
+    if robot.contact_info is not None:
+        out["removed_robot_robot_pairs"] = robot.contact_info["robot_robot_pairs_removed"]
+    return out
 
 
 def check_robot(
@@ -457,12 +450,8 @@ def render_robot(
     :func:`cpgjax.physics.render.snapshot` (the MJCF's ``track`` camera). Raises
     :class:`cpgjax.physics.render.RenderUnavailable` when no offscreen GL context can start."""
     robot = _as_robot(robot)
-    vis = robot.model.vis.global_
-    if width > vis.offwidth or height > vis.offheight:
-        raise ValueError(
-            f"{width}x{height} px exceeds the model's offscreen buffer {vis.offwidth}x"
-            f"{vis.offheight} (MJCF <visual><global offwidth=... offheight=...>)"
-        )
+    if width < 1 or height < 1:
+        raise ValueError(f"image size must be positive, got {width}x{height} px")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     seconds = robot.episode_seconds if gait_seconds is None else float(gait_seconds)

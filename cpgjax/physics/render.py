@@ -9,6 +9,7 @@ free camera looks at the torso. The labelled filmstrip figure built from :func:`
 
 from __future__ import annotations
 
+import os
 import warnings
 from pathlib import Path
 
@@ -23,13 +24,37 @@ class RenderUnavailable(RuntimeError):
     """Offscreen rendering cannot start on this machine."""
 
 
+def fit_framebuffer(model, height: int, width: int) -> None:
+    """Grow ``model``'s offscreen framebuffer (MJCF ``<visual><global offwidth offheight>``,
+    640 x 480 unless a model sets it) to hold a ``width`` x ``height`` image. It only sizes
+    the renderer's buffer, so any model renders pictures of any size."""
+    g = model.vis.global_
+    g.offwidth = max(int(g.offwidth), int(width))
+    g.offheight = max(int(g.offheight), int(height))
+
+
+def _gl_hint() -> str:
+    """How to get an offscreen GL context for the MUJOCO_GL in effect."""
+    import ctypes.util
+
+    gl = os.environ.get("MUJOCO_GL") or "glfw"
+    if gl == "osmesa" and not ctypes.util.find_library("OSMesa"):
+        return "libOSMesa is missing: apt-get install libosmesa6 (or MUJOCO_GL=egl on a GPU)"
+    if gl == "egl" and not ctypes.util.find_library("EGL"):
+        return "libEGL is missing: apt-get install libegl1 (or MUJOCO_GL=osmesa on a CPU)"
+    if gl == "disabled":
+        return "MUJOCO_GL=disabled turns rendering off: unset it, or set osmesa (CPU) / egl (GPU)"
+    return f"MUJOCO_GL={gl}: on a machine without a display use MUJOCO_GL=osmesa or egl"
+
+
 def _renderer(model, height: int, width: int):
+    fit_framebuffer(model, height, width)
     try:
         return mujoco.Renderer(model, height=height, width=width)
     except Exception as exc:  # GL back-ends raise many types
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RenderUnavailable(
-            f"offscreen rendering failed ({type(exc).__name__}: {exc}); install libosmesa6 "
-            "(apt-get install libosmesa6) and set MUJOCO_GL=osmesa, or MUJOCO_GL=egl on a GPU"
+            f"offscreen rendering failed ({type(exc).__name__}: {first}); {_gl_hint()}"
         ) from None
 
 

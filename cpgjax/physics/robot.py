@@ -81,6 +81,7 @@ class Robot:
     weight_row: tuple[int, ...] = field(repr=False)
     offset: tuple[float, ...] = field(repr=False)
     scale: tuple[float, ...] = field(repr=False)
+    joint_phase: tuple[float, ...] = field(repr=False)  # rad, each joint's lead over its cell
     follower_names: tuple[str, ...] = field(repr=False)  # follower actuator names
     follower_leader: tuple[int, ...] = field(repr=False)
     follower_gain: tuple[float, ...] = field(repr=False)
@@ -89,6 +90,9 @@ class Robot:
     mjcf_path: Path | None = field(default=None, repr=False)
     feet: tuple = field(default=(), repr=False)  # tuple[Foot, ...], the spec's [[feet]]
     touchdown_min_air: float = field(default=TOUCHDOWN_MIN_AIR, repr=False)  # s
+    contacts: str = "model"  # "floor": only robot-world contacts (cpgjax.physics.contacts)
+    contact_info: dict | None = field(default=None, repr=False)  # what "floor" removed
+    settled: bool = False  # the start state is the spec's [start] (a settled pose)
 
     # -- derived sizes --------------------------------------------------------------------
     @property
@@ -151,6 +155,7 @@ class Robot:
             self.weight_row,
             self.offset,
             self.scale,
+            joint_phase=self.joint_phase,
             follower_leader=self.follower_leader,
             follower_gain=self.follower_gain,
             follower_offset=self.follower_offset,

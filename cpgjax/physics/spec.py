@@ -52,10 +52,17 @@ _TOP_KEYS = {
     "followers",
     "feet",
     "touchdown_min_air",
+    "contacts",
+    "start",
 }
 _GAIT_KEYS = {"name", "ascending_freq", "descending_freq"}
 _REWARD_KEYS = {"kind", "target_spine_angle"}
-_JOINT_KEYS = {"joint", "actuator", "cell", "weights", "offset", "scale"}
+_JOINT_KEYS = {"joint", "actuator", "cell", "weights", "offset", "scale", "phase"}
+_START_KEYS = {"qpos", "act", "from_keyframe", "seconds"}
+#: ``contacts``: "model" keeps the MJCF's collision filter as written; "floor" keeps only the
+#: robot's contacts with the world (:func:`cpgjax.physics.contacts.floor_only`), so that MJX
+#: never allocates robot-robot pairs.
+CONTACT_MODES = ("model", "floor")
 _FOLLOWER_KEYS = {"actuator", "leader", "gain", "offset"}
 _FOOT_KEYS = {"geom", "body", "cells", "phase_reset"}
 #: Default of ``touchdown_min_air`` (s): a foot must have been off the ground this long for its
@@ -194,6 +201,7 @@ class _Joints(NamedTuple):
     row: list[int]
     offset: list[float]
     scale: list[float]
+    phase: list[float]  # rad, each joint's phase lead over its cell
     rows: list[str]  # learned-row names in order of first use
     used_act: dict[int, str]  # actuator id -> the entry using it
 
@@ -318,7 +326,7 @@ def _parse_joints(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path, gait:
     joints = ck.get(spec, "joints", list, "robot")
     if not joints:
         ck.fail("[[joints]] is empty; a controller needs at least one joint")
-    out = _Joints([], [], [], [], [], [], [], {})
+    out = _Joints([], [], [], [], [], [], [], [], {})
     for k, entry in enumerate(joints):
         where = f"[[joints]] #{k + 1}"
         ck.unknown_keys(entry, _JOINT_KEYS, where)
@@ -351,6 +359,7 @@ def _parse_joints(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path, gait:
             out.rows.append(row)
         offset = ck.get(entry, "offset", float, where)
         scale = ck.get(entry, "scale", float, where)
+        phase = ck.get(entry, "phase", float, where, 0.0)
         if m.actuator_ctrllimited[aid]:
             lo, hi = m.actuator_ctrlrange[aid]
             if not lo - 1e-9 <= offset <= hi + 1e-9:
@@ -364,6 +373,7 @@ def _parse_joints(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path, gait:
         out.row.append(-1 if row is None else out.rows.index(row))
         out.offset.append(offset)
         out.scale.append(scale)
+        out.phase.append(phase)
     return out
 
 
@@ -470,6 +480,59 @@ def _parse_feet(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path, gait: G
     return tuple(feet), float(min_air)
 
 
+def _parse_contacts(ck: _Checker, spec: dict) -> str:
+    mode = ck.get(spec, "contacts", str, "robot", "model")
+    if mode not in CONTACT_MODES:
+        ck.fail(
+            f'contacts {mode!r} is not known; use "floor" (only the robot\'s contacts with '
+            'the world) or "model" (the MJCF\'s collision filter as written)'
+        )
+    return mode
+
+
+class _Start(NamedTuple):
+    qpos: np.ndarray
+    qvel: np.ndarray
+    act: np.ndarray
+
+
+def _parse_start(ck: _Checker, spec: dict, m: mujoco.MjModel, key_id: int) -> _Start:
+    """The episode's start state: the keyframe's, or ``[start]`` (the pose the robot settled
+    into from it under the held offsets, as ``cpgjax robot fit`` writes it) with zero
+    velocity."""
+    keyframe = _Start(m.key_qpos[key_id], m.key_qvel[key_id], m.key_act[key_id])
+    if "start" not in spec:
+        return keyframe
+    st = ck.get(spec, "start", dict, "robot")
+    ck.unknown_keys(st, _START_KEYS, "[start]")
+    out = []
+    for key, n, default in (("qpos", m.nq, None), ("act", m.na, keyframe.act)):
+        value = st.get(key)
+        if value is None:
+            if default is None:
+                ck.fail("[start] is missing the required field 'qpos' (nq numbers)")
+            out.append(np.asarray(default, np.float64))
+            continue
+        ok = isinstance(value, list) and all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value
+        )
+        arr = np.asarray(value, np.float64) if ok else None
+        if arr is None or arr.shape != (n,) or not np.isfinite(arr).all():
+            ck.fail(
+                f"[start] {key} must be a list of {n} finite numbers (the model's n{key[0]}"
+                f"{'q' if key == 'qpos' else 'a'}), got {value!r:.60}"
+            )
+        out.append(arr)
+    qpos, act = out
+    quat = qpos[3:7]
+    norm = float(np.linalg.norm(quat))
+    if not norm > 0.5:
+        ck.fail(f"[start] qpos[3:7] must be the torso's unit quaternion, got {quat.tolist()}")
+    qpos = qpos.copy()
+    qpos[3:7] = quat / norm
+    return _Start(qpos, np.zeros(m.nv), act)
+
+
 def _check_controller_map(ck: _Checker, g: _GaitSpec, j: _Joints, f: _Followers) -> None:
     """Every entry is validated; let the controller validate the assembled map once too."""
     try:
@@ -479,6 +542,7 @@ def _check_controller_map(ck: _Checker, g: _GaitSpec, j: _Joints, f: _Followers)
             j.row,
             j.offset,
             j.scale,
+            joint_phase=j.phase,
             follower_leader=f.leader,
             follower_gain=f.gain,
             follower_offset=f.offset,
@@ -504,9 +568,17 @@ def read_robot(name_or_path: str | Path) -> dict:
 
     name = ck.get(spec, "name", str, "robot")
     mjcf = path.parent / ck.get(spec, "mjcf", str, "robot")
+    contacts = _parse_contacts(ck, spec)
     model = m = load_model(mjcf, path)
     key_id = _parse_keyframe(ck, spec, m, mjcf)
     torso_id = _parse_torso(ck, spec, m, mjcf)
+    contact_info = None
+    if contacts == "floor":
+        from cpgjax.physics.contacts import floor_only
+
+        model, contact_info = floor_only(m, torso_id, mjcf)
+        m = model
+    start = _parse_start(ck, spec, m, key_id)
     spine_axis = ck.get(spec, "spine_axis", "vec3", "robot", None)
     forward_axis = ck.get(spec, "forward_axis", "vec3", "robot", np.array([1.0, 0.0, 0.0]))
     timing = _parse_timing(ck, spec, m)
@@ -516,16 +588,19 @@ def read_robot(name_or_path: str | Path) -> dict:
     f = _parse_followers(ck, spec, m, mjcf, j)
     _check_controller_map(ck, g, j, f)
     feet, min_air = _parse_feet(ck, spec, m, mjcf, g.gait)
+    # The hold: every actuator at its keyframe ctrl, the driven ones at their offsets (y = 0).
+    ctrl0 = np.array(m.key_ctrl[key_id], np.float64)
+    ctrl0[j.act + f.act] = j.offset + f.offset
 
     return dict(
         name=name,
         spec=spec,
         model=model,
         keyframe_id=key_id,
-        qpos0=_readonly(m.key_qpos[key_id]),
-        qvel0=_readonly(m.key_qvel[key_id]),
-        ctrl0=_readonly(m.key_ctrl[key_id]),
-        act0=_readonly(m.key_act[key_id]),
+        qpos0=_readonly(start.qpos),
+        qvel0=_readonly(start.qvel),
+        ctrl0=_readonly(ctrl0),
+        act0=_readonly(start.act),
         ctrl_index=_readonly(j.act + f.act, np.int32),
         torso_body_id=torso_id,
         spine_axis=None if spine_axis is None else _readonly(spine_axis),
@@ -544,6 +619,7 @@ def read_robot(name_or_path: str | Path) -> dict:
         weight_row=tuple(j.row),
         offset=tuple(j.offset),
         scale=tuple(j.scale),
+        joint_phase=tuple(j.phase),
         follower_names=tuple(f.names),
         follower_leader=tuple(f.leader),
         follower_gain=tuple(f.gain),
@@ -552,4 +628,7 @@ def read_robot(name_or_path: str | Path) -> dict:
         mjcf_path=mjcf.resolve(),
         feet=feet,
         touchdown_min_air=min_air,
+        contacts=contacts,
+        contact_info=contact_info,
+        settled="start" in spec,
     )
