@@ -16,7 +16,8 @@ import typer
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
-    help="Robots: list the bundled ones, check a spec in MuJoCo and MJX, render pictures.",
+    help="Robots: bring your own (new, fit), list the bundled ones, check a spec in MuJoCo and "
+    "MJX, render pictures.",
     pretty_exceptions_enable=False,
 )
 
@@ -164,3 +165,198 @@ def _render(robot, out, width, height, seconds, as_json):
         emit_json(result)
     else:
         typer.echo(f"wrote {result['keyframe_png']} and {result['gait_png']}")
+
+
+@app.command()
+def new(
+    model: str = typer.Argument(..., help="the robot's MJCF file (.xml)"),
+    gait: str = typer.Option(
+        "trot",
+        help="gait: trot, walk, pace, bound, pronk, gallop, crawl (4 legs); tripod, "
+        "ripple, wave (6 legs)",
+    ),
+    out: str = typer.Option(None, "--out", help="folder for robot.toml (default: the model's)"),
+    keyframe: str = typer.Option(None, help="the keyframe to start from (default: the first)"),
+    name: str = typer.Option(None, help="the robot's name (default: the model file's stem)"),
+    frequency: float = typer.Option(1.0, help="CPG frequency, Hz (ascending = descending)"),
+    force: bool = typer.Option(False, "--force", help="overwrite an existing robot.toml"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+):
+    """Write robot.toml for an MJCF model: torso, keyframe, legs and their cells, driven
+    joints, feet and floor-only contacts, inferred from the model; then run `robot fit`."""
+    from cpgjax.cli.common import user_errors
+
+    user_errors(_new)(model, gait, out, keyframe, name, frequency, force, as_json)
+
+
+def _new(model, gait, out, keyframe, name, frequency, force, as_json):
+    from pathlib import Path
+
+    from cpgjax import progress
+    from cpgjax.cli.common import UserError, emit_json
+
+    mjcf = Path(model).expanduser()
+    if not mjcf.is_file():
+        raise UserError(f"MJCF file {mjcf} does not exist")
+    out_dir = Path(out).expanduser() if out else mjcf.resolve().parent
+    target = out_dir / "robot.toml"
+    if target.exists() and not force:
+        raise UserError(f"{target} exists; pass --force to overwrite it, or choose another --out")
+    progress.note(f"robot new: reading {mjcf} and letting the robot settle from its keyframe")
+    from cpgjax.physics.infer import infer_spec
+    from cpgjax.physics.specfile import new_spec_text, write_text
+
+    res = infer_spec(mjcf, gait, out_dir=out_dir, keyframe=keyframe, name=name, frequency=frequency)
+    header = [f"written by `cpgjax robot new {mjcf.name} --gait {gait}`", *res.lines]
+    header += [f"not inferred: {m}" for m in res.missing]
+    text = new_spec_text(res.spec, header)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_text(target, text)
+    from cpgjax.physics.robot import load_robot
+
+    load_robot(target)  # what was written loads
+    if as_json:
+        emit_json({"spec": str(target), "inferred": res.lines, "not_inferred": res.missing})
+        return
+    typer.echo(f"wrote {target}")
+    for line in res.lines:
+        typer.echo(f"  {line}")
+    for line in res.missing:
+        typer.echo(f"  not inferred: {line}")
+    typer.echo(f"next: cpgjax robot fit {target}")
+
+
+@app.command()
+def fit(
+    robot: str = typer.Argument(
+        ..., help="robot.toml path (or a bundled robot name with --dry-run)"
+    ),
+    seconds: float = typer.Option(4.0, help="simulated seconds of each candidate's episode"),
+    population: int = typer.Option(16, help="CMA-ES population: episodes per generation"),
+    generations: int = typer.Option(25, help="CMA-ES generations"),
+    sigma: float = typer.Option(0.35, help="CMA-ES initial std in the normalised box [-1, 1]"),
+    seed: int = typer.Option(0, help="seed of the search"),
+    max_scale: float = typer.Option(0.6, help="largest amplitude of a joint (rad)"),
+    max_offset: float = typer.Option(0.2, help="largest offset shift in the gait search (rad)"),
+    robust: int = typer.Option(
+        8, help="verification episodes with random DMP weights (sigma 0.1, as the learners)"
+    ),
+    report: str = typer.Option(
+        None, help="folder of fit.json/fit.md/fit.png (default: fit/ beside robot.toml)"
+    ),
+    dry_run: bool = typer.Option(
+        False, "--dry-run", help="search and report; leave robot.toml as it is"
+    ),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+):
+    """Calibrate the unlearned gait (scales, signs, phase lags, offsets, the settled start
+    pose) on batched native episodes with CMA-ES; write the values into robot.toml."""
+    from cpgjax.cli.common import user_errors
+
+    user_errors(_fit)(
+        robot,
+        seconds,
+        population,
+        generations,
+        sigma,
+        seed,
+        max_scale,
+        max_offset,
+        robust,
+        report,
+        dry_run,
+        as_json,
+    )
+
+
+def _fit(
+    robot,
+    seconds,
+    population,
+    generations,
+    sigma,
+    seed,
+    max_scale,
+    max_offset,
+    robust,
+    report,
+    dry_run,
+    as_json,
+):
+    from pathlib import Path
+
+    from cpgjax import progress
+    from cpgjax.cli.common import UserError, emit_json
+    from cpgjax.physics.bundled import ROBOTS_DIR, resolve_spec
+
+    spec_path = resolve_spec(robot).resolve()
+    if ROBOTS_DIR.resolve() in spec_path.parents and not dry_run:
+        raise UserError(
+            f"{robot} is a bundled robot: copy its folder and fit the copy, or pass --dry-run"
+        )
+    from cpgjax.training.fit import FitSettings
+
+    settings = FitSettings(
+        seconds=seconds,
+        population=population,
+        generations=generations,
+        sigma=sigma,
+        seed=seed,
+        max_scale=max_scale,
+        max_offset=max_offset,
+        robust=robust,
+    )
+    settings.check()
+    progress.note(f"robot fit: loading {spec_path}")
+    from cpgjax.physics.robot import load_robot
+    from cpgjax.physics.specfile import fitted_spec_text, write_text
+    from cpgjax.training.fit import fit_robot, values_table
+
+    r = load_robot(spec_path)
+    text = spec_path.read_text()  # read before the search: what is edited is what was loaded
+
+    def notify(g):
+        progress.note(
+            f"robot fit: {g.stage} generation {g.index + 1}/{generations}: best {g.best:+.3f} "
+            f"(forward {g.best_distance:+.2f} m), {g.falls}/{population} fell"
+        )
+
+    res = fit_robot(r, settings, notify)
+    from cpgjax.experiments.fitreport import fit_summary_line, write_fit_report
+
+    report_dir = Path(report).expanduser() if report else spec_path.parent / "fit"
+    doc = write_fit_report(res, settings, report_dir, spec_path)
+    wrote = False
+    if res.ok and not dry_run:
+        new_text = fitted_spec_text(
+            text,
+            values_table(res.robot, res.values),
+            start=res.start,
+            comment=[fit_summary_line(res), f"report: {report_dir}"],
+        )
+        if res.start is None and "[start]" in text:
+            raise UserError(
+                f"{spec_path} has a [start] table but its keyframe is at rest; remove [start]"
+            )
+        write_text(spec_path, new_text)
+        load_robot(spec_path)  # what was written loads
+        wrote = True
+    doc["spec_written"] = wrote
+    if as_json:
+        emit_json(doc)
+    else:
+        typer.echo(fit_summary_line(res))
+        start = "the settled pose ([start])" if res.start is not None else "the keyframe (at rest)"
+        typer.echo(
+            f"  start: {start} (sank {res.settled['sink_m'] * 100:.1f} cm from the keyframe)"
+            + ("; the keyframe posture was refitted to stand" if res.stand_search else "")
+        )
+        typer.echo(f"  report: {report_dir / 'fit.md'}, {report_dir / 'fit.png'}")
+        if wrote:
+            typer.echo(f"wrote the fitted values into {spec_path}")
+            typer.echo(f"next: cpgjax robot check {spec_path} --gait")
+        elif dry_run and res.ok:
+            typer.echo("--dry-run: robot.toml left as it is")
+    if not res.ok:
+        typer.echo(f"error: {res.reason}", err=True)
+        raise typer.Exit(1)
