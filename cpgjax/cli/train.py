@@ -65,6 +65,9 @@ def _summary_table(results: dict, timing: str | None = None) -> None:
     t = Table(title=f"{results['robot']} / {results['learner']} on {results['backend']}")
     for col in ("seed", "accepted", "trials", "return before", "return after", "distance (m)"):
         t.add_column(col, justify="right")
+    has_fell = "fell_after" in results
+    if has_fell:
+        t.add_column("fell", justify="right")
     if any(a is not None for a in results["spine_angle_after"]):
         t.add_column("spine angle (rad)", justify="right")
     freq = results.get("frequency") or {}
@@ -79,6 +82,9 @@ def _summary_table(results: dict, timing: str | None = None) -> None:
             f"{results['return_after'][i]:.3f}",
             f"{results['distance_before'][i]:.2f} -> {results['distance_after'][i]:.2f}",
         ]
+        if has_fell:
+            yes = {True: "yes", False: "no"}
+            row.append(f"{yes[results['fell_before'][i]]} -> {yes[results['fell_after'][i]]}")
         if results["spine_angle_after"][i] is not None:
             row.append(
                 f"{results['spine_angle_before'][i]:.3f} -> {results['spine_angle_after'][i]:.3f}"
@@ -89,6 +95,12 @@ def _summary_table(results: dict, timing: str | None = None) -> None:
     c = Console(stderr=False)
     c.print(t)
     c.print(timing if timing is not None else timing_line(results), markup=False)
+    if has_fell and any(results["fell_after"]):
+        c.print(
+            f"fell: the robot fell in {sum(results['fell_after'])} of {len(results['seeds'])} "
+            f"learned gaits ({results.get('fall_rule', 'torso low or tilted')})",
+            markup=False,
+        )
 
 
 # Options shared by train and sweep: the run settings beyond the paper (docs/design.md §7-9).
@@ -203,6 +215,12 @@ def train(
     feedback_gain: float = _FEEDBACK_GAIN_OPT,
     video: bool = typer.Option(True, help="render video.mp4"),
     figures: bool = typer.Option(True, help="write the figures (returns, limit cycles, ...)"),
+    strict: bool = typer.Option(
+        False,
+        "--strict",
+        help="refuse to train a robot whose held start posture drifts past robot check's limit "
+        "or whose unlearned gait falls (without it: a warning line)",
+    ),
     as_json: bool = typer.Option(False, "--json", help="print results.json to stdout"),
 ):
     """Learn a gait; write results.json, figures, video, params, checkpoints, TensorBoard
@@ -253,6 +271,7 @@ def train(
             figures=figures,
             progress=sys.stderr.isatty() or not as_json,
             checkpoints=checkpoints,
+            strict=strict,
         )
     except Interrupted as exc:
         typer.echo(str(exc), err=True)

@@ -368,6 +368,8 @@ def write_run_html(out: Path, results: dict) -> Path:
     has_spine = any(a is not None for a in results.get("spine_angle_after") or [])
     header = ["seed", "accepted updates", "trials", "return before", "return after"]
     header += ["distance before (m)", "distance after (m)"]
+    has_fell = "fell_after" in results
+    header += ["fell before", "fell after"] if has_fell else []
     header += ["spine angle before (rad)", "spine angle after (rad)"] if has_spine else []
     freq = results.get("frequency") or {}
     learned_freq = bool(freq.get("learned"))
@@ -383,6 +385,8 @@ def write_run_html(out: Path, results: dict) -> Path:
             f"{results['distance_before'][i]:.2f}",
             f"{results['distance_after'][i]:.2f}",
         ]
+        if has_fell:
+            row += ["yes" if results[k][i] else "no" for k in ("fell_before", "fell_after")]
         if has_spine:
             sb, sa = results["spine_angle_before"][i], results["spine_angle_after"][i]
             row += [_fmt([sb], "{:.3f}"), _fmt([sa], "{:.3f}")]
@@ -406,8 +410,12 @@ def write_run_html(out: Path, results: dict) -> Path:
         _table(header, rows),
         "<p>Return before: the initial parameters without exploration noise; return after: "
         "each seed's learned parameters, likewise. Distances are the torso's forward "
-        "displacement over one episode.</p>",
+        "displacement over one episode."
+        + (f" Fell: {html.escape(results['fall_rule'])}." if has_fell else "")
+        + "</p>",
     ]
+    for w in results.get("warnings") or []:
+        body.append(f'<p class="note">Warning: {html.escape(w)}</p>')
     if learned_freq:
         gait = freq["gait_hz"]
         body.append(

@@ -50,11 +50,17 @@ from cpgjax.experiments.interrupts import (  # noqa: F401 (re-exported)
 )
 from cpgjax.experiments.report import timing_line, write_run_html  # noqa: F401 (re-exported)
 from cpgjax.io import atomic_path, atomic_write_text, dumps_json
-from cpgjax.physics import render
+from cpgjax.physics import check, render
 from cpgjax.physics.engine import Engine
 from cpgjax.physics.randomize import parse_spec
 from cpgjax.training.build import cross_runs, make_engine
 from cpgjax.training.trainer import TrainConfig, Trainer, TrainResult
+
+#: What results.json's ``fell_before`` / ``fell_after`` mean.
+FALL_RULE = (
+    f"the torso below {check.FALL_HEIGHT_FRACTION:g} x its start height, or tilted past "
+    f"{check.FALL_TILT_RAD:g} rad from its start orientation, at any control step"
+)
 
 #: How the figures name the learners.
 LABELS = {
@@ -137,9 +143,12 @@ def train_run(
     engine: Engine | None = None,
     grid=None,
     checkpoints: bool = True,
+    strict: bool = False,
 ) -> dict:
     """Train ``seeds`` as one batch and write every artefact to ``out``; return results.
-    ``checkpoints=False`` skips orbax (no resume) for machines without it."""
+    ``checkpoints=False`` skips orbax (no resume) for machines without it. Before training,
+    :func:`preflight` checks the robot: its warnings are printed (and kept in results.json),
+    or with ``strict`` refused as one ``ValueError`` line before anything is written."""
     out = Path(out)
     seeds = [int(s) for s in seeds]
     if not seeds:
@@ -149,6 +158,11 @@ def train_run(
     runs = cross_runs(config, seeds, grid)
     if engine is None:
         engine = make_engine(config, batch_hint=len(runs) * config.n_rollouts)
+    before, warnings = preflight(engine)
+    if warnings and strict:
+        raise ValueError(f"--strict: {warnings[0]}")
+    for w in warnings:
+        notes.warn(w)
     result = train_batch(
         config,
         runs,
@@ -158,7 +172,63 @@ def train_run(
         progress=progress,
         checkpoints=checkpoints,
     )
-    return write_results(result, engine, out, figures=figures, video=video)
+    return write_results(
+        result, engine, out, figures=figures, video=video, before=before, warnings=warnings
+    )
+
+
+#: How long :func:`preflight` holds the start posture (s): ``robot check``'s default hold.
+PREFLIGHT_HOLD_SECONDS = 5.0
+
+
+def _spec_hint(robot) -> str:
+    return str(robot.spec_path) if robot.spec_path is not None else robot.name
+
+
+def preflight(engine: Engine):
+    """What training is about to start from: ``(before, warnings)`` with ``before`` the
+    recorded rollout of the unlearned gait (theta = 0, :func:`evaluate`; write_results reuses
+    it) and one warning line each when the held start posture drifts past ``robot check``'s
+    limit over :data:`PREFLIGHT_HOLD_SECONDS`, or when the unlearned gait falls."""
+    robot = engine.robot
+    warnings = []
+    hold = engine.twin("native") if engine.backend != "native" else engine
+    n = robot.n_steps(min(PREFLIGHT_HOLD_SECONDS, max(engine.seconds, robot.control_dt)))
+    try:
+        hold_ctrl = np.broadcast_to(robot.ctrl0, (1, n, robot.model.nu))
+        res = hold.rollout_controls(hold_ctrl, record=True)
+    finally:
+        if hold is not engine:
+            hold.close()
+    z = np.asarray(res.trajectories["qpos"][0][:, 2], np.float64)
+    z0 = float(robot.qpos0[2])
+    drift = float(np.nanmax(np.abs(z - z0))) if np.isfinite(z).all() else float("inf")
+    limit = check.height_drift_limit(z0)
+    if drift > limit:
+        warnings.append(
+            f"robot {robot.name}: its held start posture moves the torso {drift * 100:.1f} cm "
+            f"in {n * robot.control_dt:g} s, past robot check's limit {limit * 100:.2f} cm: "
+            f"run cpgjax robot fit {_spec_hint(robot)} (it settles the start pose)"
+        )
+    before = evaluate(engine, np.zeros((1, engine.n_params), np.float32))
+    q = np.concatenate([np.asarray(robot.qpos0)[None], np.asarray(before.trajectories["qpos"][0])])
+    if bool(check.fallen(robot, q)):
+        summary = check.summarize(robot, q, np.zeros((len(q) - 1, 0)), None)
+        warnings.append(
+            f"robot {robot.name}: the unlearned gait falls (torso down to "
+            f"{summary.min_torso_height_m:.3f} m, tilt up to {summary.max_tilt_rad:.2f} rad in "
+            f"{engine.seconds:g} s); what is learned starts from a fallen robot: run cpgjax "
+            f"robot fit {_spec_hint(robot)}"
+        )
+    return before, warnings
+
+
+def fell(robot, rollout) -> list[bool]:
+    """Whether each recorded rollout fell (:func:`cpgjax.physics.check.fallen`: the torso
+    below half its start height or tilted past 1 rad)."""
+    q = np.asarray(rollout.trajectories["qpos"], np.float64)
+    q = np.concatenate([np.broadcast_to(robot.qpos0, (q.shape[0], 1, q.shape[2])), q], axis=1)
+    return [bool(f) for f in check.fallen(robot, q)]
 
 
 def train_batch(
@@ -225,14 +295,25 @@ def evaluate(engine: Engine, thetas: np.ndarray, record: bool = True):
 
 
 def write_results(
-    result: TrainResult, engine: Engine, out: Path, *, figures=True, video=True, batch=None
+    result: TrainResult,
+    engine: Engine,
+    out: Path,
+    *,
+    figures=True,
+    video=True,
+    batch=None,
+    before=None,
+    warnings=(),
 ) -> dict:
     """Evaluate before/after, write results.json, params.npz and the figures. ``batch``
-    (recorded as is) describes the larger batch these runs trained in, if any."""
+    (recorded as is) describes the larger batch these runs trained in, if any; ``before``
+    is the recorded rollout of theta0 where :func:`preflight` made it already, ``warnings``
+    its lines."""
     out.mkdir(parents=True, exist_ok=True)
     cfg = result.config
     notes.note("evaluating the gait before and after learning")
-    before = evaluate(engine, result.theta0[None])
+    if before is None:
+        before = evaluate(engine, result.theta0[None])
     after = evaluate(engine, result.thetas)
     seeds = [r["seed"] for r in result.hypers]
     hist = result.history["mean_return"]
@@ -273,6 +354,10 @@ def write_results(
         "spine_angle_before": [float(before.spine_angle[0]) if has_spine else None] * len(seeds),
         "spine_angle_after": [float(a) if has_spine else None for a in after.spine_angle],
         "diverged_after": [bool(d) for d in after.diverged],
+        "fell_before": fell(engine.robot, before) * len(seeds),
+        "fell_after": fell(engine.robot, after),
+        "fall_rule": FALL_RULE,
+        "warnings": list(warnings),
         "frequency": frequency_report(engine, result.thetas),
         "randomize": randomize_record(cfg.randomize),
         "wall_s": float(result.wall_s),
@@ -569,6 +654,9 @@ def eval_run(out: str | Path, *, video: bool = False, backend: str | None = None
     results.update(
         distance_before=[float(before.distance[0])] * len(thetas),
         distance_after=[float(d) for d in after.distance],
+        fell_before=fell(engine.robot, before) * len(thetas),
+        fell_after=fell(engine.robot, after),
+        fall_rule=FALL_RULE,
         return_after=[float(r) for r in after.ret],
         spine_angle_after=[
             float(a) if engine.robot.spine_axis is not None else None for a in after.spine_angle
