@@ -40,7 +40,10 @@ _CACHE_VARS = {
 def pytest_configure(config):
     """XLA's optimisation level and one empty compilation cache per session, set by the
     controller (the xdist workers and every subprocess inherit its environment);
-    ``CPGJAX_TEST_JAX_CACHE=off`` runs without the cache."""
+    ``CPGJAX_TEST_JAX_CACHE=off`` runs without the cache. MuJoCo's GL back-end is the
+    package's headless default (:mod:`cpgjax`) before any test module imports MuJoCo."""
+    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+        os.environ["MUJOCO_GL"] = "osmesa"
     if hasattr(config, "workerinput"):
         return
     if os.environ.get("CPGJAX_TEST_XLA_OPT") != "default" and "jax" not in sys.modules:

@@ -38,7 +38,7 @@ import numpy as np
 from cpgjax import progress
 from cpgjax.physics import render
 from cpgjax.physics.engine import Engine, import_mjx  # noqa: F401  (import_mjx: re-exported)
-from cpgjax.physics.episode import mjx_episode_from_controls
+from cpgjax.physics.episode import contacts_per_world, mjx_episode_from_controls
 from cpgjax.physics.geometry import forward_distance, spine_angle, tilt_angle, torso_pose
 from cpgjax.physics.robot import Robot, load_robot
 
@@ -397,7 +397,7 @@ def _check_mjx(robot, n_hold, n_cmp, q_cmp, budget_s, spine_of, gait_ref=None) -
     run_s = time.perf_counter() - t0
     z = np.concatenate(zs)
     n_ok = min(done, n_hold)
-    ncon = int(np.asarray(dx.contact.dist).shape[0])
+    ncon = contacts_per_world(dx)
     extra = {}
     if gait_ref is not None:
         ctrl, q_ref = gait_ref

@@ -221,6 +221,17 @@ def batch_controls(spec: EpisodeSpec, state, thetas, n_steps: int):
 # --- the MJX episode -----------------------------------------------------------------------
 
 
+def contacts_per_world(data) -> int:
+    """How many contacts MJX allocates per world in ``data`` (every candidate pair's, touching
+    or not), from its contact arrays (``data._impl.contact`` in MJX 3.3 on, ``data.contact``
+    before)."""
+    impl = getattr(data, "_impl", None)
+    contact = getattr(impl, "contact", None) if impl is not None else None
+    if contact is None:
+        contact = data.contact
+    return int(np.asarray(contact.dist).shape[-1])
+
+
 def import_mjx():
     """``mujoco.mjx``, with its import-time prints (mujoco-mjx 3.17 says "Failed to import
     warp" on stdout when MuJoCo Warp is absent) sent to stderr, so that ``--json`` output

@@ -524,13 +524,16 @@ def _parse_start(ck: _Checker, spec: dict, m: mujoco.MjModel, key_id: int) -> _S
             )
         out.append(arr)
     qpos, act = out
-    quat = qpos[3:7]
-    norm = float(np.linalg.norm(quat))
-    if not norm > 0.5:
-        ck.fail(f"[start] qpos[3:7] must be the torso's unit quaternion, got {quat.tolist()}")
-    qpos = qpos.copy()
-    qpos[3:7] = quat / norm
-    return _Start(qpos, np.zeros(m.nv), act)
+    if not float(np.linalg.norm(qpos[3:7])) > 0.5:
+        ck.fail(f"[start] qpos[3:7] must be the torso's unit quaternion, got {qpos[3:7].tolist()}")
+    return _Start(normalised_start(qpos), np.zeros(m.nv), act)
+
+
+def normalised_start(qpos) -> np.ndarray:
+    """A start ``qpos`` with the torso's quaternion made unit length (as ``[start]`` is read)."""
+    qpos = np.array(qpos, np.float64)
+    qpos[3:7] = qpos[3:7] / np.linalg.norm(qpos[3:7])
+    return qpos
 
 
 def _check_controller_map(ck: _Checker, g: _GaitSpec, j: _Joints, f: _Followers) -> None:

@@ -10,6 +10,11 @@ import tomlkit
 
 from cpgjax.io import atomic_write_text
 
+#: Decimals written for fitted joint values (rad) and for the settled start state; ``robot
+#: fit`` verifies the values rounded so, so the written spec is the verified robot exactly.
+JOINT_DECIMALS = 4
+STATE_DECIMALS = 6
+
 _TOP_COMMENTS = {
     "mjcf": "relative to this file",
     "keyframe": "the episode starts here ([start], once fitted, is the settled pose)",
@@ -96,7 +101,7 @@ def fitted_spec_text(
             continue
         seen.add(str(entry["joint"]))
         for key, v in values.items():
-            entry[key] = round(float(v), 4) + 0.0
+            entry[key] = round(float(v), JOINT_DECIMALS) + 0.0
     missing = sorted(set(joints) - seen)
     if missing:
         raise ValueError(f"joints {', '.join(missing)} are not in the spec's [[joints]]")
@@ -107,9 +112,9 @@ def fitted_spec_text(
         table.add(tomlkit.comment("the pose the robot settles into from its keyframe (robot fit)"))
         table.add("from_keyframe", str(start["from_keyframe"]))
         table.add("seconds", float(start["seconds"]))
-        table.add("qpos", _array(start["qpos"], 6))
+        table.add("qpos", _array(start["qpos"], STATE_DECIMALS))
         if len(start.get("act", ())):
-            table.add("act", _array(start["act"], 6))
+            table.add("act", _array(start["act"], STATE_DECIMALS))
         doc.add("start", table)
     out = tomlkit.dumps(doc)
     lines = out.splitlines()

@@ -56,6 +56,8 @@ from cpgjax.physics import check
 from cpgjax.physics.engine import Engine
 from cpgjax.physics.geometry import quat_rotate, tilt_angle, torso_pose
 from cpgjax.physics.robot import Robot
+from cpgjax.physics.spec import normalised_start
+from cpgjax.physics.specfile import JOINT_DECIMALS, STATE_DECIMALS
 
 #: Stage 1: the held posture stands if the torso stays above this fraction of its keyframe
 #: height (and does not fall).
@@ -577,7 +579,8 @@ def fit_robot(
     episodes += settings.population * settings.generations
     steps += settings.population * settings.generations * n_fit * standing.n_substeps
     v = decode(standing, box, u[None], base, gait=True)
-    values = Values(v.offset[0], v.scale[0], v.phase[0])
+    # rounded as robot.toml gets them, so that the verified robot is the written one
+    values = Values(*(np.round(a[0], JOINT_DECIMALS) + 0.0 for a in v))
 
     # 4. settle under the fitted offsets, verify on the spec's episode
     settled = settle(fitted_robot(robot, values), settings.settle_seconds)
@@ -588,13 +591,15 @@ def fit_robot(
         fitted = fitted_robot(robot, values, (robot.model.key_qpos[key], robot.model.key_act[key]))
         fitted = dataclasses.replace(fitted, settled=False)
     else:
+        qpos = np.round(settled["qpos"], STATE_DECIMALS) + 0.0
+        act = np.round(settled["act"], STATE_DECIMALS) + 0.0
         start = {
             "from_keyframe": _keyframe_name(robot),
             "seconds": settings.settle_seconds,
-            "qpos": settled["qpos"],
-            "act": settled["act"],
+            "qpos": qpos,
+            "act": act,
         }
-        fitted = fitted_robot(robot, values, (settled["qpos"], settled["act"]))
+        fitted = fitted_robot(robot, values, (normalised_start(qpos), act))
     baseline = check.baseline_rollout(fitted, seconds=fitted.episode_seconds)
     episodes += 1
     steps += fitted.n_steps() * fitted.n_substeps
