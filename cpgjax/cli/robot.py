@@ -167,6 +167,15 @@ def _render(robot, out, width, height, seconds, as_json):
         typer.echo(f"wrote {result['keyframe_png']} and {result['gait_png']}")
 
 
+def _floats(flag: str, text: str) -> tuple[float, ...]:
+    from cpgjax.cli.common import UserError
+
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise UserError(f"{flag} must be comma-separated numbers, got {text!r}") from None
+
+
 @app.command()
 def new(
     model: str = typer.Argument(..., help="the robot's MJCF file (.xml)"),
@@ -241,6 +250,9 @@ def fit(
     robust: int = typer.Option(
         8, help="verification episodes with random DMP weights (sigma 0.1, as the learners)"
     ),
+    friction: str = typer.Option(
+        "1", help="floor friction scales the random-weight episodes run at, e.g. 0.7,1,1.3"
+    ),
     report: str = typer.Option(
         None, help="folder of fit.json/fit.md/fit.png (default: fit/ beside robot.toml)"
     ),
@@ -263,6 +275,7 @@ def fit(
         max_scale,
         max_offset,
         robust,
+        friction,
         report,
         dry_run,
         as_json,
@@ -279,6 +292,7 @@ def _fit(
     max_scale,
     max_offset,
     robust,
+    friction,
     report,
     dry_run,
     as_json,
@@ -305,6 +319,7 @@ def _fit(
         max_scale=max_scale,
         max_offset=max_offset,
         robust=robust,
+        frictions=_floats("--friction", friction),
     )
     settings.check()
     progress.note(f"robot fit: loading {spec_path}")

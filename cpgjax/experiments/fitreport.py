@@ -20,9 +20,15 @@ def fit_summary_line(res: FitResult) -> str:
     """One line on what the fitted unlearned gait does (the comment written in robot.toml)."""
     b = res.baseline
     rb = res.robust
+    frictions = rb.get("frictions") or [1.0]
+    at = (
+        f" at floor friction x {', '.join(f'{f:g}' for f in frictions)}"
+        if frictions != [1.0]
+        else ""
+    )
     robust = (
         f"; {rb['episodes'] - rb['fell']}/{rb['episodes']} episodes with random weights "
-        f"(sigma {rb['sigma']:g}) stand"
+        f"(sigma {rb['sigma']:g}){at} stand"
         if rb["episodes"]
         else ""
     )

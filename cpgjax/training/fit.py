@@ -82,8 +82,9 @@ class FitSettings:
     stand_offset: float = 0.5  # rad: largest offset shift when the keyframe does not stand
     settle_seconds: float = 1.5
     drift_weight: float = 0.5  # per m of lateral drift
-    robust: int = 8  # verification episodes with random DMP weights
+    robust: int = 8  # verification episodes with random DMP weights (per friction)
     robust_sigma: float = 0.1  # their weights' std (the learners' exploration)
+    frictions: tuple[float, ...] = (1.0,)  # scales of the floor's sliding friction they run at
 
     def check(self) -> None:
         checks = (
@@ -95,10 +96,12 @@ class FitSettings:
             ("--max-offset", 0 <= self.max_offset <= math.pi),
             ("--settle-seconds", self.settle_seconds > 0 and math.isfinite(self.settle_seconds)),
             ("--robust", isinstance(self.robust, int) and self.robust >= 0),
+            ("--friction", bool(self.frictions) and all(f > 0 for f in self.frictions)),
         )
         for flag, ok in checks:
             if not ok:
-                value = getattr(self, flag[2:].replace("-", "_"))
+                name = {"--friction": "frictions"}.get(flag, flag[2:].replace("-", "_"))
+                value = getattr(self, name)
                 raise ValueError(f"{flag} is out of range: got {value!r}")
 
 
@@ -646,25 +649,44 @@ def _keyframe_name(robot: Robot) -> str:
 
 
 def _robust(robot: Robot, settings: FitSettings) -> dict:
-    """Episodes of the fitted gait with random DMP weights N(0, robust_sigma^2)."""
+    """Episodes of the fitted gait with random DMP weights N(0, robust_sigma^2), the same
+    draws at every floor friction scale of ``settings.frictions``."""
+    frictions = [float(f) for f in settings.frictions]
+    out = {
+        "episodes": 0,
+        "fell": 0,
+        "sigma": settings.robust_sigma,
+        "frictions": frictions,
+        "distance_m": [],
+        "fell_per_friction": [],
+    }
     if settings.robust == 0 or robot.n_params() == 0:
-        return {"episodes": 0, "fell": 0, "sigma": settings.robust_sigma, "distance_m": []}
+        return out
+    from cpgjax.physics import randomize
+
     eng = Engine(robot, "native")
     try:
         rng = np.random.default_rng(settings.seed)
         thetas = rng.normal(0.0, settings.robust_sigma, (settings.robust, eng.n_params))
-        res = eng.rollout(thetas.astype(np.float32), record=True)
+        thetas = np.tile(thetas, (len(frictions), 1)).astype(np.float32)
+        physics = None
+        if frictions != [1.0]:
+            nb = robot.model.nbody
+            parts = [randomize.fixed(nb, friction=f, n=settings.robust) for f in frictions]
+            physics = randomize.Factors(*(np.concatenate(x) for x in zip(*parts, strict=True)))
+        res = eng.rollout(thetas, record=True, physics=physics)
     finally:
         eng.close()
     q = np.asarray(res.trajectories["qpos"], np.float64)
     q = np.concatenate([np.broadcast_to(robot.qpos0, (q.shape[0], 1, q.shape[2])), q], axis=1)
-    fell = check.fallen(robot, q)
-    return {
-        "episodes": int(settings.robust),
-        "fell": int(np.sum(fell)),
-        "sigma": settings.robust_sigma,
-        "distance_m": [float(d) for d in np.asarray(res.distance)],
-    }
+    fell = np.asarray(check.fallen(robot, q)).reshape(len(frictions), settings.robust)
+    out.update(
+        episodes=int(fell.size),
+        fell=int(fell.sum()),
+        distance_m=[float(d) for d in np.asarray(res.distance)],
+        fell_per_friction=[int(f) for f in fell.sum(axis=1)],
+    )
+    return out
 
 
 def values_table(robot: Robot, values: Values) -> dict[str, dict[str, float]]:

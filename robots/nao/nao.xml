@@ -52,7 +52,7 @@
   Keyframe `crawl`: hands and knees, torso pitched forward, at rest. Built by holding the
   targets in `ctrl` (shoulder pitch 0.65, elbow roll -+0.38, hip pitch -0.6, knee 1.9, ankle
   0.9, rolls 0), ramped in over 2 s from the previous (hip pitch -1.08) keyframe, until at
-  rest (|qvel| < 2e-5; tools/calibrate_nao.py); `qpos` is that rest state, so the keyframe
+  rest (|qvel| < 2e-5, the settling that `cpgjax robot fit` now does); `qpos` is that rest state, so the keyframe
   holds without moving. Spine-line angle (torso z vs the world vertical) 1.029 rad at rest;
   the unlearned crawl lifts it to a mean of 1.056 rad, between the paper's posture targets
   1.03 and 1.08 (see robots/nao/robot.toml). Under gravity the servos sit up to 0.018 rad from
