@@ -127,6 +127,14 @@ class CliCase:
     in_tests: bool = True  # False: a variant only this script runs (keeps the tests fast)
 
 
+#: A robot without a floating base (a pendulum on the world).
+_FIXED_ARM = """<mujoco><worldbody><geom type="plane" size="1 1 0.1"/>
+<body name="arm" pos="0 0 0.5"><joint name="j" axis="0 1 0"/><geom size="0.05"/></body>
+</worldbody><actuator><position joint="j" kp="10"/></actuator>
+<keyframe><key name="k" qpos="0"/></keyframe></mujoco>
+"""
+
+
 def _mjcf_bad(d, b):
     _spec_copy(d, xml="<mujoco><worldbody><body name='torso'></worldbody></mujoco>")
 
@@ -192,6 +200,40 @@ CLI_CASES: list[CliCase] = [
         "gait: unknown name",
         ["gait", "canter"],
         ["unknown gait 'canter'", "gallop"],
+        in_tests=False,
+    ),
+    CliCase(
+        "robot new: a model without a free joint",
+        ["robot", "new", "arm.xml", "--out", "out"],
+        ["has no free joint", "<freejoint/>"],
+        lambda d, b: (d / "arm.xml").write_text(_FIXED_ARM),
+        out="out",
+    ),
+    CliCase(
+        "robot new: a gait with another number of legs",
+        ["robot", "new", "dog/ghostdog.xml", "--gait", "tripod", "--out", "out"],
+        ["has 4 legs but gait 'tripod' has 6 cells", "gaits for 4 legs"],
+        lambda d, b: _spec_copy(d),
+        out="out",
+        in_tests=False,
+    ),
+    CliCase(
+        "robot fit: a bundled robot without --dry-run",
+        ["robot", "fit", "ghostdog"],
+        ["is a bundled robot", "--dry-run"],
+    ),
+    CliCase(
+        "robot fit: population below 4",
+        ["robot", "fit", "dog/robot.toml", "--population", "2"],
+        ["--population is out of range"],
+        lambda d, b: _spec_copy(d),
+        in_tests=False,
+    ),
+    CliCase(
+        "robot fit: a friction that is not a number",
+        ["robot", "fit", "dog/robot.toml", "--friction", "0.7,high"],
+        ["--friction must be comma-separated numbers"],
+        lambda d, b: _spec_copy(d),
         in_tests=False,
     ),
     CliCase(

@@ -201,7 +201,6 @@ def new(
 def _new(model, gait, out, keyframe, name, frequency, force, as_json):
     from pathlib import Path
 
-    from cpgjax import progress
     from cpgjax.cli.common import UserError, emit_json
 
     mjcf = Path(model).expanduser()
@@ -211,7 +210,6 @@ def _new(model, gait, out, keyframe, name, frequency, force, as_json):
     target = out_dir / "robot.toml"
     if target.exists() and not force:
         raise UserError(f"{target} exists; pass --force to overwrite it, or choose another --out")
-    progress.note(f"robot new: reading {mjcf} and letting the robot settle from its keyframe")
     from cpgjax.physics.infer import infer_spec
     from cpgjax.physics.specfile import new_spec_text, write_text
 
