@@ -282,11 +282,12 @@ def test_fit_roles_and_phase_identity(quad):
 # --- learning on it ---------------------------------------------------------------------------
 
 
-def test_twenty_power_trials_go_farther_and_do_not_fall(quad, tmp_path):
+@pytest.mark.parametrize("which", ["quad", "sprawler"])
+def test_twenty_power_trials_go_farther_and_do_not_fall(which, request, tmp_path):
     from cpgjax.experiments.runs import train_run
     from cpgjax.training.config import TrainConfig
 
-    path, _, _ = quad
+    path, _, _ = request.getfixturevalue(which)
     cfg = TrainConfig(task=str(path), learner="power", n_trials=20, backend="native", seconds=4.0)
     res = train_run(cfg, [0], tmp_path / "run", video=False, checkpoints=False, progress=False)
     assert res["fell_before"] == [False] and res["fell_after"] == [False]
@@ -338,3 +339,89 @@ def test_robot_check_warns_of_robot_robot_pairs(quad, tmp_path):
     assert len(warnings) == 1 and "robot-robot collision pairs remain" in warnings[0]
     assert 'set contacts = "floor"' in warnings[0]
     assert check.warnings_of(check.check_robot(load_robot(path), seconds=0.5, mjx=False)) == []
+
+
+def test_fit_refits_a_keyframe_posture_that_does_not_stand(tmp_path):
+    """quad12 with its knees folded to the stop in the keyframe ctrl collapses (torso at 43 %
+    of its keyframe height); the stand search shifts the offsets until it stands."""
+    xml = (MODELS / "quad12" / "quad12.xml").read_text()
+    home = 'ctrl="' + " ".join(["0 0.9 -1.8"] * 4) + '"'
+    folded = xml.replace(home, 'ctrl="' + " ".join(["0 0.9 -2.8"] * 4) + '"')
+    assert folded != xml
+    (tmp_path / "m").mkdir()
+    (tmp_path / "m" / "quad12.xml").write_text(folded)
+    res = infer_spec(tmp_path / "m" / "quad12.xml", "trot", out_dir=tmp_path)
+    (tmp_path / "robot.toml").write_text(new_spec_text(res.spec, []))
+    r = load_robot(tmp_path / "robot.toml")
+    assert F.settle(r, 1.5)["fell"]
+    small = F.FitSettings(seconds=1.0, population=8, generations=6, robust=0)
+    out = F.fit_robot(r, small)
+    assert out.stand_search
+    assert not out.settled["fell"] and out.settled["height_ratio"] > F.STAND_FRACTION
+    knee = r.joint_names.index("FL_calf_joint")
+    assert out.values.offset[knee] > r.offset[knee] + 0.1  # the knees unfolded
+
+
+def test_fit_that_finds_no_gait_says_why_and_writes_nothing(quad, tmp_path):
+    path, _, _ = quad
+    spec = tmp_path / "robot.toml"
+    spec.write_text(path.read_text().replace('mjcf = "', f'mjcf = "{path.parent}/'))
+    before = spec.read_text()
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "cpgjax",
+            "robot",
+            "fit",
+            str(spec),
+            "--generations",
+            "1",
+            "--population",
+            "4",
+            "--seconds",
+            "1",
+            "--robust",
+            "0",
+            "--max-scale",
+            "0.001",
+            "--max-offset",
+            "0",
+            "--report",
+            str(tmp_path / "fit"),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 1
+    assert out.stderr.strip().splitlines()[-1].startswith("error: the best gait found does not go")
+    assert spec.read_text() == before
+    doc = json.loads((tmp_path / "fit" / "fit.json").read_text())
+    assert doc["ok"] is False and (tmp_path / "fit" / "fit.png").is_file()
+
+
+def test_a_picture_that_cannot_be_made_is_one_terminal_line(tmp_path, monkeypatch):
+    import io
+
+    from cpgjax import progress
+    from cpgjax.experiments.runs import train_run
+    from cpgjax.training.config import TrainConfig
+
+    def no_gl(*args, **kwargs):
+        raise mujoco.FatalError("gladLoadGL error")
+
+    spec = _new(tmp_path, "hexapod", "tripod")
+    monkeypatch.setattr(mujoco, "Renderer", no_gl)
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    stream = io.StringIO()
+    progress.enable(stream)
+    try:
+        cfg = TrainConfig(
+            task=str(spec), learner="power", n_trials=1, backend="native", seconds=0.5
+        )
+        res = train_run(cfg, [0], tmp_path / "run", video=False, checkpoints=False, progress=False)
+    finally:
+        progress.disable()
+    lines = [ln for ln in stream.getvalue().splitlines() if ln.startswith("warning:")]
+    assert lines == [f"warning: no snapshots.png or video.mp4: {res['figures']['render_error']}"]
+    assert "FatalError: gladLoadGL error" in lines[0] and "MUJOCO_GL=egl" in lines[0]

@@ -35,7 +35,7 @@ the torso below half its start height or tilted past 1 rad), ``-1 - (1 - t_fall 
 fall is better); else the forward distance D plus the task reward's non-distance part (the
 crawl's posture term), less :attr:`FitSettings.drift_weight` times the lateral drift (m), 0.2
 per rad of heading change and the tilt beyond 0.5 rad. The fit fails, with the reason, when
-its best candidate falls or does not move forward.
+its best candidate falls or goes less than :data:`MIN_FORWARD_M` forward.
 """
 
 from __future__ import annotations
@@ -66,6 +66,8 @@ STAND_FRACTION = 0.6
 #: than :data:`REST_JOINT_RAD`; otherwise the settled pose becomes the spec's ``[start]``.
 REST_TORSO_M = 1e-3
 REST_JOINT_RAD = 1e-2
+#: The fitted gait must go at least this far forward over the spec's episode (m).
+MIN_FORWARD_M = 0.05
 
 
 @dataclasses.dataclass(frozen=True)
@@ -617,11 +619,12 @@ def fit_robot(
             f"{baseline.min_torso_height_m:.3f} m, tilt {baseline.max_tilt_rad:.2f} rad); try "
             "more --generations, a longer --seconds, or a keyframe that stands"
         )
-    elif baseline.distance_m <= 0.0:
+    elif baseline.distance_m < MIN_FORWARD_M:
         ok = False
         reason = (
             f"the best gait found does not go forward ({baseline.distance_m:+.3f} m in "
-            f"{fitted.episode_seconds:g} s); try more --generations or check forward_axis"
+            f"{fitted.episode_seconds:g} s, less than {MIN_FORWARD_M:g} m); try more "
+            "--generations, a larger --max-scale, or check forward_axis"
         )
     del best_j
     return FitResult(
