@@ -425,3 +425,22 @@ def test_a_picture_that_cannot_be_made_is_one_terminal_line(tmp_path, monkeypatc
     lines = [ln for ln in stream.getvalue().splitlines() if ln.startswith("warning:")]
     assert lines == [f"warning: no snapshots.png or video.mp4: {res['figures']['render_error']}"]
     assert "FatalError: gladLoadGL error" in lines[0] and "MUJOCO_GL=egl" in lines[0]
+
+
+@pytest.mark.parametrize("name, gait", [("ghostdog", "gallop"), ("nao", "crawl")])
+def test_new_finds_the_bundled_robots_legs_as_their_specs_have_them(name, gait, tmp_path):
+    """robot new on the bundled MJCFs puts every leg where the hand-written spec does: the
+    GhostDog's four hips (knees passive, the spine held) and the crawling NAO's shoulders and
+    hips on cells 1-4, with the same forward axis."""
+    bundled = load_robot(name)
+    res = infer_spec(bundled.mjcf_path, gait, out_dir=tmp_path)
+    cell = {j["joint"]: j["cell"] - 1 for j in res.spec["joints"]}
+    for joint, c in zip(bundled.joint_names, bundled.joint_cell, strict=True):
+        if name == "nao" and "Pitch" not in joint:
+            continue  # the bundled crawl8 clocks the rolls by roll cells 5-8
+        assert cell[joint] == c, joint
+    np.testing.assert_allclose(res.spec["forward_axis"], bundled.forward_axis, atol=1e-6)
+    if name == "ghostdog":
+        assert sorted(cell) == sorted(bundled.joint_names)  # the hips, nothing else
+        assert res.spec["contacts"] == "floor"
+        assert any("held at their keyframe ctrl" in line and "spine" in line for line in res.lines)

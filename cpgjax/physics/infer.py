@@ -222,8 +222,23 @@ def _frame(m, d, torso: int, forward_world: np.ndarray):
     return fwd, left, up
 
 
+def _body_axis(local: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """The torso-frame forward direction (horizontal, unit): the torso axis (+x, +y or +z)
+    closest to the line the legs' roots spread along, seen from above. Quadrupeds built
+    x-forward give +x; a crawling humanoid, whose torso z runs from the hips to the
+    shoulders, gives +z."""
+    h = local - np.outer(local @ up, up)
+    h = h - h.mean(axis=0)
+    _, vecs = np.linalg.eigh(h.T @ h)
+    spread = vecs[:, -1]  # principal direction of the roots, horizontal
+    axes = np.eye(3)
+    k = int(np.argmax([abs(a @ spread) - abs(a @ up) for a in axes]))
+    fwd = axes[k] - (axes[k] @ up) * up
+    return fwd / np.linalg.norm(fwd)
+
+
 def _place_legs(m, d, legs: list[Leg], torso: int, gait_name: str, mjcf: Path) -> str:
-    """Cells by place: returns the forward axis name used."""
+    """Cells by place (front to rear, left before right); returns the world forward direction."""
     n = len(legs)
     if n not in LEG_GAITS:
         _fail(
@@ -243,14 +258,8 @@ def _place_legs(m, d, legs: list[Leg], torso: int, gait_name: str, mjcf: Path) -
     pos = d.xpos[torso]
     rot = d.xmat[torso].reshape(3, 3)
     local = np.array([rot.T @ (d.xpos[leg.chain[0]] - pos) for leg in legs])
-    # forward = the torso-frame horizontal axis along which the legs spread most (x unless
-    # the model is built y-forward)
+    fwd_local = _body_axis(local, rot.T @ np.array([0.0, 0.0, 1.0]))
     up = rot.T @ np.array([0.0, 0.0, 1.0])
-    spread_x = np.ptp(local[:, 0])
-    spread_y = np.ptp(local[:, 1])
-    fwd_local = np.array([1.0, 0.0, 0.0]) if spread_x >= spread_y else np.array([0.0, 1.0, 0.0])
-    fwd_local = fwd_local - (fwd_local @ up) * up
-    fwd_local /= np.linalg.norm(fwd_local)
     left_local = np.cross(up, fwd_local)
     for leg, p in zip(legs, local, strict=True):
         leg.forward, leg.lateral = float(p @ fwd_local), float(p @ left_local)
