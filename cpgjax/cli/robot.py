@@ -347,10 +347,6 @@ def _fit(
             start=res.start,
             comment=[fit_summary_line(res), f"report: {report_dir}"],
         )
-        if res.start is None and "[start]" in text:
-            raise UserError(
-                f"{spec_path} has a [start] table but its keyframe is at rest; remove [start]"
-            )
         write_text(spec_path, new_text)
         load_robot(spec_path)  # what was written loads
         wrote = True

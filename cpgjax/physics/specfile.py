@@ -90,9 +90,10 @@ def fitted_spec_text(
 ) -> str:
     """``text`` (a robot.toml) with each ``[[joints]]`` entry named in ``joints`` given the
     values there (``offset``, ``scale``, ``phase``), the ``[start]`` table replaced by
-    ``start`` (``qpos``, ``act``, ``from_keyframe``, ``seconds``; None: left as it is), and
-    ``comment`` lines added at the top (earlier fit lines are replaced). Everything else,
-    comments included, is kept."""
+    ``start`` (``qpos``, ``act``, ``from_keyframe``, ``seconds``), and
+    ``comment`` lines added at the top (earlier fit lines are replaced); ``start=None``
+    removes a ``[start]`` (the keyframe is the start). Everything else, comments included,
+    is kept."""
     doc = tomlkit.parse(text)
     seen = set()
     for entry in doc.get("joints", []):
@@ -105,9 +106,9 @@ def fitted_spec_text(
     missing = sorted(set(joints) - seen)
     if missing:
         raise ValueError(f"joints {', '.join(missing)} are not in the spec's [[joints]]")
+    if "start" in doc:
+        del doc["start"]
     if start is not None:
-        if "start" in doc:
-            del doc["start"]
         table = tomlkit.table()
         table.add(tomlkit.comment("the pose the robot settles into from its keyframe (robot fit)"))
         table.add("from_keyframe", str(start["from_keyframe"]))

@@ -570,7 +570,7 @@ def fit_robot(
         return score(standing, res, settings)
 
     try:
-        u, best_j, best = _cma(
+        u, _, best = _cma(
             settings,
             box.size,
             encode_start(standing, box, base),
@@ -626,7 +626,6 @@ def fit_robot(
             f"{fitted.episode_seconds:g} s, less than {MIN_FORWARD_M:g} m); try more "
             "--generations, a larger --max-scale, or check forward_axis"
         )
-    del best_j
     return FitResult(
         robot=fitted,
         values=values,
