@@ -54,21 +54,21 @@ def _fit(path: Path, settings=SMALL):
     return res
 
 
+def _new_and_fit(tmp_path_factory, model: str, gait: str):
+    """robot new and robot fit, written into a robot.toml: (path, the unfitted robot, fit)."""
+    path = _new(tmp_path_factory.mktemp(model), model, gait)
+    raw = load_robot(path)
+    return path, raw, _fit(path)
+
+
 @pytest.fixture(scope="module")
 def quad(tmp_path_factory):
-    """quad12: robot new (trot) and robot fit, written into a robot.toml."""
-    path = _new(tmp_path_factory.mktemp("quad12"), "quad12", "trot")
-    raw = load_robot(path)
-    res = _fit(path)
-    return path, raw, res
+    return _new_and_fit(tmp_path_factory, "quad12", "trot")
 
 
 @pytest.fixture(scope="module")
 def sprawler(tmp_path_factory):
-    path = _new(tmp_path_factory.mktemp("sprawler"), "sprawler", "trot")
-    raw = load_robot(path)
-    res = _fit(path)
-    return path, raw, res
+    return _new_and_fit(tmp_path_factory, "sprawler", "trot")
 
 
 # --- robot new --------------------------------------------------------------------------------

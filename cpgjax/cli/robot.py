@@ -263,38 +263,20 @@ def fit(
     pose) on batched native episodes with CMA-ES; write the values into robot.toml."""
     from cpgjax.cli.common import user_errors
 
-    user_errors(_fit)(
-        robot,
-        seconds,
-        population,
-        generations,
-        sigma,
-        seed,
-        max_scale,
-        max_offset,
-        robust,
-        friction,
-        report,
-        dry_run,
-        as_json,
+    search = dict(
+        seconds=seconds,
+        population=population,
+        generations=generations,
+        sigma=sigma,
+        seed=seed,
+        max_scale=max_scale,
+        max_offset=max_offset,
+        robust=robust,
     )
+    user_errors(_fit)(robot, search, friction, report, dry_run, as_json)
 
 
-def _fit(
-    robot,
-    seconds,
-    population,
-    generations,
-    sigma,
-    seed,
-    max_scale,
-    max_offset,
-    robust,
-    friction,
-    report,
-    dry_run,
-    as_json,
-):
+def _fit(robot, search: dict, friction, report, dry_run, as_json):
     from pathlib import Path
 
     from cpgjax import progress
@@ -308,17 +290,7 @@ def _fit(
         )
     from cpgjax.training.fit import FitSettings
 
-    settings = FitSettings(
-        seconds=seconds,
-        population=population,
-        generations=generations,
-        sigma=sigma,
-        seed=seed,
-        max_scale=max_scale,
-        max_offset=max_offset,
-        robust=robust,
-        frictions=_floats("--friction", friction),
-    )
+    settings = FitSettings(**search, frictions=_floats("--friction", friction))
     settings.check()
     progress.note(f"robot fit: loading {spec_path}")
     from cpgjax.physics.robot import load_robot
@@ -330,8 +302,9 @@ def _fit(
 
     def notify(g):
         progress.note(
-            f"robot fit: {g.stage} generation {g.index + 1}/{generations}: best {g.best:+.3f} "
-            f"(forward {g.best_distance:+.2f} m), {g.falls}/{population} fell"
+            f"robot fit: {g.stage} generation {g.index + 1}/{settings.generations}: best "
+            f"{g.best:+.3f} (forward {g.best_distance:+.2f} m), {g.falls}/{settings.population} "
+            "fell"
         )
 
     res = fit_robot(r, settings, notify)

@@ -63,22 +63,21 @@ def new_spec_text(spec: dict, header: list[str]) -> str:
     reward.add("kind", spec["reward"]["kind"])
     reward["kind"].comment("distance only: r = exp(D/2) - 1")
     doc.add("reward", reward)
-    joints = tomlkit.aot()
-    for entry in spec["joints"]:
+    doc.add("joints", _aot(spec["joints"]))
+    if spec.get("feet"):
+        doc.add("feet", _aot(spec["feet"]))
+    return tomlkit.dumps(doc)
+
+
+def _aot(entries: list[dict]):
+    """An array of tables ([[name]] ...) of ``entries``, their keys in order."""
+    aot = tomlkit.aot()
+    for entry in entries:
         t = tomlkit.table()
         for k, v in entry.items():
             t.add(k, v)
-        joints.append(t)
-    doc.add("joints", joints)
-    if spec.get("feet"):
-        feet = tomlkit.aot()
-        for entry in spec["feet"]:
-            t = tomlkit.table()
-            for k, v in entry.items():
-                t.add(k, v)
-            feet.append(t)
-        doc.add("feet", feet)
-    return tomlkit.dumps(doc)
+        aot.append(t)
+    return aot
 
 
 def fitted_spec_text(
