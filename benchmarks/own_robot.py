@@ -8,6 +8,10 @@ own contacts (its links' capsules collide with each other) against floor-only co
 One JSON document: per model, the wall time of new and of fit, the fit's episodes and physics
 steps, the fitted unlearned gait (10 s: distance, fall); per contact mode, MJX's contacts per
 world, compile time and steps/s over the hold of ``robot check``, and the machine.
+
+``--docs DIR`` also keeps, per model, the written robot.toml, robot new's output, the fit
+report and a PoWER run of ``--trials`` trials (3 seeds, 10 s episodes, native) in
+``DIR/<model>/`` (docs/results/own_robot/).
 """
 
 from __future__ import annotations
@@ -62,6 +66,38 @@ def new_and_fit(tmp: Path, model: str, gait: str) -> dict:
     }
 
 
+def learn(folder: Path, trials: int) -> dict:
+    """PoWER on the fitted spec: 3 seeds x ``trials`` trials, 10 s episodes, native."""
+    wall, out = _cli(
+        "train",
+        str(folder / "robot.toml"),
+        "--learner",
+        "power",
+        "--seeds",
+        "3",
+        "--trials",
+        str(trials),
+        "--backend",
+        "native",
+        "--no-video",
+        "--out",
+        str(folder / f"power{trials}"),
+        "--json",
+    )
+    if out.returncode:
+        return {"error": out.stderr.strip()}
+    res = json.loads(out.stdout)
+    return {
+        "wall_s": wall,
+        "trials": trials,
+        "distance_before": res["distance_before"][0],
+        "distance_after": res["distance_after"],
+        "fell_before": res["fell_before"][0],
+        "fell_after": res["fell_after"],
+        "steps_per_s": res["steps_per_s"],
+    }
+
+
 def mjx_contacts(spec: Path, mode: str, budget_s: float) -> dict:
     """robot check's MJX figures with ``contacts = mode``."""
     from cpgjax.physics.check import check_robot
@@ -70,7 +106,10 @@ def mjx_contacts(spec: Path, mode: str, budget_s: float) -> dict:
     text = spec.read_text().replace('contacts = "floor"', f'contacts = "{mode}"')
     variant = spec.parent / f"robot_{mode}.toml"
     variant.write_text(text)
-    r = load_robot(variant)
+    try:
+        r = load_robot(variant)
+    finally:
+        variant.unlink()
     t0 = time.perf_counter()
     res = check_robot(r, seconds=1.0, compare_steps=100, mjx=True, mjx_budget_s=budget_s)
     return {
@@ -89,6 +128,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--mjx-budget", type=float, default=120.0)
+    ap.add_argument("--docs", type=Path, help="keep specs, reports and PoWER runs here")
+    ap.add_argument("--trials", type=int, default=20, help="PoWER trials of the --docs runs")
     args = ap.parse_args()
     doc = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.processor() or ''}",
@@ -98,10 +139,16 @@ def main() -> None:
         "mjx": [],
     }
     with tempfile.TemporaryDirectory() as tmp:
+        base = args.docs if args.docs is not None else Path(tmp)
         for model, gait in RUNS:
-            doc["robots"].append(new_and_fit(Path(tmp), model, gait))
+            doc["robots"].append(new_and_fit(base, model, gait))
             print(json.dumps(doc["robots"][-1])[:300], flush=True)
-        spec = Path(tmp) / "quad12" / "robot.toml"
+        if args.docs is not None:
+            for row in doc["robots"]:
+                if row.get("fit_ok"):
+                    row["power"] = learn(base / row["model"], args.trials)
+                    print(json.dumps(row["power"]), flush=True)
+        spec = base / "quad12" / "robot.toml"
         for mode in ("floor", "model"):
             doc["mjx"].append(mjx_contacts(spec, mode, args.mjx_budget))
             print(json.dumps(doc["mjx"][-1]), flush=True)

@@ -167,6 +167,14 @@ def _render(robot, out, width, height, seconds, as_json):
         typer.echo(f"wrote {result['keyframe_png']} and {result['gait_png']}")
 
 
+def _relative(path, start) -> str:
+    """``path`` relative to ``start`` where it lies below it (a spec's own report folder)."""
+    import os
+
+    rel = os.path.relpath(path, start)
+    return rel if not rel.startswith("..") else str(path)
+
+
 def _floats(flag: str, text: str) -> tuple[float, ...]:
     from cpgjax.cli.common import UserError
 
@@ -318,7 +326,7 @@ def _fit(robot, search: dict, friction, report, dry_run, as_json):
             text,
             values_table(res.robot, res.values),
             start=res.start,
-            comment=[fit_summary_line(res), f"report: {report_dir}"],
+            comment=[fit_summary_line(res), f"report: {_relative(report_dir, spec_path.parent)}"],
         )
         write_text(spec_path, new_text)
         load_robot(spec_path)  # what was written loads
