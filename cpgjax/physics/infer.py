@@ -71,6 +71,7 @@ class Leg:
     joints: list[int] = field(default_factory=list)  # driven hinges, proximal to distal
     actuators: list[int] = field(default_factory=list)
     passive: list[int] = field(default_factory=list)  # hinges without an actuator
+    motors: list[int] = field(default_factory=list)  # hinges with only non-servo actuators
 
 
 @dataclass
@@ -306,6 +307,7 @@ def _joints(m, legs: list[Leg], mjcf: Path) -> None:
                     leg.actuators.append(servo[0])
                 elif acts:
                     motors.append(_name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, acts[0]))
+                    leg.motors.append(j)
                 else:
                     leg.passive.append(j)
     if motors and not any(leg.joints for leg in legs):
