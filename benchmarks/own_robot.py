@@ -9,9 +9,9 @@ One JSON document: per model, the wall time of new and of fit, the fit's episode
 steps, the fitted unlearned gait (10 s: distance, fall); per contact mode, MJX's contacts per
 world, compile time and steps/s over the hold of ``robot check``, and the machine.
 
-``--docs DIR`` also keeps, per model, the written robot.toml, robot new's output, the fit
-report and a PoWER run of ``--trials`` trials (3 seeds, 10 s episodes, native) in
-``DIR/<model>/`` (docs/results/own_robot/).
+``--docs DIR`` also keeps, per model, the written robot.toml (its header: what robot new
+inferred), the fit report and a PoWER run of ``--trials`` trials (3 seeds, 10 s episodes,
+native) in ``DIR/<model>/`` (docs/results/own_robot/; drop their checkpoints/ and tb/).
 """
 
 from __future__ import annotations
