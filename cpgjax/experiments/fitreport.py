@@ -69,7 +69,7 @@ def report_dict(res: FitResult, settings: FitSettings, spec_path: Path | None) -
             for j, name in enumerate(robot.joint_names)
         ],
         "history": [g._asdict() for g in res.history],
-        "best_fit_episode": res.best,
+        "chosen_candidate": res.best,
         "baseline": res.baseline.summary(),
         "robust": res.robust,
         "episodes": res.episodes,

@@ -25,8 +25,10 @@ its spec scale has relative to the role's first joint (its mirror sign). Stages:
    :attr:`FitSettings.seconds` through the engine (:meth:`Engine.rollout_controls`). Because
    the unlearned DMP is linear in its clock, ``y(W + phase) = cos(phase) y(W) + sin(phase)
    y(W + pi/2)``: two controller runs give every candidate's targets exactly.
-4. **Verify.** The best candidate, settled again under its offsets, runs the spec's whole
-   episode through the same code path as ``robot check --gait`` and training, and
+4. **Verify.** The search's :data:`FINALISTS` best candidates run the spec's whole episode
+   (a gait that holds for the search's few seconds may fall later) and the best of them,
+   settled again under its offsets, runs it through the same code path as ``robot check
+   --gait`` and training, and
    :attr:`FitSettings.robust` episodes with random DMP weights of the learners' exploration
    size show how much room learning has before the gait falls.
 
@@ -68,6 +70,8 @@ REST_TORSO_M = 1e-3
 REST_JOINT_RAD = 1e-2
 #: The fitted gait must go at least this far forward over the spec's episode (m).
 MIN_FORWARD_M = 0.05
+#: The search's best candidates that run the spec's whole episode before one is chosen.
+FINALISTS = 6
 
 
 @dataclasses.dataclass(frozen=True)
@@ -441,7 +445,7 @@ class FitResult(NamedTuple):
     settled: dict  # the final settle's figures
     stand_search: bool  # whether the keyframe posture had to be refitted
     history: list[Generation]
-    best: dict  # the best candidate's fit-episode figures
+    best: dict  # the chosen finalist's figures over the spec's episode, before the re-settle
     baseline: check.Rollout  # the verification: the spec's episode, unlearned
     robust: dict  # random-weight episodes: count, fell, distances
     ok: bool
@@ -460,6 +464,7 @@ def _cma(settings: FitSettings, size: int, x0: np.ndarray, evaluate, stage: str,
     state = learner.init(k0, x0, hyper, jnp.zeros(()))
     ask, tell = jax.jit(learner.ask), jax.jit(learner.tell)
     best_u, best_j, best_s = np.asarray(x0, np.float64), -np.inf, None
+    top: list[tuple[float, np.ndarray]] = []  # the best FINALISTS candidates seen
     for g in range(settings.generations):
         t0 = time.perf_counter()
         key, k = jax.random.split(key)
@@ -470,6 +475,9 @@ def _cma(settings: FitSettings, size: int, x0: np.ndarray, evaluate, stage: str,
         # clipped into it), so its mean stays inside
         outside = np.sum(np.maximum(np.abs(u) - 1.0, 0.0) ** 2, axis=1)
         state, _ = tell(pop, jnp.asarray(scores.objective - outside, jnp.float32), state, hyper)
+        for k in np.argsort(-scores.objective)[:FINALISTS]:
+            top.append((float(scores.objective[k]), np.clip(u[k], -1, 1)))
+        top = sorted(top, key=lambda t: -t[0])[:FINALISTS]
         i = int(np.argmax(scores.objective))
         if scores.objective[i] > best_j:
             best_j, best_u = float(scores.objective[i]), np.clip(u[i], -1, 1)
@@ -486,7 +494,8 @@ def _cma(settings: FitSettings, size: int, x0: np.ndarray, evaluate, stage: str,
             )
         )
         notify(history[-1])
-    return best_u, best_j, best_s
+    finalists = np.asarray([t[1] for t in top]) if top else best_u[None]
+    return best_u, best_j, best_s, finalists
 
 
 def fit_robot(
@@ -558,19 +567,20 @@ def fit_robot(
 
     # 3. gait
     n_fit = standing.n_steps(settings.seconds)
-    y0, y90 = base_outputs(standing, n_fit)
+    n_full = max(n_fit, standing.n_steps())
+    y0, y90 = base_outputs(standing, n_full)  # the search's episodes are their first n_fit
     box = make_box(standing, roles, settings, gait=True)
     eng = _episodes(standing, settings.seconds)
 
-    def gait_eval(u):
+    def gait_eval(u, engine=eng, n=n_fit):
         v = decode(standing, box, u, base, gait=True)
-        res = eng.rollout_controls(
-            standing.ctrl_from_targets(targets(standing, y0, y90, v)), record=True
+        tg = targets(standing, y0[:n], y90[:n], v)
+        return score(
+            standing, engine.rollout_controls(standing.ctrl_from_targets(tg), record=True), settings
         )
-        return score(standing, res, settings)
 
     try:
-        u, _, best = _cma(
+        _, _, _, finalists = _cma(
             settings,
             box.size,
             encode_start(standing, box, base),
@@ -583,6 +593,18 @@ def fit_robot(
         eng.close()
     episodes += settings.population * settings.generations
     steps += settings.population * settings.generations * n_fit * standing.n_substeps
+    # the finalists over the spec's whole episode: a gait that holds for the search's few
+    # seconds may still fall later
+    eng = _episodes(standing, standing.n_steps() * standing.control_dt)
+    try:
+        final = gait_eval(finalists, eng, standing.n_steps())
+    finally:
+        eng.close()
+    episodes += len(finalists)
+    steps += len(finalists) * standing.n_steps() * standing.n_substeps
+    k = int(np.argmax(final.objective))
+    u = finalists[k]
+    best = {name: float(np.asarray(x)[k]) for name, x in final._asdict().items()}
     v = decode(standing, box, u[None], base, gait=True)
     # rounded as robot.toml gets them, so that the verified robot is the written one
     values = Values(*(np.round(a[0], JOINT_DECIMALS) + 0.0 for a in v))
