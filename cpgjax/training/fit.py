@@ -550,7 +550,7 @@ def fit_robot(
             return sc._replace(objective=obj)
 
         try:
-            u, _, _ = _cma(
+            u, _, _, _ = _cma(
                 settings, box.size, np.zeros(box.size), stand_eval, "stand", history, notify
             )
         finally:
