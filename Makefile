@@ -16,8 +16,12 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 
+# pip prints its own progress (what it collects, a bar while it installs): the install takes
+# a minute or more. setuptools' information-only note on editable installs ("Editable
+# installation... folders with the same name as your package") is left out; its real
+# warnings are not.
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e '.[$(EXTRAS)]'
+	PYTHONWARNINGS='ignore:Editable installation' $(BIN)/python -m pip install -e '.[$(EXTRAS)]'
 	@# Offscreen rendering (video, snapshots) on a headless CPU machine uses OSMesa.
 	-@if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then \
 	  if command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \

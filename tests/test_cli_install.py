@@ -30,13 +30,13 @@ def _plan(target: str) -> str:
 def test_default_setup_and_demo_install_no_warp():
     for target in ("setup", "demo"):
         plan = _plan(target)
-        assert "pip install -q -e '.[dev]'" in plan, plan
+        assert "pip install -e '.[dev]'" in plan, plan  # no -q: pip's progress shows
         assert "warp" not in plan, plan
 
 
 def test_make_test_installs_the_warp_and_cluster_extras():
     plan = _plan("test")
-    assert "pip install -q -e '.[dev,warp,cluster]'" in plan, plan
+    assert "pip install -e '.[dev,warp,cluster]'" in plan, plan
     assert "pytest" in plan
 
 

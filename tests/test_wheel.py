@@ -36,6 +36,19 @@ def test_packages_list_names_every_code_folder():
     assert "cpgjax.robots" in listed
 
 
+def test_every_robot_folder_is_a_listed_package_with_its_data():
+    """Python could import robots/<name> as a namespace package, so setuptools warns ("is
+    absent from the packages configuration") unless it is listed; its files ship as its
+    package data."""
+    conf = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    folders = {p.name for p in (ROOT / "robots").iterdir() if p.is_dir() and p.name.isidentifier()}
+    assert folders >= {"ghostdog", "nao"}
+    robots = {p.removeprefix("cpgjax.robots.") for p in conf["packages"] if p.count(".") == 2}
+    assert robots == folders
+    for name in folders:
+        assert {"robot.toml", "*.xml"} <= set(conf["package-data"][f"cpgjax.robots.{name}"])
+
+
 def test_checkout_uses_top_level_robots():
     from cpgjax.physics.robot import ROBOTS_DIR, list_robots
 
@@ -82,6 +95,8 @@ def test_installed_wheel_loads_both_robots(tmp_path):
         timeout=300,
     )
     assert built.returncode == 0, built.stdout + built.stderr
+    # setuptools' configuration warnings reach pip's output as BuildBackendWarning
+    assert "BuildBackendWarning" not in built.stderr, built.stderr
     (wheel,) = dist.glob("cpgjax-*.whl")
     inst = subprocess.run(
         [*pip, "install", "--no-deps", "--target", str(target), str(wheel)],

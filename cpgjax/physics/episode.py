@@ -47,6 +47,9 @@ DoF and a torso outside ``|x|, |y| < 1e3, z < 1e2`` (:func:`unstable`).
 from __future__ import annotations
 
 import contextlib
+import importlib.util
+import io
+import re
 import sys
 from typing import NamedTuple
 
@@ -221,14 +224,42 @@ def batch_controls(spec: EpisodeSpec, state, thetas, n_steps: int):
 # --- the MJX episode -----------------------------------------------------------------------
 
 
+#: What mujoco-mjx 3.17 prints on stdout when it is imported without warp-lang installed: one
+#: line for warp and one for its bundled mujoco_warp (which imports warp).
+_ABSENT_WARP_LINE = re.compile(r"Failed to import (warp|mujoco_warp): No module named 'warp'")
+
+
+def _installed(name: str) -> bool:
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):  # a finder that refuses the name; a spec-less module
+        return False
+
+
+def mjx_import_notes(printed: str, warp_installed: bool) -> str:
+    """What of ``mujoco.mjx``'s import-time prints is worth showing: all of it, except the
+    "Failed to import warp: No module named 'warp'" lines where warp-lang is not installed.
+    Those say only that MuJoCo Warp is absent, which matters only when it is asked for, and
+    then :func:`cpgjax.physics.engine.check_mjx_impl` names the missing package. A warp that
+    is installed but fails to load (another message) is kept."""
+    lines = printed.splitlines(keepends=True)
+    keep = [ln for ln in lines if warp_installed or not _ABSENT_WARP_LINE.fullmatch(ln.strip())]
+    return "".join(keep)
+
+
 def import_mjx():
-    """``mujoco.mjx``, with its import-time prints (mujoco-mjx 3.17 says "Failed to import
-    warp" on stdout when MuJoCo Warp is absent) sent to stderr, so that ``--json`` output
-    stays one JSON document on stdout."""
+    """``mujoco.mjx``, cpgjax's one import of it. Its import-time prints (mujoco-mjx 3.17 says
+    "Failed to import warp" on stdout) go to stderr, so that ``--json`` output stays one JSON
+    document on stdout, less the lines that only say warp-lang is not installed
+    (:func:`mjx_import_notes`)."""
     if "mujoco.mjx" in sys.modules:
         return sys.modules["mujoco.mjx"]
-    with contextlib.redirect_stdout(sys.stderr):
-        from mujoco import mjx
+    printed = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(printed):
+            from mujoco import mjx
+    finally:
+        sys.stderr.write(mjx_import_notes(printed.getvalue(), _installed("warp")))
     return mjx
 
 
