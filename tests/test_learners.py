@@ -174,27 +174,65 @@ def test_make_learner_names_and_gate_keywords():
     assert make_learner(gated.name, feature="natural").name == gated.name
 
 
-def test_enac_has_one_default_feature():
-    """Issue 23.6: the library's eNAC defaults to the paper's feature, as training and the
-    command line do (it was ``natural`` in the library, ``paper`` on the command line), so
-    without a basis it asks for one, naming the alternative; the training configuration
-    records the feature it used."""
-    import inspect
-
+def test_enac_default_feature_is_the_papers_where_there_is_a_basis():
+    """Issue 31.1: bare ``enac()`` has no basis to take the paper's sigma^2 G eps from, so it
+    regresses on the natural eps / sigma^2 and ``cacla(enac(lr=0.1))`` runs on any objective;
+    given a Gram matrix it takes the paper's feature, as training, the command line and the
+    training configuration (recorded in results.json) do."""
     from cpgjax.training.config import TrainConfig
 
-    assert inspect.signature(paper_default_enac).parameters["feature"].default == "paper"
-    with pytest.raises(ValueError, match="feature='paper' \\(the default\\) needs gram.*natural"):
-        make_learner("cacla_enac")
     assert TrainConfig().resolved().feature == "paper"
-    learner = paper_default_enac(gram=np.eye(3))
+    g = np.diag(np.arange(1.0, 4.0))
+    learner = paper_default_enac()
     state = learner.init(KEY0, jnp.zeros(3), learner.default_hyper, 0.0)
     pop, state = learner.ask(jax.random.key(0), state, learner.default_hyper)
     returns = jnp.arange(H, dtype=jnp.float32)
-    new, _ = learner.tell(pop, returns, state, learner.default_hyper)
-    paper = enac(feature="paper", gram=np.eye(3))
-    same, _ = paper.tell(pop, returns, state, paper.default_hyper)
-    np.testing.assert_array_equal(new.theta, same.theta)
+
+    def step(learner):
+        return learner.tell(pop, returns, state, learner.default_hyper)[0].theta
+
+    bare, natural = step(paper_default_enac()), step(enac(feature="natural"))
+    with_gram, paper = step(paper_default_enac(gram=g)), step(enac(feature="paper", gram=g))
+    np.testing.assert_array_equal(bare, natural)
+    np.testing.assert_array_equal(with_gram, paper)
+    assert float(jnp.max(jnp.abs(bare - with_gram))) > 1e-3  # the two features differ here
+    objective, _ = shifted_quadratic(3)
+    _, m = optimise(cacla(paper_default_enac(lr=0.1)), objective, KEY0, jnp.zeros(3), None, 5)
+    assert m["theta_return"].shape == (5,) and bool(jnp.all(jnp.isfinite(m["theta_return"])))
+    with pytest.raises(ValueError, match="feature='paper' needs gram.*natural"):
+        make_learner("cacla_enac", feature="paper")
+
+
+def test_the_light_checks_have_the_factories_keywords_and_defaults():
+    """cpgjax.learner_settings checks every factory's settings without JAX; its keyword lists
+    and each check's defaults are the factory's own (an optimizer of None stands for the
+    factory's optax.sgd)."""
+    import inspect
+
+    from cpgjax import learner_settings as LS
+    from cpgjax.learners import LEARNERS
+
+    def params(f, skip=()):
+        ps = inspect.signature(f).parameters.items()
+        return {k: p.default for k, p in ps if k not in skip}
+
+    assert set(LS.CHECKS) == set(LEARNERS) == set(LS.LEARNER_NAMES)
+    for name, factory in LEARNERS.items():
+        own = params(factory)
+        assert tuple(own) == LS.FACTORY_KEYS[name], name
+        light = params(LS.CHECKS[name])
+        if "optimizer" in own:
+            assert own["optimizer"] is optax.sgd and light["optimizer"] is None
+            own["optimizer"] = light["optimizer"]
+        assert light == own, name
+    cacla_own = params(cacla, skip=("inner",))
+    assert tuple(cacla_own) == LS.CACLA_KEYS
+    assert params(LS.check_cacla) == cacla_own
+    with pytest.raises(ValueError, match="antithetic sampling needs an even n_rollouts, got 9"):
+        LS.check_learner("cacla_openes", n_rollouts=9)
+    with pytest.raises(ValueError, match="^sigma must be a finite number > 0, got -0.1$"):
+        LS.check_learner("cacla_power", sigma=-0.1)
+    assert LS.check_learner("cacla_enac", beta=1.0)["feature"] == "natural"
 
 
 # ----------------------------------------------------------------------------- eNAC

@@ -6,7 +6,7 @@ one. ``from cpgjax.a import b`` is an edge to ``cpgjax.a.b`` when that is a modu
 ``cpgjax.a``. The layers (docs/design.md, "Map of the code"), lowest first:
 
 0. ground: ``cpgjax`` itself, ``cpgjax.io``, ``cpgjax.machine``, ``cpgjax.control.*``,
-   ``cpgjax.learners.*``
+   ``cpgjax.learners.*``, ``cpgjax.learner_settings``
 1. ``cpgjax.physics.*``
 2. ``cpgjax.training.*``
 3. ``cpgjax.experiments.*`` and ``cpgjax.bench``
@@ -32,6 +32,7 @@ LAYERS = ("ground", "physics", "training", "experiments", "cli")
 _LAYER_OF_PREFIX = (
     ("cpgjax.control", 0),
     ("cpgjax.learners", 0),
+    ("cpgjax.learner_settings", 0),
     ("cpgjax.io", 0),
     ("cpgjax.machine", 0),
     ("cpgjax.progress", 0),

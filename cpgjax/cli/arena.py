@@ -10,6 +10,7 @@ import typer
 from cpgjax.cli.common import (
     UserError,
     check_cluster,
+    check_learners,
     check_task_cpus,
     cluster_option,
     emit_json,
@@ -46,9 +47,18 @@ def register(app: typer.Typer) -> None:
         """Compare learners under one budget; write arena.json, arena.png, arena.md to --out."""
         task_cpus = check_task_cpus(task_cpus, cluster)
         cluster = check_cluster(cluster)
-        from cpgjax.experiments.arena import parse_learners, run_arena
+        # refuse a bad name or value before anything is imported or built
+        names = check_learners(
+            task,
+            learners,
+            n_trials=trials,
+            seconds=seconds,
+            backend=backend,
+            sigma=sigma,
+            n_rollouts=rollouts,
+        )
+        from cpgjax.experiments.arena import run_arena
 
-        names = parse_learners(learners)  # refuse a bad name before anything is built
         if seeds < 1:
             raise UserError(f"--seeds must be >= 1, got {seeds}")
         if trials < 1:

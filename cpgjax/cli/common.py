@@ -90,6 +90,19 @@ def check_cluster(address: str | None) -> str | None:
     return address
 
 
+def check_learners(task: str, learners: str, **settings) -> tuple[str, ...]:
+    """A multi-learner command's learners (comma-separated, checked) with ``settings``
+    (TrainConfig fields; None = the default) validated as each learner's config: before the
+    library is imported, so a bad value is refused at once (validation needs no JAX)."""
+    from cpgjax.training.config import TrainConfig, parse_learners
+
+    names = parse_learners(learners)
+    given = {k: v for k, v in settings.items() if v is not None}
+    for name in names:
+        TrainConfig(task=task, learner=name, **given).validate()
+    return names
+
+
 def usage_error_line(exc: ClickException) -> str:
     """The one line printed for a command-line usage error: what is wrong and where help is,
     e.g. ``error: invalid value for '--trials': 'abc' is not a valid integer; see `cpgjax

@@ -220,9 +220,7 @@ def train(
     out = out or Path("runs") / f"{Path(task).stem}-{learner.lower()}"
     created = not out.exists()
     try:  # a Ctrl-C while JAX and MuJoCo are still loading gets its message too
-        from cpgjax.experiments.runs import train_run
-
-        cfg = _config(
+        cfg = _config(  # before the library's import: a bad value is refused at once
             task,
             learner,
             trials,
@@ -244,9 +242,12 @@ def train(
             checkpoint_every=checkpoint_every,
             **_beyond_paper(locals()),
         )
+        seed_list = _parse_seeds(seeds, seed)
+        from cpgjax.experiments.runs import train_run
+
         results = train_run(
             cfg,
-            _parse_seeds(seeds, seed),
+            seed_list,
             out,
             resume=resume,
             video=video,
@@ -333,9 +334,7 @@ def sweep(
         raise UserError("--resume needs checkpoints; drop --no-checkpoints or --resume")
     task_cpus = check_task_cpus(task_cpus, cluster)
     cluster = check_cluster(cluster)
-    from cpgjax.experiments.sweeps import parse_grid, run_sweep
-
-    cfg = _config(
+    cfg = _config(  # before the library's import: a bad value is refused at once
         task,
         learner,
         trials,
@@ -344,9 +343,16 @@ def sweep(
         n_rollouts=_count("--rollouts", rollouts),
         **_beyond_paper(locals()),
     )
+    from cpgjax.training.config import check_grid_point, parse_grid
+
+    points = parse_grid(grid, cfg)
+    for point in points:  # every grid point's values, before the library loads
+        check_grid_point(cfg, point)
+    from cpgjax.experiments.sweeps import run_sweep
+
     table = run_sweep(
         cfg,
-        parse_grid(grid, cfg),
+        points,
         _parse_seeds(seeds, 0),
         out,
         fail_below=fail_below,
@@ -384,9 +390,11 @@ def demo(
     import shutil
 
     from cpgjax.experiments.interrupts import Interrupted
+
+    cfg = _config("gallop", learner, trials, backend)  # before the library's import
+    seed_list = _parse_seeds(seeds, 0)
     from cpgjax.experiments.runs import train_run
 
-    cfg = _config("gallop", learner, trials, backend)
     if out.exists():
         if not (out / "results.json").exists() and not (out / "checkpoints").exists():
             raise UserError(f"{out} exists and is not a cpgjax demo directory; choose --out")
@@ -396,7 +404,7 @@ def demo(
         f"{cfg.n_rollouts} rollouts x up to {trials} trials of {10:g} s episodes"
     )
     try:
-        results = train_run(cfg, _parse_seeds(seeds, 0), out)
+        results = train_run(cfg, seed_list, out)
     except (Interrupted, KeyboardInterrupt) as exc:
         # the demo has no --resume: a rerun replaces its folder and starts again
         typer.echo("interrupted; rerun the same command to start the demo again", err=True)
@@ -436,6 +444,17 @@ def paper(
     """The paper's section 3 experiments, one batch per robot and learner; writes report.md."""
     task_cpus = check_task_cpus(task_cpus, cluster)
     cluster = check_cluster(cluster)
+    # the settings every experiment shares, refused at once if bad (before the library loads)
+    _config(
+        "gallop",
+        "enac",
+        100 if trials is None else trials,
+        backend,
+        seconds=seconds,
+        mjx_impl=mjx_impl,
+    )
+    if seeds_per_condition is not None and seeds_per_condition < 1:
+        raise UserError(f"--seeds-per-condition must be an integer >= 1, got {seeds_per_condition}")
     from cpgjax.experiments.paper import run_paper
 
     report = run_paper(

@@ -10,6 +10,7 @@ import typer
 from cpgjax.cli.common import (
     UserError,
     check_cluster,
+    check_learners,
     check_task_cpus,
     cluster_option,
     emit_json,
@@ -54,10 +55,11 @@ def register(app: typer.Typer) -> None:
         """Learn with each H under equal trials and equal rollouts; write width.json/md/png."""
         task_cpus = check_task_cpus(task_cpus, cluster)
         cluster = check_cluster(cluster)
-        from cpgjax.experiments.arena import parse_learners
+        # refuse a bad name or value before anything is imported or built (H is checked
+        # with the robot: "P+1" needs its parameter count)
+        names = check_learners(task, learners, seconds=seconds, backend=backend, sigma=sigma)
         from cpgjax.experiments.width import run_width
 
-        names = parse_learners(learners)
         for flag, value, low in (
             ("--seeds", seeds, 1),
             ("--trials", trials, 1),

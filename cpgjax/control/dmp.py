@@ -33,12 +33,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cpgjax.control.options import AMP_MODES  # noqa: F401  (re-exported)
+
 Array = jax.Array
 
 ALPHA = 8.0
 N_BASIS = 50
 PAPER_AMP = 27.0
-AMP_MODES = ("unit", "paper")
 
 
 def unit_amp(alpha: float = ALPHA, beta: float | None = None) -> float:

@@ -52,17 +52,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpgjax.control import controller
+from cpgjax.control import controller, options
 
 Array = jax.Array
 
 #: Frequency coordinates appended to theta: ascending (omega1), descending (omega2).
 N_FREQ = 2
-#: Default exploration std of log(omega) (see the module docstring).
-DEFAULT_SIGMA = 0.05
-#: Default bounds, multiples of the gait's frequencies.
-DEFAULT_MIN = 0.5
-DEFAULT_MAX = 2.0
+#: Default exploration std of log(omega) (see the module docstring) and bounds, multiples of
+#: the gait's frequencies (cpgjax.control.options, where settings are checked without JAX).
+DEFAULT_SIGMA = options.DEFAULT_FREQUENCY_SIGMA
+DEFAULT_MIN = options.DEFAULT_FREQUENCY_MIN
+DEFAULT_MAX = options.DEFAULT_FREQUENCY_MAX
 
 
 class FrequencyLearning(NamedTuple):

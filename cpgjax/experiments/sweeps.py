@@ -12,7 +12,6 @@ final and best trial return, the number of accepted updates and a failure flag (
 
 from __future__ import annotations
 
-import itertools
 from pathlib import Path
 
 import numpy as np
@@ -20,66 +19,12 @@ import numpy as np
 from cpgjax.experiments import tblog
 from cpgjax.io import atomic_write_text, dumps_json
 from cpgjax.training.build import cross_runs
-from cpgjax.training.config import (
-    GRID_NAMES,
-    TRACED_KEYS,
-    ConfigError,
+from cpgjax.training.config import (  # noqa: F401 (parse_grid re-exported: the grid's text)
     TrainConfig,
-    config_keys,
-    foreign_key_error,
-    grid_name,
-    traced_keys,
+    check_grid_point,
+    parse_grid,
 )
 from cpgjax.training.trainer import check_batch
-
-#: Grid key -> config field (``rollouts`` -> ``n_rollouts``).
-GRID_FIELDS = {v: k for k, v in GRID_NAMES.items()}
-
-
-def parse_grid(items: list[str], config: TrainConfig | None = None) -> list[dict]:
-    """``["lr=0.1,0.2", "sigma=0.05,0.1"]`` -> the crossed list of dicts. With ``config``,
-    keys the config's learner does not have are refused (naming its hyperparameters)."""
-    batchable = [*(traced_keys(config.learner) if config else TRACED_KEYS), "rollouts"]
-    axes = {}
-    for item in items:
-        key, sep, values = item.partition("=")
-        key = key.strip()
-        if not sep or not values.strip():
-            raise ValueError(f"--grid {item!r} must look like KEY=V1,V2,...")
-        if key not in batchable:
-            if config is not None and key in TRACED_KEYS:  # another learner's hyperparameter
-                err = foreign_key_error(config.learner, key)
-                raise ValueError(f"--grid key {key!r}: {err.render(grid_name)}")
-            raise ValueError(
-                f"--grid key {key!r} cannot be batched; use one of {', '.join(batchable)} "
-                "(run separate jobs for other settings)"
-            )
-        try:
-            vals = [float(v) for v in values.split(",") if v.strip()]
-        except ValueError:
-            raise ValueError(f"--grid {item!r}: values must be numbers") from None
-        if key == "rollouts":  # a count: an int where the number is one (validated later)
-            vals = [int(v) if v.is_integer() else v for v in vals]
-        if key in axes:
-            raise ValueError(f"--grid key {key!r} given twice")
-        axes[key] = vals
-    keys = list(axes)
-    return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*axes.values())]
-
-
-def _check_point(config: TrainConfig, point: dict) -> TrainConfig:
-    """The config of one grid point, validated (its errors name the grid key)."""
-    fields = {GRID_FIELDS.get(k, k): v for k, v in point.items()}
-    unknown = sorted(set(fields) - set(config_keys(config.learner)))
-    if unknown:
-        raise foreign_key_error(config.learner, unknown[0])
-    cfg = config.replace(**fields)
-    try:
-        cfg.validate()
-    except ConfigError as exc:
-        shown = ",".join(f"{k}={v:g}" for k, v in point.items())
-        raise ValueError(f"--grid {shown}: {exc.render(grid_name)}") from None
-    return cfg
 
 
 def run_sweep(
@@ -111,7 +56,7 @@ def run_sweep(
     grid = list(grid) or [{}]
     by_h: dict[int, list[dict]] = {}
     for point in grid:
-        h = _check_point(config, point).n_rollouts
+        h = check_grid_point(config, point).n_rollouts
         by_h.setdefault(h, []).append({k: v for k, v in point.items() if k != "rollouts"})
     held = (out / "batches").is_dir()
     if resume and not held:

@@ -15,8 +15,14 @@ contract, which every wrapper (:data:`WRAPPERS`) passes on.
 
 from __future__ import annotations
 
-import inspect
-
+from cpgjax.learner_settings import (  # noqa: F401 (CACLA_KEYS, GATE_PREFIX re-exported)
+    CACLA_KEYS,
+    GATE_PREFIX,
+    check_learner,
+    known_learners,
+    learner_keys,
+    split_name,
+)
 from cpgjax.learners.base import (
     HYPER_RANGES,
     Learner,
@@ -39,42 +45,13 @@ LEARNERS = {
     "snes": snes,
     "pibb": pibb,
 }
-GATE_PREFIX = "cacla_"
 #: Learners built around another learner; each passes on every hook of the contract
 #: (:mod:`cpgjax.learners.base`): init, ask, tell, reject, stopped.
 WRAPPERS = {"cacla": cacla}
 
-
-def _factory_keys(factory, skip: tuple[str, ...] = ()) -> tuple[str, ...]:
-    """The keyword parameters of a factory, in signature order (read from the signature, so
-    this list cannot drift from the code)."""
-    return tuple(n for n in inspect.signature(factory).parameters if n not in skip)
-
-
-#: Keywords of the Cacla gate (everything of :func:`cacla` but the wrapped learner).
-CACLA_KEYS = _factory_keys(cacla, skip=("inner",))
-
-
-def known_learners() -> tuple[str, ...]:
-    """Names accepted by :func:`make_learner`."""
-    return (*LEARNERS, *(f"{GATE_PREFIX}{n}" for n in LEARNERS))
-
-
-def _split_name(name: str) -> tuple[str, bool]:
-    gate = name.startswith(GATE_PREFIX)
-    base_name = name[len(GATE_PREFIX) :] if gate else name
-    if base_name not in LEARNERS:
-        raise ValueError(f"unknown learner {name!r}; known: {', '.join(known_learners())}")
-    return base_name, gate
-
-
-def learner_keys(name: str) -> tuple[str, ...]:
-    """Every keyword :func:`make_learner` accepts for ``name``: the inner learner's factory
-    arguments, then (for ``cacla_`` names) the gate's ``beta``, ``stop_window``, ``stop_tol``,
-    ``critic``. Unknown names raise ValueError listing the known ones."""
-    base_name, gate = _split_name(name)
-    keys = _factory_keys(LEARNERS[base_name])
-    return (*keys, *CACLA_KEYS) if gate else keys
+# The names, keywords and checks of the learners (known_learners, learner_keys, CACLA_KEYS,
+# check_learner) are cpgjax.learner_settings', which needs no JAX; tests/test_learners.py
+# holds its keyword lists to the factories' signatures.
 
 
 def make_learner(name: str, **kw) -> Learner:
@@ -82,10 +59,10 @@ def make_learner(name: str, **kw) -> Learner:
 
     The single factory by name. It accepts every keyword of the learner's factory and, for the
     ``cacla_`` names, of :func:`cacla` (:func:`learner_keys` lists them); any other keyword
-    raises ValueError naming it and the accepted ones. ``make_learner(l.name)`` rebuilds a
-    learner of the same kind (eNAC's default ``paper`` feature needs ``gram``).
+    raises ValueError naming it and the accepted ones (:func:`check_learner` checks the same
+    without building anything). ``make_learner(l.name)`` rebuilds a learner of the same kind.
     """
-    base_name, gate = _split_name(name)
+    base_name, gate = split_name(name)
     accepted = learner_keys(name)
     for k in kw:
         if k not in accepted:
@@ -113,6 +90,7 @@ __all__ = [
     "PowerState",
     "cacla",
     "check_hyper",
+    "check_learner",
     "check_hyperparameter",
     "cmaes",
     "current_theta",

@@ -50,7 +50,8 @@ Traced hyperparameters are validated in one place, :func:`check_hyperparameter` 
 of :data:`HYPER_RANGES`): the factories call it for their arguments, :func:`check_hyper` for a
 whole ``hyper`` NamedTuple (the trainer's per-run values, :func:`optimise`'s ``hyper``), so a
 configuration file, the command line and a library call refuse the same values with the same
-message.
+message. They and every factory's check of its static settings live in
+:mod:`cpgjax.learner_settings`, which needs no JAX (re-exported here).
 
 :func:`optimise` runs a whole learning run on a JAX objective ``R(theta)`` as one
 ``jit``-compiled ``lax.scan`` over trials (for tests, demos and cheap sweeps; the robot
@@ -59,14 +60,22 @@ training loop lives elsewhere).
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from functools import lru_cache
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
+
+from cpgjax.learner_settings import (  # noqa: F401 (re-exported: the learners' checks)
+    HYPER_RANGES,
+    Range,
+    check_choice,
+    check_hyper,
+    check_hyperparameter,
+    check_n_rollouts,
+    check_positive,
+)
 
 Array = jax.Array
 State = Any
@@ -110,118 +119,8 @@ def stopped_hook(learner: Learner) -> Callable[[State], Array]:
 
 
 # ---------------------------------------------------------------------------- validation
-
-
-class Range(NamedTuple):
-    """The allowed values of a traced hyperparameter: ``low < x`` (or ``low <= x`` with
-    ``closed_low``), and likewise below ``high``; always finite."""
-
-    low: float
-    high: float = math.inf
-    closed_low: bool = False
-    closed_high: bool = False
-    choices: tuple[float, ...] | None = None  # a discrete set instead of an interval
-    meaning: str = ""  # said after the key in a refusal, e.g. "temperature"
-
-    def __str__(self) -> str:
-        if self.choices is not None:
-            return "one of " + ", ".join(f"{c:g}" for c in self.choices)
-        if not math.isfinite(self.high):
-            return f"a finite number {'>=' if self.closed_low else '>'} {self.low:g}"
-        lo, hi = "[" if self.closed_low else "(", "]" if self.closed_high else ")"
-        return f"in {lo}{self.low:g}, {self.high:g}{hi}"
-
-    def contains(self, x: np.ndarray) -> np.ndarray:
-        if self.choices is not None:
-            return np.isin(x, self.choices)
-        ok = np.isfinite(x)
-        ok &= (x >= self.low) if self.closed_low else (x > self.low)
-        if math.isfinite(self.high):
-            ok &= (x <= self.high) if self.closed_high else (x < self.high)
-        return ok
-
-
-#: Every traced hyperparameter of the learners and the values it may take: the one table the
-#: factories, :func:`check_hyper` (library calls, the trainer's per-run values) and hence the
-#: command line check against.
-HYPER_RANGES = {
-    "lr": Range(0.0),  # eNAC alpha, the ES mean's learning rate
-    "sigma": Range(0.0),  # exploration std: 0 would never explore (and eNAC divides by it)
-    "beta": Range(0.0, 1.0, closed_high=True),  # Cacla critic rate
-    "h": Range(0.0, closed_low=True, meaning="temperature"),  # PI^BB's
-    "covar_lr": Range(0.0, 1.0, closed_low=True, closed_high=True),  # PI^BB covariance rate
-    "paper_feature": Range(0.0, choices=(0.0, 1.0)),  # eNAC per-run feature: 1 = paper's
-}
-
-
-def check_hyperparameter(name: str, value) -> Any:
-    """Refuse a traced hyperparameter outside :data:`HYPER_RANGES` with one ValueError naming
-    the key, the value and the allowed range (also a value that overflows or underflows to 0
-    in float32, the dtype the traced hyperparameters get). ``value`` may be a scalar or an
-    array of per-run values (every entry is checked; the first bad one is named). Returns
-    ``value`` unchanged (a Python float for a Python number)."""
-    allowed = HYPER_RANGES[name]
-    key = f"{name} ({allowed.meaning})" if allowed.meaning else name
-    try:
-        x = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{key} must be {allowed}, got {value!r}") from None
-    if isinstance(value, bool) or x.dtype == bool:
-        raise ValueError(f"{key} must be {allowed}, got {value!r}")
-    ok = allowed.contains(x)
-    if allowed.choices is None:
-        with np.errstate(over="ignore"):
-            x32 = np.abs(x.astype(np.float32))
-        ok &= np.isfinite(x32) & ((x32 >= np.finfo(np.float32).tiny) | (x == 0.0))
-    if not np.all(ok):
-        bad = x.reshape(-1)[np.argmin(ok.reshape(-1))]
-        shown = value if np.ndim(value) == 0 else float(bad)
-        if allowed.contains(np.asarray(bad)):
-            raise ValueError(f"{key} = {shown!r} is out of float32 range (about 1.2e-38 to 3.4e38)")
-        raise ValueError(f"{key} must be {allowed}, got {shown!r}")
-    return float(value) if isinstance(value, int | float) else value
-
-
-def check_hyper(hyper: Hyper) -> Hyper:
-    """Check every traced hyperparameter of ``hyper`` with :func:`check_hyperparameter`:
-    a ``hyper`` NamedTuple (nested ones such as the Cacla gate's ``inner`` included) or a
-    mapping of values by name (keys without a :data:`HYPER_RANGES` entry are left to their
-    owner). Fields that are ``None`` or traced (inside ``jit``/``vmap``, where no value exists
-    yet) are left alone. Returns ``hyper``."""
-    items = hyper.items() if isinstance(hyper, Mapping) else zip(hyper._fields, hyper, strict=True)
-    for field, value in items:
-        if value is None or isinstance(value, jax.core.Tracer):
-            continue
-        if hasattr(value, "_fields"):
-            check_hyper(value)
-        elif field in HYPER_RANGES:
-            check_hyperparameter(field, value)
-    return hyper
-
-
-def check_positive(name: str, value: float) -> float:
-    """A factory setting that must be a finite number > 0 (within float32's range): the
-    traced ones through their :data:`HYPER_RANGES` entry."""
-    if name in HYPER_RANGES:
-        return float(check_hyperparameter(name, value))
-    v = float(value)
-    if not math.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return v
-
-
-def check_n_rollouts(n_rollouts: int) -> int:
-    """H must be an integer >= 2 (one rollout cannot separate gradient from baseline)."""
-    if isinstance(n_rollouts, bool) or int(n_rollouts) != n_rollouts or n_rollouts < 2:
-        raise ValueError(f"n_rollouts must be an integer >= 2, got {n_rollouts!r}")
-    return int(n_rollouts)
-
-
-def check_choice(name: str, value: str, choices: tuple[str, ...]) -> str:
-    """Refuse an unknown string option, listing the known ones."""
-    if value not in choices:
-        raise ValueError(f"unknown {name} {value!r}; known: {', '.join(choices)}")
-    return value
+# The ranges and checks live in cpgjax.learner_settings (no JAX there, so the command line
+# checks a value without importing it); they are this module's as well.
 
 
 def scalar(x: float | Array) -> Array:

@@ -87,24 +87,21 @@ centre, so the first delta is negative and such a critic never comes down again;
 
 from __future__ import annotations
 
-import math
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from cpgjax.learner_settings import check_cacla
 from cpgjax.learners.base import (
     Array,
     Learner,
-    check_choice,
-    check_hyperparameter,
     current_theta,
     reject_hook,
     scalar,
     stopped_hook,
 )
 
-CRITICS = ("always", "accepted")
 #: Confidence multiplier of the stop's interval tests (about 95 % two-sided).
 STOP_Z = 2.0
 #: Confidence multiplier of "the window is slower than the run has shown": stricter, as the
@@ -243,18 +240,8 @@ def cacla(
     """
     if not isinstance(inner, Learner):
         raise TypeError(f"cacla wraps a Learner, got {type(inner).__name__}")
-    beta_f = float(check_hyperparameter("beta", beta))
-    if (
-        isinstance(stop_window, bool)
-        or int(stop_window) != stop_window
-        or not (stop_window == 0 or stop_window >= 3)
-    ):
-        raise ValueError(f"stop_window must be 0 (no stop) or an integer >= 3, got {stop_window!r}")
-    window = int(stop_window)
-    tol = float(stop_tol)
-    if not (math.isfinite(tol) and tol >= 0.0):
-        raise ValueError(f"stop_tol must be a finite number >= 0, got {stop_tol!r}")
-    critic = check_choice("critic", critic, CRITICS)
+    s = check_cacla(beta, stop_window, stop_tol, critic)
+    beta_f, window, tol, critic = s["beta"], s["stop_window"], s["stop_tol"], s["critic"]
     default_hyper = CaclaHyper(inner=inner.default_hyper, beta=scalar(beta_f))
     inner_reject = reject_hook(inner)
     inner_stopped = stopped_hook(inner)

@@ -22,14 +22,19 @@ Feature modes (``feature=``):
   cosines 0.65 and 0.21). For a linear return the step still ascends (``w . g = sigma^2 |Pi
   g|^2 >= 0``) but is shorter than and rotated from ``alpha sigma^2 grad J``: its expected
   component along g is ``alpha sigma^2 |g| (H - 1) / P``.
-- ``"paper"`` (default): the paper's ``Psi_h = sum_t sigma^2 (eps_h . psi_t) psi_t = sigma^2
-  G eps_h``, with ``G = sum_t psi_t psi_t^T`` the (P, P) Gram matrix of the normalised basis
-  activations over an episode (supplied by the caller as ``gram``). The one default of the
-  library, the command line and the paper reproduction (the training configuration records
-  it in every result); an objective without a basis (a test function) has no ``gram`` and
-  takes ``feature="natural"``. When determined (H >= P + 1) its
+- ``"paper"``: the paper's ``Psi_h = sum_t sigma^2 (eps_h . psi_t) psi_t = sigma^2 G eps_h``
+  (Algorithm 2.2.3), with ``G = sum_t psi_t psi_t^T`` the (P, P) Gram matrix of the
+  normalised basis activations over an episode (supplied by the caller as ``gram``). When
+  determined (H >= P + 1) its
   ``w = (sigma^2 G)^-1 g`` is larger by roughly ``1 / (sigma^4 |G|)``; when under-determined
   it is the minimum-norm w with ``Pi sigma^2 G w = Pi g`` (Pi as above).
+
+The default (``feature=None``) is the paper's feature where there is a basis to take it
+from, the natural one where there is not: ``enac(gram=G)`` regresses on sigma^2 G eps_h,
+``enac()`` on eps_h / sigma^2, so ``cacla(enac(lr=0.1))`` works on any objective of theta. A
+robot run always has the basis: the trainer passes its ``gram``, and the command line,
+:class:`cpgjax.training.config.TrainConfig` and the paper reproduction default to
+``"paper"`` and record it in every result (``results.json``'s ``config.feature``).
 
 Solve. With H < P + 1 (the paper: H = 10, P = 200) the regression is under-determined and
 the paper's ``(Phi^T Phi)^-1`` does not exist; this module takes the **minimum-norm
@@ -73,21 +78,16 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from cpgjax.learner_settings import BASELINES, FEATURES, check_enac
 from cpgjax.learners.base import (
     Array,
     Learner,
-    check_choice,
-    check_n_rollouts,
-    check_positive,
     check_theta,
     exploration,
     finite_inputs,
     gaussian_ask,
     scalar,
 )
-
-FEATURES = ("natural", "paper")
-BASELINES = ("free", "joint")
 
 
 class EnacHyper(NamedTuple):
@@ -180,7 +180,7 @@ def enac(
     lr: float = 0.1,
     sigma: float = 0.1,
     n_rollouts: int = 10,
-    feature: str = "paper",
+    feature: str | None = None,
     ridge: float = 0.0,
     gram: Array | np.ndarray | None = None,
     optimizer: Callable[..., optax.GradientTransformation] = optax.sgd,
@@ -189,31 +189,18 @@ def enac(
 ) -> Learner:
     """Build the eNAC learner (see the module docstring).
 
-    Static: ``n_rollouts`` (H), ``feature`` ("paper", the default, | "natural"), ``ridge``
-    (0 = minimum-norm pseudo-inverse), ``gram`` ((P, P), required for ``feature="paper"``),
+    Static: ``n_rollouts`` (H), ``feature`` ("paper" | "natural"; None, the default: "paper"
+    with a ``gram``, "natural" without), ``ridge`` (0 = minimum-norm pseudo-inverse),
+    ``gram`` ((P, P), required for ``feature="paper"``),
     ``optimizer`` (an optax factory taking ``learning_rate``), ``baseline`` ("free" |
     "joint", how the minimum norm treats J; see the module docstring). Traced
     (``default_hyper``): ``lr``, ``sigma``, and ``paper_feature`` (None in the default: the
     static ``feature``; 0/1 chooses per run and needs ``gram``).
     """
-    lr = check_positive("lr", lr)
-    sigma = check_positive("sigma", sigma)
-    n_rollouts = check_n_rollouts(n_rollouts)
-    feature = check_choice("feature", feature, FEATURES)
-    baseline = check_choice("baseline", baseline, BASELINES)
-    ridge = float(ridge)
-    if not np.isfinite(ridge) or ridge < 0.0:
-        raise ValueError(f"ridge must be a finite number >= 0, got {ridge!r}")
-    if feature == "paper":
-        if gram is None:
-            raise ValueError(
-                "feature='paper' (the default) needs gram, the (P, P) Gram matrix of the "
-                "basis; an objective without a basis takes feature='natural'"
-            )
-        gram = jnp.asarray(gram)
-        if gram.ndim != 2 or gram.shape[0] != gram.shape[1]:
-            raise ValueError(f"gram must be a square (P, P) matrix, got shape {gram.shape}")
-    elif gram is not None:
+    s = check_enac(lr, sigma, n_rollouts, feature, ridge, gram, optimizer, baseline)
+    lr, sigma, n_rollouts = s["lr"], s["sigma"], s["n_rollouts"]
+    feature, ridge, baseline = s["feature"], s["ridge"], s["baseline"]
+    if gram is not None:
         gram = jnp.asarray(gram)
     tx = optax.inject_hyperparams(optimizer)(learning_rate=lr)
     default_hyper = EnacHyper(lr=scalar(lr), sigma=scalar(sigma))

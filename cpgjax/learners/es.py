@@ -68,11 +68,10 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from cpgjax.learner_settings import check_cmaes, check_openes, check_snes
 from cpgjax.learners.base import (
     Array,
     Learner,
-    check_n_rollouts,
-    check_positive,
     check_theta,
     scalar,
 )
@@ -222,22 +221,14 @@ def _evosax_learner(
     return Learner(name=kind, init=init, ask=ask, tell=tell, default_hyper=default_hyper)
 
 
-def _check_optimizer(optimizer) -> Callable[..., optax.GradientTransformation]:
-    if not callable(optimizer):
-        raise ValueError(f"optimizer must be an optax factory such as optax.sgd, got {optimizer!r}")
-    return optimizer
-
-
 def cmaes(sigma: float = 0.1, n_rollouts: int = 10, lr: float = 1.0) -> Learner:
     """CMA-ES (evosax ``CMA_ES``), population ``n_rollouts``, initial std ``sigma``.
 
     Static: ``n_rollouts``. Traced (:class:`EsHyper`): ``sigma`` (initial std), ``lr`` (the
     mean's learning rate c_mean, default 1 as in Hansen's tutorial).
     """
-    sigma = check_positive("sigma", sigma)
-    lr = check_positive("lr", lr)
-    n_rollouts = check_n_rollouts(n_rollouts)
-    return _evosax_learner("cmaes", sigma, lr, n_rollouts, ())
+    s = check_cmaes(sigma, n_rollouts, lr)
+    return _evosax_learner("cmaes", s["sigma"], s["lr"], s["n_rollouts"], ())
 
 
 def openes(
@@ -253,16 +244,9 @@ def openes(
     ``learning_rate``; default ``optax.sgd``), ``antithetic`` (mirrored sampling, default on).
     Traced (:class:`EsHyper`): ``sigma``, ``lr``.
     """
-    sigma = check_positive("sigma", sigma)
-    lr = check_positive("lr", lr)
-    n_rollouts = check_n_rollouts(n_rollouts)
-    if not isinstance(antithetic, bool):
-        raise ValueError(f"antithetic must be True or False, got {antithetic!r}")
-    if antithetic and n_rollouts % 2:
-        raise ValueError(f"antithetic sampling needs an even n_rollouts, got {n_rollouts}")
-    optimizer = _check_optimizer(optimizer)
+    s = check_openes(sigma, lr, n_rollouts, optimizer, antithetic)
     settings = (("antithetic", antithetic), ("optimizer", optimizer))
-    return _evosax_learner("openes", sigma, lr, n_rollouts, settings)
+    return _evosax_learner("openes", s["sigma"], s["lr"], s["n_rollouts"], settings)
 
 
 def snes(
@@ -278,8 +262,7 @@ def snes(
     rate, default 1 = the plain natural-gradient step). The std's learning rate is evosax's
     default ``(3 + ln P) / (5 sqrt P)``.
     """
-    sigma = check_positive("sigma", sigma)
-    lr = check_positive("lr", lr)
-    n_rollouts = check_n_rollouts(n_rollouts)
-    optimizer = _check_optimizer(optimizer)
-    return _evosax_learner("snes", sigma, lr, n_rollouts, (("optimizer", optimizer),))
+    s = check_snes(sigma, lr, n_rollouts, optimizer)
+    return _evosax_learner(
+        "snes", s["sigma"], s["lr"], s["n_rollouts"], (("optimizer", optimizer),)
+    )

@@ -44,20 +44,15 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from cpgjax.learner_settings import check_pibb
 from cpgjax.learners.base import (
     Array,
     Learner,
-    check_choice,
-    check_hyperparameter,
-    check_n_rollouts,
-    check_positive,
     check_theta,
     exploration,
     finite_inputs,
     scalar,
 )
-
-COVARIANCES = ("full", "diag", "fixed")
 
 
 class PibbHyper(NamedTuple):
@@ -106,16 +101,9 @@ def pibb(
     for "diag" only).
     Traced (:class:`PibbHyper`): ``sigma``, ``h``, ``covar_lr``.
     """
-    sigma = check_positive("sigma", sigma)
-    n_rollouts = check_n_rollouts(n_rollouts)
-    covariance = check_choice("covariance", covariance, COVARIANCES)
-    h = float(check_hyperparameter("h", h))
-    covar_lr = float(check_hyperparameter("covar_lr", covar_lr))
-    min_sigma_ratio = float(min_sigma_ratio)
-    if not (jnp.isfinite(min_sigma_ratio) and min_sigma_ratio >= 0.0):
-        raise ValueError(f"min_sigma_ratio must be a finite number >= 0, got {min_sigma_ratio!r}")
-    if covariance == "full" and min_sigma_ratio == 0.0:
-        raise ValueError("covariance='full' needs min_sigma_ratio > 0 (its Cholesky factor)")
+    s = check_pibb(sigma, n_rollouts, h, covariance, covar_lr, min_sigma_ratio)
+    sigma, n_rollouts, covariance = s["sigma"], s["n_rollouts"], s["covariance"]
+    h, covar_lr, min_sigma_ratio = s["h"], s["covar_lr"], s["min_sigma_ratio"]
     default_hyper = PibbHyper(sigma=scalar(sigma), h=scalar(h), covar_lr=scalar(covar_lr))
 
     def init(key: Array, theta: Array, hyper: PibbHyper, initial_return: Array) -> PibbState:

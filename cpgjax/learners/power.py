@@ -57,19 +57,15 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from cpgjax.learner_settings import TRANSFORMS, check_power
 from cpgjax.learners.base import (
     Array,
     Learner,
-    check_choice,
-    check_n_rollouts,
-    check_positive,
     check_theta,
     exploration,
     gaussian_ask,
     scalar,
 )
-
-TRANSFORMS = ("shift", "clip")
 
 
 class PowerHyper(NamedTuple):
@@ -117,12 +113,10 @@ def power(
     Static: ``n_rollouts`` (H), ``memory`` (K best rollouts kept; 0 = current trial only),
     ``transform`` ("shift" | "clip"; default "shift"). Traced (``default_hyper``): ``sigma``.
     """
-    sigma = check_positive("sigma", sigma)
-    n_rollouts = check_n_rollouts(n_rollouts)
-    transform = check_choice("transform", transform, TRANSFORMS)
-    if isinstance(memory, bool) or int(memory) != memory or memory < 0:
-        raise ValueError(f"memory must be an integer >= 0, got {memory!r}")
-    memory = int(memory)
+    s = check_power(sigma, n_rollouts, memory, transform)
+    sigma, n_rollouts, memory, transform = (
+        s[k] for k in ("sigma", "n_rollouts", "memory", "transform")
+    )
     default_hyper = PowerHyper(sigma=scalar(sigma))
 
     def init(key: Array, theta: Array, hyper: PowerHyper, initial_return: Array) -> PowerState:

@@ -85,13 +85,11 @@ from cpgjax.physics.episode import (  # noqa: F401  (re-exported: the engine's p
     import_mjx,
 )
 from cpgjax.physics.geometry import quat_rotate, spine_angle  # noqa: F401  (re-exported)
+from cpgjax.physics.options import BACKENDS, MJX_IMPLS  # noqa: F401  (re-exported)
 
 Array = jax.Array
 
-BACKENDS = ("auto", "mjx", "native")
-
-#: MJX's implementations (``Engine(mjx_impl=...)``; ``None`` is ``"jax"``).
-MJX_IMPLS = ("jax", "warp")
+# The backends and MJX's implementations are named in cpgjax.physics.options (no MuJoCo).
 
 #: MuJoCo Warp's buffers per world are sized from C MuJoCo's own peak count of contacts and
 #: constraint rows in a few of the engine's episodes (:meth:`Engine.warp_capacity`), times

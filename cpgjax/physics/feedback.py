@@ -47,11 +47,9 @@ import numpy as np
 from cpgjax.control import controller
 from cpgjax.physics.actuation import ctrl_from_targets, safe_ctrl
 from cpgjax.physics.geometry import xp
+from cpgjax.physics.options import DEFAULT_GAIN, FEEDBACKS  # noqa: F401  (re-exported)
 
-#: Known feedback controllers (``--feedback NAME``).
-FEEDBACKS = ("phase-reset",)
-#: Default gain K (a hard reset).
-DEFAULT_GAIN = 1.0
+# FEEDBACKS and DEFAULT_GAIN (the reset's default K) are named in cpgjax.physics.options.
 #: The measurement of ``phase_reset``: skip the start transient, then measure this long.
 SETTLE_SECONDS = 1.0
 MEASURE_SECONDS = 10.0

@@ -11,7 +11,7 @@ field          learner(s) that have it (``None`` = that learner's default)
 lr             enac (alpha, 0.1), cmaes (c_mean, 1), openes (0.05), snes (1)
 sigma          all (0.1: exploration std / initial std)
 feature        enac (``paper``: the paper's Psi_h = sigma^2 G eps_h, the training default;
-               ``natural``: eps_h / sigma^2)
+               ``natural``: eps_h / sigma^2, the bare factory's without a Gram matrix)
 ridge          enac (0 = minimum-norm pseudo-inverse)
 baseline       enac (``free``: unpenalised intercept; ``joint``: the literal pseudo-inverse
                of [psi, 1])
@@ -40,22 +40,32 @@ Contact feedback (``feedback``, ``feedback_gain``; :mod:`cpgjax.physics.feedback
 setting, not a learner's: :func:`check_feedback` refuses an unknown name, a gain outside
 (0, 1] or without feedback, and feedback on the native backend.
 
-Validation. :meth:`TrainConfig.validate` checks the run's own settings and then builds the
-learner, so the learners' factories stay the single source of their hyperparameters' ranges.
-Every refusal is a :class:`ConfigError` whose message names the offending setting; the CLI
-renders the same message with the flag instead of the field (``n_trials`` -> ``--trials``,
-:data:`FLAGS`).
+Validation. :meth:`TrainConfig.validate` checks the run's own settings and then the
+learner's with the check its factory runs (:func:`cpgjax.learner_settings.check_learner`), so
+each setting's range is stated once. Every refusal is a :class:`ConfigError` whose message
+names the offending setting; the CLI renders the same message with the flag instead of the
+field (``n_trials`` -> ``--trials``, :data:`FLAGS`). Validation imports neither JAX nor MuJoCo
+(the ranges, choices and spec parsers it uses are :mod:`cpgjax.learner_settings`,
+:mod:`cpgjax.control.options`, :mod:`cpgjax.physics.options` and
+:mod:`cpgjax.physics.randomize_spec`), so a bad value on the command line is refused in a
+fraction of a second.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import inspect
+import itertools
 import math
 import re
 from collections.abc import Callable
 
 import numpy as np
+
+from cpgjax import learner_settings as LS
+from cpgjax.control import options as control_options
+from cpgjax.physics import options as physics_options
+from cpgjax.physics.randomize_spec import canonical, parse_spec
 
 #: Config fields that are counts: Python ints once resolved (:meth:`TrainConfig.resolved`).
 COUNTS = ("n_trials", "n_rollouts", "checkpoint_every", "n_basis", "stop_window", "memory")
@@ -79,7 +89,8 @@ RUN_KEYS = ("target_spine_angle", "feature")
 
 #: Training defaults of learner settings, with the reason (also where the factory agrees).
 #: eNAC: the paper's own features (Algorithm 2.2.3, Psi_h = sigma^2 G eps_h, the ones the
-#: paper's experiments use; also the factory's default, so library and CLI agree). With
+#: paper's experiments use; also the factory's default wherever a basis Gram matrix is given,
+#: as the trainer always gives one, so library and CLI agree). With
 #: ``natural`` features the paper's alpha = sigma = 0.1 give a step of alpha sigma^2 grad J =
 #: 1e-3 grad J: after 30 gallop trials |theta| was 0.002, against an exploration radius
 #: sigma sqrt(P) = 1, and the last/first trial return was 0.88-1.10 (native, seeds 0-4).
@@ -121,13 +132,9 @@ def _err(template: str, *fields: str, **values) -> ConfigError:
 
 
 def learner_keys(learner: str) -> tuple[str, ...]:
-    """The keywords the named learner's factory accepts (``cpgjax.learners.learner_keys``
-    where that exists, else the factory's signature)."""
-    from cpgjax import learners as L
-
-    if hasattr(L, "learner_keys"):
-        return tuple(L.learner_keys(learner))
-    return tuple(inspect.signature(L.LEARNERS[learner]).parameters)
+    """The keywords the named learner's factory accepts
+    (:func:`cpgjax.learner_settings.learner_keys`)."""
+    return tuple(LS.learner_keys(learner))
 
 
 def config_keys(learner: str) -> tuple[str, ...]:
@@ -143,9 +150,9 @@ def traced_keys(learner: str) -> tuple[str, ...]:
 
 
 def _factory_defaults(learner: str) -> dict:
-    from cpgjax import learners as L
-
-    params = inspect.signature(L.LEARNERS[learner]).parameters
+    """The learner factory's defaults, read off its check (which has the factory's keywords
+    and defaults, :data:`cpgjax.learner_settings.CHECKS`)."""
+    params = inspect.signature(LS.CHECKS[learner]).parameters
     return {k: p.default for k, p in params.items() if p.default is not inspect.Parameter.empty}
 
 
@@ -216,41 +223,33 @@ class TrainConfig:
                 if getattr(self, k) is None:
                     fill[k] = v
         if self.randomize is not None:  # equal ranges, equal text: resume compares the text
-            from cpgjax.physics.randomize import canonical
-
             fill["randomize"] = canonical(self.randomize)
         if self.feedback is not None and self.feedback_gain is None:
-            from cpgjax.physics.feedback import DEFAULT_GAIN
-
-            fill["feedback_gain"] = DEFAULT_GAIN
+            fill["feedback_gain"] = physics_options.DEFAULT_GAIN
         counts = {k: int(v) for k in COUNTS if isinstance(v := getattr(self, k), np.integer)}
         return self.replace(**counts, **fill)
 
     def validate(self) -> None:
-        """Refuse a bad setting with a :class:`ConfigError` (one line, naming the setting)."""
-        from cpgjax import learners as L
-        from cpgjax.control.dmp import AMP_MODES
-        from cpgjax.learners.base import check_n_rollouts
-        from cpgjax.physics.engine import BACKENDS
-
-        if self.learner not in L.LEARNERS:
+        """Refuse a bad setting with a :class:`ConfigError` (one line, naming the setting).
+        Imports neither JAX nor MuJoCo (see the module docstring)."""
+        if self.learner not in LS.LEARNER_NAMES:
             raise _err(
                 "unknown {0} {v!r}; use one of {k}",
                 "learner",
                 v=self.learner,
-                k=", ".join(L.LEARNERS),
+                k=", ".join(LS.LEARNER_NAMES),
             )
         for name in ("n_trials", "checkpoint_every", "n_basis"):
             v = getattr(self, name)
             if not is_int(v) or v < 1:
                 raise _err("{0} must be a positive integer, got {v!r}", name, v=v)
         try:  # H's rule is the learners' own (every learner factory checks its H with it)
-            check_n_rollouts(self.n_rollouts)
+            LS.check_n_rollouts(self.n_rollouts)
         except (ValueError, TypeError) as exc:
             raise _named(str(exc)) from None
         if not is_int(self.n_rollouts):  # 10.0: a count is an int from here down
             raise _err("{0} must be an int, got {v!r}", "n_rollouts", v=self.n_rollouts)
-        choices = {"backend": BACKENDS, "amp_mode": AMP_MODES}
+        choices = {"backend": physics_options.BACKENDS, "amp_mode": control_options.AMP_MODES}
         for name, known in choices.items():
             if getattr(self, name) not in known:
                 raise _err(
@@ -272,9 +271,10 @@ class TrainConfig:
         foreign = [f for f in LEARNER_FIELDS if getattr(self, f) is not None and f not in has]
         if foreign:
             raise foreign_key_error(self.learner, foreign[0])
-        # The learner's own ranges (lr, sigma > 0, beta in (0, 1], choices, ...): build it.
+        # The learner's own ranges (lr, sigma > 0, beta in (0, 1], choices, ...): the check
+        # its factory runs, without building it.
         try:
-            L.make_learner(f"cacla_{self.learner}", **learner_kwargs(self, gram=_GRAM_STANDIN))
+            LS.check_learner(f"cacla_{self.learner}", **learner_kwargs(self, gram=_GRAM_STANDIN))
         except ConfigError:
             raise
         except (ValueError, TypeError) as exc:
@@ -283,12 +283,10 @@ class TrainConfig:
 
 def frequency_defaults() -> dict:
     """The frequency settings and their defaults (used only with ``learn_frequency``)."""
-    from cpgjax.control import frequency as F
-
     return {
-        "frequency_sigma": F.DEFAULT_SIGMA,
-        "frequency_min": F.DEFAULT_MIN,
-        "frequency_max": F.DEFAULT_MAX,
+        "frequency_sigma": control_options.DEFAULT_FREQUENCY_SIGMA,
+        "frequency_min": control_options.DEFAULT_FREQUENCY_MIN,
+        "frequency_max": control_options.DEFAULT_FREQUENCY_MAX,
     }
 
 
@@ -363,8 +361,6 @@ def check_randomize(spec) -> None:
     value), naming the setting (``--randomize`` on the command line)."""
     if spec is None:
         return
-    from cpgjax.physics.randomize import parse_spec
-
     try:
         parse_spec(spec)
     except ValueError as exc:
@@ -380,12 +376,11 @@ def is_int(v) -> bool:
 def check_mjx_impl(impl, backend: str) -> None:
     """MJX's implementation (:data:`cpgjax.physics.engine.MJX_IMPLS`): a known one, and
     only with the MJX backend (``auto`` may pick native, which would ignore it)."""
-    from cpgjax.physics.engine import MJX_IMPLS
-
+    impls = physics_options.MJX_IMPLS
     if impl is None:
         return
-    if impl not in MJX_IMPLS:
-        raise _err("unknown {0} {v!r}; use one of {k}", "mjx_impl", v=impl, k=", ".join(MJX_IMPLS))
+    if impl not in impls:
+        raise _err("unknown {0} {v!r}; use one of {k}", "mjx_impl", v=impl, k=", ".join(impls))
     if backend != "mjx":
         raise _err(
             "{0} applies to the MJX backend only; add {1} mjx (got {v!r})",
@@ -398,12 +393,9 @@ def check_mjx_impl(impl, backend: str) -> None:
 def check_feedback(feedback, gain, backend: str) -> None:
     """Contact feedback (:mod:`cpgjax.physics.feedback`): a known name, a gain K in (0, 1]
     only with it, and not on the native backend (which replays precomputed controls)."""
-    from cpgjax.physics.feedback import FEEDBACKS
-
-    if feedback is not None and feedback not in FEEDBACKS:
-        raise _err(
-            "unknown {0} {v!r}; use one of {k}", "feedback", v=feedback, k=", ".join(FEEDBACKS)
-        )
+    known = physics_options.FEEDBACKS
+    if feedback is not None and feedback not in known:
+        raise _err("unknown {0} {v!r}; use one of {k}", "feedback", v=feedback, k=", ".join(known))
     if gain is not None:
         if feedback is None:
             raise _err("{0} applies only with {1} phase-reset", "feedback_gain", "feedback")
@@ -463,9 +455,7 @@ def _named(message: str) -> ConfigError:
 def parse_learners(learners) -> tuple[str, ...]:
     """Learner names (a sequence, or one comma-separated string), checked: known
     (:data:`cpgjax.learners.LEARNERS`), unique."""
-    from cpgjax import learners as L
-
-    known = tuple(L.LEARNERS)
+    known = LS.LEARNER_NAMES
     names = learners.split(",") if isinstance(learners, str) else list(learners)
     names = [str(n).strip().lower() for n in names if str(n).strip()]
     if not names:
@@ -497,6 +487,57 @@ def parse_seeds(seeds) -> tuple[int, ...]:
     if len(set(out)) != len(out):
         raise ValueError(f"seeds must be distinct, got {out}")
     return tuple(out)
+
+
+#: Grid key -> config field (``rollouts`` -> ``n_rollouts``).
+GRID_FIELDS = {v: k for k, v in GRID_NAMES.items()}
+
+
+def parse_grid(items: list[str], config: TrainConfig | None = None) -> list[dict]:
+    """A sweep's ``--grid``: ``["lr=0.1,0.2", "sigma=0.05,0.1"]`` -> the crossed list of
+    dicts. With ``config``, keys the config's learner does not have are refused (naming its
+    hyperparameters)."""
+    batchable = [*(traced_keys(config.learner) if config else TRACED_KEYS), "rollouts"]
+    axes = {}
+    for item in items:
+        key, sep, values = item.partition("=")
+        key = key.strip()
+        if not sep or not values.strip():
+            raise ValueError(f"--grid {item!r} must look like KEY=V1,V2,...")
+        if key not in batchable:
+            if config is not None and key in TRACED_KEYS:  # another learner's hyperparameter
+                err = foreign_key_error(config.learner, key)
+                raise ValueError(f"--grid key {key!r}: {err.render(grid_name)}")
+            raise ValueError(
+                f"--grid key {key!r} cannot be batched; use one of {', '.join(batchable)} "
+                "(run separate jobs for other settings)"
+            )
+        try:
+            vals = [float(v) for v in values.split(",") if v.strip()]
+        except ValueError:
+            raise ValueError(f"--grid {item!r}: values must be numbers") from None
+        if key == "rollouts":  # a count: an int where the number is one (validated later)
+            vals = [int(v) if v.is_integer() else v for v in vals]
+        if key in axes:
+            raise ValueError(f"--grid key {key!r} given twice")
+        axes[key] = vals
+    keys = list(axes)
+    return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*axes.values())]
+
+
+def check_grid_point(config: TrainConfig, point: dict) -> TrainConfig:
+    """The config of one grid point of a sweep, validated (its errors name the grid key)."""
+    fields = {GRID_FIELDS.get(k, k): v for k, v in point.items()}
+    unknown = sorted(set(fields) - set(config_keys(config.learner)))
+    if unknown:
+        raise foreign_key_error(config.learner, unknown[0])
+    cfg = config.replace(**fields)
+    try:
+        cfg.validate()
+    except ConfigError as exc:
+        shown = ",".join(f"{k}={v:g}" for k, v in point.items())
+        raise ValueError(f"--grid {shown}: {exc.render(grid_name)}") from None
+    return cfg
 
 
 def check_count(name: str, value, minimum: int = 1) -> int:
