@@ -394,14 +394,14 @@ CLI_CASES: list[CliCase] = [
     CliCase(
         "train: --resume with other settings",
         [*BASE_TRAIN, "--sigma", "0.2", "--resume", "--out", "run"],
-        ["belong to another run", "--sigma: 0.1 there vs 0.2 now"],
+        ["belong to another run", "(--sigma 0.1 there vs 0.2 now)"],
         _copy_base,
         needs_base=True,
     ),
     CliCase(
         "train: --resume with another seed",
         [*BASE_TRAIN, "--seed", "3", "--resume", "--out", "run"],
-        ["belong to another run", "seed", "0 there vs 3 now"],
+        ["belong to another run", "(seeds 0 there vs 3 now)"],
         _copy_base,
         needs_base=True,
         in_tests=False,
@@ -939,7 +939,7 @@ LIB_CASES: list[LibCase] = [
         "RunCheckpointer(dir, TrainConfig(learner='power'), runs)  # dir holds an eNAC run",
         _foreign_checkpoint,
         ValueError,
-        r"belong to another run \(learner: 'enac' there vs 'power' now\)",
+        r"belong to another run \(learner enac there vs power now\)",
     ),
     LibCase(
         "randomize spec with an unknown key",

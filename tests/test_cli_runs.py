@@ -55,7 +55,7 @@ def tree(tmp_path):
 def test_runs_lists_every_run_oldest_first(tree):
     res = CliRunner().invoke(app, ["runs", str(tree), "--json"])
     assert res.exit_code == 0, res.output
-    rows = json.loads(res.output)
+    rows = json.loads(res.stdout)
     assert [r["run"] for r in rows] == ["crawl-enac", "demo", "paper/gallop_power"]
     demo = rows[1]
     assert (demo["task"], demo["learner"], demo["backend"], demo["n_seeds"]) == (
@@ -75,7 +75,65 @@ def test_runs_table_has_the_columns(tree):
     for col in ("task", "learner", "backend", "seeds", "trials", "final distance", "wall", "date"):
         assert col in res.output
     line = next(ln for ln in res.output.splitlines() if "crawl-enac" in ln)
-    assert re.search(r"crawl .* enac .* native .* 1 .* 100 .* 0\.50 .* 52\.00 .* 2026-01-01", line)
+    assert re.search(r"crawl .* enac .* native .* 1 .* 100 .* 0\.50 .* 52\.0 .* 2026-01-01", line)
+
+
+def test_runs_lists_what_it_left_out_and_why(tree):
+    """Issue 31.4: a corrupt results.json, a run interrupted after a checkpoint or before its
+    first, and an interrupted job of several batches are named under the table, each with
+    what to do; a finished job's batch checkpoints are not."""
+    for name, trials in (("crashed", [10, 14]), ("early", [])):
+        steps = tree / name / "checkpoints" / "steps"
+        steps.mkdir(parents=True)
+        (tree / name / "checkpoints" / "run.json").write_text("{}")
+        for t in trials:
+            (steps / str(t)).mkdir()
+    for job, done in (("sweep-a", False), ("sweep-b", True)):
+        for b in ("H10", "H20"):
+            (tree / job / "batches" / b / "checkpoints").mkdir(parents=True)
+            (tree / job / "batches" / b / "checkpoints" / "run.json").write_text("{}")
+        if done:
+            (tree / job / "sweep.json").write_text("{}")
+    res = CliRunner().invoke(app, ["runs", str(tree)], terminal_width=200)
+    assert res.exit_code == 0, res.output
+    below = res.output[res.output.index("not listed (5):") :].splitlines()[1:]
+    assert [ln.split(":")[0].strip() for ln in below] == [
+        "broken",
+        "crashed",
+        "early",
+        "paper/sweep",
+        "sweep-a",
+    ]
+    reason = {ln.split(":")[0].strip(): ln.split(":", 1)[1] for ln in below}
+    assert reason["broken"].startswith(" corrupt: results.json cannot be read")
+    assert "corrupt: results.json has no 'learner'" in reason["paper/sweep"]
+    assert reason["crashed"] == " interrupted at trial 14 (checkpoint kept): --resume to continue"
+    assert (
+        "before its first checkpoint" in reason["early"] and "without --resume" in reason["early"]
+    )
+    assert "interrupted job" in reason["sweep-a"] and "--resume" in reason["sweep-a"]
+    piped = CliRunner().invoke(app, ["runs", str(tree), "--json"])
+    assert len(json.loads(piped.stdout)) == 3  # stdout: the runs; what was left out: stderr
+    assert "not listed: crashed: interrupted at trial 14" in piped.stderr
+
+
+def test_wall_times_share_one_format_and_a_custom_robot_shows_by_name(tmp_path):
+    root = tmp_path / "runs"
+    for name, kw in {
+        "short": {"wall_s": 25.31},
+        "long": {"wall_s": 129, "task": "/home/me/dogs/rex/robot.toml", "robot": "rex"},
+    }.items():
+        (root / name).mkdir(parents=True)
+        (root / name / "results.json").write_text(json.dumps(_results(**kw)))
+    res = CliRunner().invoke(app, ["runs", str(root)], terminal_width=200)
+    lines = {
+        ln.split()[1]: ln
+        for ln in res.output.splitlines()
+        if ln.split()[1:2] in (["short"], ["long"])
+    }
+    assert " 25.3 " in lines["short"]
+    assert " 129.0 " in lines["long"]
+    assert " rex " in lines["long"] and "robot.toml" not in res.output
 
 
 def test_runs_compare_side_by_side(tree):

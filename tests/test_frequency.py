@@ -324,4 +324,4 @@ def test_a_checkpoint_older_than_the_frequency_settings_still_resumes(tmp_path):
     RunCheckpointer(tmp_path, cfg, runs).close()
     with pytest.raises(ConfigError) as info:
         RunCheckpointer(tmp_path, cfg.replace(learn_frequency=True), runs)
-    assert "--learn-frequency: False there vs True now" in info.value.cli_message()
+    assert "(--learn-frequency False there vs True now)" in info.value.cli_message()

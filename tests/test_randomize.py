@@ -329,7 +329,7 @@ def test_checkpoint_from_before_the_setting_still_resumes(tmp_path):
     del meta["config"]["randomize"]  # as written before randomize existed
     (tmp_path / "run.json").write_text(json.dumps(meta))
     RunCheckpointer(tmp_path, cfg, runs).close()
-    with pytest.raises(ValueError, match="randomize: None there vs 'mass=0.2' now"):
+    with pytest.raises(ValueError, match=r"\(randomize not set there vs mass=0.2 now\)"):
         RunCheckpointer(tmp_path, cfg.replace(randomize="mass=0.2"), runs)
 
 

@@ -300,13 +300,19 @@ def test_sweep_runs_one_batch_per_h(tmp_path):
     assert all("lr" not in r for r in table["runs"])
 
 
-def test_resume_with_another_h_names_the_flag(tmp_path):
+def test_resume_with_another_h_or_learner_names_the_flag(tmp_path):
+    """The refusal names the setting the user changed, not a field derived from it: another
+    learner brings other learner defaults (eNAC's baseline, PoWER's transform, ...), and it
+    is ``--learner`` that differs."""
     out = tmp_path / "run"
     args = ["train", "gallop", *CHEAP, "--learner", "power", "--rollouts", "4", "--json"]
     assert cli(*args, "--out", str(out)).exit_code == 0
     before = sorted(p.relative_to(out) for p in out.rglob("*"))
     res = cli(*args[:-2], "6", "--resume", "--out", str(out))
-    assert_one_line_exit_2(res, "belong to another run", "--rollouts: 4 there vs 6 now")
+    assert_one_line_exit_2(res, "belong to another run (--rollouts 4 there vs 6 now)")
+    enac = [a if a != "power" else "enac" for a in args]
+    res = cli(*enac, "--resume", "--out", str(out))
+    assert_one_line_exit_2(res, "belong to another run (--learner power there vs enac now);")
     assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
 
 

@@ -11,6 +11,7 @@ import typer
 from typer.core import TyperGroup
 
 from cpgjax.cli.common import UserError, emit_json, user_errors
+from cpgjax.experiments.interrupts import saved_trials  # light: no JAX
 
 RESULTS = "results.json"
 #: The columns of the listing: (header, row key).
@@ -27,25 +28,40 @@ COLUMNS = (
 )
 
 
-def run_row(results_file: Path, root: Path | None = None) -> dict | None:
-    """One run's summary from its results.json (None if the file is no cpgjax training run):
-    task, learner, backend, seeds, trials run, final distance (mean over seeds, and the best
-    seed's), wall time, and the date it finished (``finished_at``, else the file's time)."""
+#: What a finished multi-batch job leaves beside its batches' checkpoints (out/batches/).
+JOB_RESULTS = ("summary.json", "sweep.json", "width.json", "arena.json")
+
+
+def task_name(res: dict) -> str | None:
+    """The task as the listing shows it: a task or robot name as given, a robot.toml path as
+    the robot's name (the path is in results.json's ``config``)."""
+    task = res.get("task")
+    if isinstance(task, str) and (task.endswith(".toml") or "/" in task):
+        return res.get("robot") or Path(task).parent.name or task
+    return task
+
+
+def read_run(results_file: Path, root: Path | None = None) -> tuple[dict | None, str | None]:
+    """``(row, None)`` for a training run's results.json (:func:`run_row`), ``(None, why)``
+    for one that cannot be listed (unreadable, or not a training run's)."""
     try:
         res = json.loads(results_file.read_text())
-    except (OSError, ValueError):
-        return None
-    if not isinstance(res, dict) or "distance_after" not in res or "learner" not in res:
-        return None
+    except (OSError, ValueError) as exc:
+        return None, f"corrupt: {results_file.name} cannot be read ({_short(exc)})"
+    missing = [
+        k for k in ("learner", "distance_after") if not isinstance(res, dict) or k not in res
+    ]
+    if missing:
+        return None, f"corrupt: {results_file.name} has no {missing[0]!r}, so it is no training run"
     run_dir = results_file.parent
     dist = [d for d in res["distance_after"] if d is not None]
     stamp = res.get("finished_at") or time.strftime(
         "%Y-%m-%dT%H:%M:%S", time.localtime(results_file.stat().st_mtime)
     )
-    return {
+    row = {
         "run": str(run_dir.relative_to(root)) if root is not None else str(run_dir),
         "path": str(run_dir),
-        "task": res.get("task"),
+        "task": task_name(res),
         "robot": res.get("robot"),
         "learner": res["learner"],
         "backend": res.get("backend"),
@@ -61,17 +77,77 @@ def run_row(results_file: Path, root: Path | None = None) -> dict | None:
         "steps_per_s": res.get("steps_per_s"),
         "date": stamp[:16].replace("T", " "),
     }
+    return row, None
 
 
-def find_runs(root: Path) -> list[dict]:
-    """Every training run under ``root`` (``root`` itself included), oldest first."""
+def run_row(results_file: Path, root: Path | None = None) -> dict | None:
+    """One run's summary from its results.json (None if the file is no cpgjax training run):
+    task, learner, backend, seeds, trials run, final distance (mean over seeds, and the best
+    seed's), wall time, and the date it finished (``finished_at``, else the file's time)."""
+    return read_run(results_file, root)[0]
+
+
+def _short(exc: Exception) -> str:
+    return " ".join(str(exc).split())[:80]
+
+
+def interrupted(root: Path) -> list[dict]:
+    """Folders under ``root`` whose training has checkpoints but no results.json: a run
+    stopped before it finished (``--resume`` continues it), or a job of several batches whose
+    batches' checkpoints are in its ``batches/`` folder (listed once, as the job)."""
+    out, jobs = [], set()
+    for meta in sorted(root.rglob("checkpoints/run.json")):
+        run_dir = meta.parent.parent
+        if (run_dir / RESULTS).exists():
+            continue
+        parts = run_dir.relative_to(root).parts
+        if "batches" in parts:
+            job = root.joinpath(*parts[: parts.index("batches")])
+            if job in jobs or any((job / f).exists() for f in JOB_RESULTS):
+                continue
+            jobs.add(job)
+            why = "interrupted job: its batches' checkpoints are kept in batches/; rerun its "
+            why += "command to continue (sweep and width: with --resume)"
+            out.append({"run": _rel(job, root), "reason": why})
+            continue
+        trials = saved_trials(run_dir)
+        if trials:
+            why = f"interrupted at trial {trials[-1]} (checkpoint kept): --resume to continue"
+        else:
+            why = "interrupted before its first checkpoint: nothing saved; rerun without --resume"
+        out.append({"run": _rel(run_dir, root), "reason": why})
+    return out
+
+
+def _rel(path: Path, root: Path) -> str:
+    return str(path.relative_to(root)) if path != root else str(root)
+
+
+def scan_runs(root: Path) -> tuple[list[dict], list[dict]]:
+    """``(rows, skipped)``: every training run under ``root`` (``root`` itself included),
+    oldest first, and every folder left out with its reason (``{"run", "reason"}``: a
+    corrupt results.json, an interrupted run or job)."""
     root = Path(root)
     if not root.exists():
         raise FileNotFoundError(f"{root} does not exist; give the folder that holds your runs")
     files = [root / RESULTS] if (root / RESULTS).is_file() else []
     files += sorted(p for p in root.rglob(f"*/{RESULTS}") if "checkpoints" not in p.parts)
-    rows = [r for r in (run_row(f, root) for f in files) if r is not None]
-    return sorted(rows, key=lambda r: (r["date"], r["run"]))
+    rows, skipped = [], []
+    for f in files:
+        row, why = read_run(f, root)
+        if row is not None:
+            rows.append(row)
+        else:
+            skipped.append({"run": _rel(f.parent, root), "reason": why})
+    skipped += interrupted(root)
+    return sorted(rows, key=lambda r: (r["date"], r["run"])), sorted(
+        skipped, key=lambda r: r["run"]
+    )
+
+
+def find_runs(root: Path) -> list[dict]:
+    """Every training run under ``root`` (``root`` itself included), oldest first."""
+    return scan_runs(root)[0]
 
 
 def _cell(v) -> str:
@@ -82,6 +158,19 @@ def _cell(v) -> str:
     if isinstance(v, list):
         return ", ".join(map(str, v))
     return str(v)
+
+
+def _wall(v) -> str:
+    """Every wall time in one format: seconds, one decimal (``25.3``, ``129.0``, ``1,204.5``)."""
+    return "-" if v is None else f"{float(v):,.1f}"
+
+
+#: How a column's values are shown (the rest: :func:`_cell`).
+FORMATS = {"wall_s": _wall}
+
+
+def _show(key: str, v) -> str:
+    return FORMATS.get(key, _cell)(v)
 
 
 class _RunsGroup(TyperGroup):
@@ -108,22 +197,29 @@ def list_cmd(
     root: Path = typer.Argument(Path("runs"), help="folder searched for results.json files"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON list of the runs"),
 ):
-    """List the training runs under DIR as a table (default runs/)."""
-    rows = find_runs(root)
-    if as_json:
+    """List the training runs under DIR as a table (default runs/), and under it every folder
+    left out with the reason (corrupt, or interrupted: how to continue it)."""
+    rows, skipped = scan_runs(root)
+    if as_json:  # stdout stays one JSON document; what is left out goes to stderr
         emit_json(rows)
+        for s in skipped:
+            typer.echo(f"not listed: {s['run']}: {s['reason']}", err=True)
         return
     if not rows:
         typer.echo(f"no training runs (results.json) under {root}")
-        return
-    from rich.table import Table
+    else:
+        from rich.table import Table
 
-    table = Table(title=f"training runs under {root}")
-    for header, _ in COLUMNS:
-        table.add_column(header, justify="left" if header == "run" else "right")
-    for r in rows:
-        table.add_row(*(_cell(r[key]) for _, key in COLUMNS))
-    _console().print(table)
+        table = Table(title=f"training runs under {root}")
+        for header, _ in COLUMNS:
+            table.add_column(header, justify="left" if header == "run" else "right")
+        for r in rows:
+            table.add_row(*(_show(key, r[key]) for _, key in COLUMNS))
+        _console().print(table)
+    if skipped:
+        typer.echo(f"not listed ({len(skipped)}):")
+        for s in skipped:
+            typer.echo(f"  {s['run']}: {s['reason']}")
 
 
 def _console():
@@ -178,7 +274,7 @@ def compare(
     table.add_column(str(a), justify="right")
     table.add_column(str(b), justify="right")
     for label, key in COMPARED:
-        table.add_row(label, _cell(rows[0][key]), _cell(rows[1][key]))
+        table.add_row(label, _show(key, rows[0][key]), _show(key, rows[1][key]))
     _console().print(table)
 
 
@@ -186,4 +282,4 @@ def register(root: typer.Typer) -> None:
     root.add_typer(app, name="runs")
 
 
-__all__ = ["register", "find_runs", "run_row"]
+__all__ = ["register", "find_runs", "interrupted", "run_row", "scan_runs"]

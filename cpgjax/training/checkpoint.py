@@ -197,22 +197,68 @@ def _with_new_defaults(meta: dict) -> dict:
 
 
 def _another_run(directory: Path, old: dict, new: dict) -> ValueError:
-    """The refusal of a checkpoint of other settings, naming the first difference (a config
-    field as its CLI flag when printed by the CLI: ``--rollouts: 10 there vs 4 now``)."""
+    """The refusal of a checkpoint of other settings, naming the settings that differ as the
+    user sets them (a config field as its CLI flag when printed by the CLI: ``--learner power
+    there vs enac now``; :func:`_differences`)."""
     from cpgjax.training.config import ConfigError
 
-    diff = _first_difference(old, new)
-    head, _, rest = diff.partition(":")
-    field = head[len("config.") :] if head.startswith("config.") else None
+    diffs = _differences(old, new)
 
     def render(name):
-        where = f"{name(field)}:{rest}" if field else diff
+        shown = [f"{name(f[7:]) if f.startswith('config.') else f}{d}" for f, d in diffs]
+        more = f"; and {len(shown) - 3} more" if len(shown) > 3 else ""
         return (
-            f"checkpoints in {directory} belong to another run ({where}); use a new --out "
-            "directory or the same settings"
+            f"checkpoints in {directory} belong to another run ({'; '.join(shown[:3])}{more}); "
+            "use a new --out directory or the same settings"
         )
 
     return ConfigError(render)
+
+
+def _shown(value) -> str:
+    """A setting's value as the user writes it (``enac``, ``0.1``; ``not set`` for None)."""
+    if value is None:
+        return "not set"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+#: Config fields whose difference follows from another's: a learner's own hyperparameters
+#: are filled with that learner's defaults (TrainConfig.resolved), so with another learner
+#: they differ although the user set none of them.
+_LEARNER_DERIVED = ("lr", "sigma", "feature", "ridge", "baseline", "memory", "transform")
+
+
+def _differences(old: dict, new: dict) -> list[tuple[str, str]]:
+    """``(setting, " <value there> there vs <value now> now")`` of every setting in which two
+    checkpoint metadata differ: config fields (``config.<field>``) in :class:`TrainConfig`'s
+    order, less those that only follow from another learner; then the runs' seeds; then any
+    other run setting; else the first difference as stored."""
+    import dataclasses
+
+    from cpgjax.training.config import TrainConfig
+
+    def pair(a, b) -> str:
+        return f" {_shown(a)} there vs {_shown(b)} now"
+
+    oc, nc = old.get("config") or {}, new.get("config") or {}
+    changed = [f.name for f in dataclasses.fields(TrainConfig) if oc.get(f.name) != nc.get(f.name)]
+    if "learner" in changed:
+        changed = [f for f in changed if f not in _LEARNER_DERIVED]
+    out = [(f"config.{f}", pair(oc.get(f), nc.get(f))) for f in changed]
+    old_runs, new_runs = old.get("runs") or [], new.get("runs") or []
+    seeds = [", ".join(str(r.get("seed")) for r in runs) for runs in (old_runs, new_runs)]
+    if seeds[0] != seeds[1]:
+        out.append(("seeds", f" {seeds[0]} there vs {seeds[1]} now"))
+    elif not out:
+        for a, b in zip(old_runs, new_runs, strict=True):
+            for k in sorted(set(a) | set(b)):
+                if a.get(k) != b.get(k):
+                    out.append((f"seed {a.get('seed')}'s {k}", pair(a.get(k), b.get(k))))
+    if not out and old != new:
+        out.append((_first_difference(old, new), ""))
+    return out
 
 
 def _first_difference(a, b, path="") -> str:
