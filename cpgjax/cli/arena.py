@@ -48,6 +48,10 @@ def register(app: typer.Typer) -> None:
         task_cpus = check_task_cpus(task_cpus, cluster)
         cluster = check_cluster(cluster)
         # refuse a bad name or value before anything is imported or built
+        if seeds < 1:
+            raise UserError(f"--seeds must be >= 1, got {seeds}")
+        if trials < 1:
+            raise UserError(f"--trials must be >= 1, got {trials}")
         names = check_learners(
             task,
             learners,
@@ -59,10 +63,6 @@ def register(app: typer.Typer) -> None:
         )
         from cpgjax.experiments.arena import run_arena
 
-        if seeds < 1:
-            raise UserError(f"--seeds must be >= 1, got {seeds}")
-        if trials < 1:
-            raise UserError(f"--trials must be >= 1, got {trials}")
         out = out or Path("runs") / f"arena-{Path(task).stem}"
         result = run_arena(
             task,
