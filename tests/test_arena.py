@@ -94,6 +94,25 @@ def test_files_and_schema(arena_run):
     assert (out / "arena.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_every_learner_and_seed_has_its_curves_in_tensorboard(arena_run):
+    """Written while the arena trains, trial by trial: the same mean returns and mean
+    distances as arena.json."""
+    from cpgjax.experiments import tblog
+
+    result, out, _ = arena_run
+    names = sorted(f"{n}_seed{s}" for n in NAMES for s in SEEDS)
+    assert sorted(p.name for p in (out / "tb").iterdir()) == names
+    for r in result["learners"]:
+        for i, seed in enumerate(SEEDS):
+            written = tblog.events(out / "tb" / f"{r['name']}_seed{seed}")
+            assert [s for s, _ in written] == list(range(1, r["trials_run"] + 1))
+            got = [t["return/mean"] for _, t in written]
+            np.testing.assert_allclose(got, r["mean_returns"][i], rtol=1e-6)
+            got = [t["distance"] for _, t in written]
+            np.testing.assert_allclose(got, r["mean_distances"][i], rtol=1e-5, atol=1e-7)
+            assert written[-1][1]["accepted_updates"] == r["accepted_updates"][i]
+
+
 def test_one_engine_call_per_trial(arena_run):
     result, _, calls = arena_run
     n_run = max(r["trials_run"] for r in result["learners"])

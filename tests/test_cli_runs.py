@@ -166,6 +166,8 @@ def test_interrupt_before_the_first_checkpoint_leaves_nothing(tmp_path, monkeypa
     def interrupted_start(config, seeds, out, **kw):
         (out / "checkpoints").mkdir(parents=True)  # what the checkpointer makes first
         (out / "checkpoints" / "run.json").write_text("{}")
+        (out / "tb" / "enac_seed0").mkdir(parents=True)  # trial 1's scalars, then a 2nd Ctrl-C
+        (out / "tb" / "enac_seed0" / "events.out.tfevents.1").write_bytes(b"")
         raise KeyboardInterrupt
 
     monkeypatch.setattr(runs, "train_run", interrupted_start)

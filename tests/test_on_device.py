@@ -31,10 +31,22 @@ def engine():
 
 
 @pytest.fixture(scope="module")
-def host_and_device(engine):
-    host = Trainer(CFG, engine, on_device=False).run(seeds=(0, 1))
-    device = Trainer(CFG, engine, on_device=True).run(seeds=(0, 1))
-    return host, device
+def logged(engine, tmp_path_factory):
+    """The host loop with its trainer's reports, and the on-device run as ``cpgjax train``
+    trains it (:func:`cpgjax.experiments.runs.train_batch`), with its TensorBoard streams."""
+    from cpgjax.experiments.runs import cross_runs, train_batch
+
+    reports = []
+    host = Trainer(CFG, engine, on_device=False).run(seeds=(0, 1), callback=reports.append)
+    out = tmp_path_factory.mktemp("device")
+    runs = cross_runs(CFG, (0, 1), None)
+    device = train_batch(CFG, runs, out, engine, progress=False, checkpoints=False, tb=out)
+    return host, device, reports, out
+
+
+@pytest.fixture(scope="module")
+def host_and_device(logged):
+    return logged[:2]
 
 
 @pytest.mark.slow
@@ -48,6 +60,25 @@ def test_chunks_equal_the_host_loop(host_and_device):
     # the case is not trivial: theta moved and the two seeds differ
     assert np.abs(device.thetas).max() > 1e-3
     assert not np.allclose(device.thetas[0], device.thetas[1])
+
+
+@pytest.mark.slow
+def test_chunks_write_every_trial_with_its_mean_distance(logged):
+    """Issue 31.2: the on-device chunks report every trial once the chunk has run, and the
+    TensorBoard streams hold each trial's mean return and mean distance of its rollouts, as
+    the host loop measures them trial by trial (to float rounding)."""
+    from cpgjax.experiments import tblog
+
+    host, device, reports, out = logged
+    assert [r.trial for r in reports] == [1, 2, 3, 4]
+    for i, name in enumerate(("enac_seed0", "enac_seed1")):
+        written = tblog.events(out / name)
+        assert [s for s, _ in written] == [1, 2, 3, 4]
+        got = np.array([[t["return/mean"], t["distance"]] for _, t in written])
+        np.testing.assert_allclose(got[:, 0], device.history["mean_return"][:, i], rtol=1e-6)
+        want = [r.mean_distance[i] for r in reports]
+        np.testing.assert_allclose(got[:, 1], want, rtol=1e-4, atol=1e-6)
+    assert np.ptp([r.mean_distance for r in reports]) > 0  # it moves, differently per trial
 
 
 @pytest.mark.slow

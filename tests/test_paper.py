@@ -54,6 +54,15 @@ def test_each_robot_and_learner_trains_as_one_batch(report, tmp_path):
         ("gallop", "power"): 3,
     }
     assert batches[("crawl", "enac")]["rollouts_per_trial"] == 70
+    # every run's TensorBoard stream, written as it trained: out/tb/<batch>/<run>, one a run
+    from cpgjax.experiments import tblog
+
+    for b in batches.values():
+        runs = sorted(p for p in (out / "tb" / b["name"]).iterdir())
+        assert len(runs) == b["runs"]
+        assert all([s for s, _ in tblog.events(r)] == [1] for r in runs)
+    crawl = {p.name for p in (out / "tb" / batches[("crawl", "enac")]["name"]).iterdir()}
+    assert "enac_x01.05_seed0" in crawl and "enac_x01.08_seed11" in crawl
     assert "Every run of one robot and learner trained in one batch" in text
     shared = json.loads((out / "gallop_enac" / "results.json").read_text())
     assert shared["batch"]["name"] == batches[("gallop", "enac")]["name"]

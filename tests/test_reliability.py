@@ -32,6 +32,7 @@ from hypothesis import strategies as st
 from cpgjax import learners
 from cpgjax.control import controller, cpg, dmp
 from cpgjax.control.gaits import get_gait
+from cpgjax.experiments import tblog
 from cpgjax.io import atomic_path, atomic_write_text
 from cpgjax.physics import rewards
 from cpgjax.physics.engine import Engine
@@ -55,6 +56,8 @@ class Interrupted(NamedTuple):
     steps: list[int]  # checkpoint steps on disk after the stop
     results_written: bool
     resume: subprocess.CompletedProcess
+    live_steps: list[int]  # the trials in its TensorBoard stream just before the signal
+    alive: bool  # ... while it was still training
 
 
 def steps_on_disk(run: Path) -> list[int]:
@@ -115,11 +118,13 @@ class Background:
                 proc.kill()
                 raise AssertionError(f"no checkpoint appeared: {proc.communicate()[1][-3000:]}")
             time.sleep(0.002)
+        live = [s for s, _ in tblog.events(run / "tb" / "enac_seed0")]
+        alive = proc.poll() is None
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=300)
         steps, written = steps_on_disk(run), (run / "results.json").exists()
         res = RT.cpgjax([*BASE, "--resume", "--out", out], self.work, env=self.env)
-        return Interrupted(proc.returncode, err, steps, written, res)
+        return Interrupted(proc.returncode, err, steps, written, res, live, alive)
 
 
 INTERRUPTS = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
@@ -358,6 +363,19 @@ def check_resumed(bg, sig: signal.Signals) -> Interrupted:
     assert stop.resume.returncode == 0, stop.resume.stderr[-3000:]
     assert "Traceback" not in stop.resume.stderr
     assert_same_run(bg.ref.result(), bg.work / f"stopped-{sig.name}")
+    # Issue 31.2: TensorBoard saw the finished trials while the run trained (the checkpoint
+    # of trial 2 is saved after trial 2 is written), and after the resume each trial is in
+    # the stream once, with the uninterrupted run's values
+    assert stop.alive and len(stop.live_steps) >= 2
+    assert stop.live_steps == list(range(1, len(stop.live_steps) + 1))
+    resumed = tblog.events(bg.work / f"stopped-{sig.name}" / "tb" / "enac_seed0")
+    ref = tblog.events(bg.ref.result() / "tb" / "enac_seed0")
+    assert [s for s, _ in resumed] == list(range(1, 7))
+
+    def untimed(events):
+        return [(s, {t: v for t, v in tags.items() if t != "steps_per_s"}) for s, tags in events]
+
+    assert untimed(resumed) == untimed(ref)
     return stop
 
 

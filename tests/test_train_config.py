@@ -298,6 +298,17 @@ def test_sweep_runs_one_batch_per_h(tmp_path):
         (6, 0.2),
     ]
     assert all("lr" not in r for r in table["runs"])
+    # each run's TensorBoard stream, under its batch, named by what differs in the batch
+    from cpgjax.experiments import tblog
+
+    assert sorted(p.name for p in (out / "tb").iterdir()) == ["H4", "H6"]
+    names = sorted(p.name for p in (out / "tb" / "H4").iterdir())
+    assert names == [f"power_sigma{s}_seed{i}" for s in ("0.1", "0.2") for i in (0, 1)]
+    for r in table["runs"]:
+        written = tblog.events(
+            out / "tb" / f"H{r['rollouts']}" / f"power_sigma{r['sigma']:g}_seed{r['seed']}"
+        )
+        assert written[-1][1]["return/mean"] == pytest.approx(r["final_return"], rel=1e-6)
 
 
 def test_resume_with_another_h_or_learner_names_the_flag(tmp_path):

@@ -106,6 +106,14 @@ def test_cli_writes_the_study_and_h_reaches_the_results(study):
     assert set(r["gradient_cosine"]["features"]["paper"]["by_h"]) == {"3", "5"}
     assert (out / "width_trials.png").read_bytes()[:4] == b"\x89PNG"
     assert "| enac | 3 |" in (out / "width.md").read_text()
+    from cpgjax.experiments import tblog
+
+    for (learner, h), c in by.items():  # written trial by trial while each condition trained
+        for i, seed in enumerate((0, 1)):
+            written = tblog.events(out / "tb" / f"{learner}_H{h}_seed{seed}")
+            assert [s for s, _ in written] == list(range(1, c["trials_run"] + 1))
+            got = [t["distance"] for _, t in written]
+            np.testing.assert_allclose(got, c["mean_distances"][i], rtol=1e-5, atol=1e-7)
 
 
 @pytest.mark.parametrize(

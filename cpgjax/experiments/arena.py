@@ -139,6 +139,7 @@ def run_arena(
     on_rollout: Callable[[int], Any] | None = None,
     cluster: str | None = None,
     task_cpus: int | None = None,
+    tb: str | Path | None = None,
 ) -> dict:
     """Run every learner on ``task`` as one batched job; return the arena dict (arena.json).
 
@@ -151,7 +152,9 @@ def run_arena(
     ``cpgjax train``'s, :class:`TrainConfig`). ``enac_feature``: eNAC's (None: ``paper``, the
     training default).
     ``out``: when given, write ``arena.json``, ``arena.png``, ``arena.md`` there (atomically,
-    after the job). ``progress``: True prints one line per trial on stderr; a callable gets
+    after the job), and every (learner, seed)'s TensorBoard scalars to ``out/tb`` (or ``tb``)
+    after every trial while it trains (:class:`cpgjax.experiments.tblog.LiveLog`).
+    ``progress``: True prints one line per trial on stderr; a callable gets
     ``(trial, n_trials, {learner: mean return}, seconds)``.
     ``engine``: an existing :class:`Engine` to use (then ``seconds``/``backend`` are ignored
     and ``task`` only labels the outputs). ``on_rollout(batch_size)`` is called before each
@@ -185,6 +188,8 @@ def run_arena(
     out = Path(out) if out is not None else None
     if out is not None:
         check_out_dir(out, FILES, OUT_DIR_RULE)
+        if tb is None:  # absolute: a cluster worker writes where this driver reads
+            tb = (out / tblog.TB_DIR).resolve()
     n_seeds = len(seed_list)
     if cluster is not None:
         if engine is not None or on_rollout is not None:
@@ -203,6 +208,7 @@ def run_arena(
             sigma=sigma,
             n_rollouts=n_rollouts,
             enac_feature=enac_feature,
+            tb=None if tb is None else str(tb),
         )
         if out is not None:
             write_arena(result, out)
@@ -239,10 +245,34 @@ def run_arena(
     episodes = len(groups) * n_seeds * h
 
     names_of = {id(g): n for n, g in groups.items()}
+    tb_log = tblog.LiveLog(tb) if tb is not None else None
+    best = {n: np.full(n_seeds, -np.inf) for n in groups}
+
+    def log_trial(trial, live, metrics, dt):
+        """Every live (learner, seed)'s scalars of this trial (tblog's tags)."""
+        rate = len(live) * n_seeds * h * steps_per_episode / max(dt, 1e-9)
+        scalars = {}
+        for g, m in zip(live, metrics, strict=True):
+            n = names_of[id(g)]
+            best[n] = np.maximum(best[n], m["mean_return"])
+            for s, seed in enumerate(seed_list):
+                tags = {
+                    "return/mean": m["mean_return"][s],
+                    "return/best": best[n][s],
+                    "distance": m["mean_distance"][s],
+                    "sigma": configs[n].sigma,  # the initial one: the ES adapt theirs
+                    "steps_per_s": rate,
+                }
+                if "n_accepted" in m:
+                    tags["accepted_updates"] = m["n_accepted"][s]
+                scalars[f"{n}_seed{seed}"] = tags
+        tb_log.write(trial, scalars)
 
     def on_trial(trial, live, metrics, dt):
         nonlocal episodes
         episodes += len(live) * n_seeds * h
+        if tb_log is not None:
+            log_trial(trial, live, metrics, dt)
         if report is not None:
             means = {
                 names_of[id(g)]: float(np.mean(m["mean_return"]))
@@ -250,12 +280,16 @@ def run_arena(
             }
             report(trial, n_trials, means, dt)
 
-    run_trials(
-        list(groups.values()),
-        lambda live, _: advance(live, rollout, outcomes=True),
-        n_trials,
-        on_trial=on_trial,
-    )
+    try:
+        run_trials(
+            list(groups.values()),
+            lambda live, _: advance(live, rollout, outcomes=True),
+            n_trials,
+            on_trial=on_trial,
+        )
+    finally:
+        if tb_log is not None:
+            tb_log.close()
 
     thetas = np.stack([g.theta() for g in groups.values()])  # (L, S, P)
     final = rollout(jnp.asarray(thetas))
@@ -347,6 +381,7 @@ def train_arena(batch, runs, bdir, engine, *, progress, bar, checkpoints, should
             enac_feature=a["enac_feature"],
             progress=report,
             engine=engine,
+            tb=a.get("tb"),
         )
     finally:
         if bar is not None:
@@ -513,7 +548,6 @@ def write_arena(result: dict, out: str | Path) -> list[Path]:
     atomic_write_bytes(out / "arena.png", png)
     atomic_write_text(out / "arena.md", md)
     atomic_write_text(out / "arena.json", js)
-    tblog.write_runs(out, tblog.arena_histories(result))
     return [out / f for f in FILES]
 
 

@@ -65,10 +65,13 @@ class RunnerSettings:
 
 def train_runs(batch: Batch, runs: list[dict], bdir: Path, engine: Engine, **kw) -> Any:
     """The default ``train`` of a batch: :func:`cpgjax.experiments.runs.train_batch` of
-    ``runs`` on ``engine``, resumed from ``bdir/checkpoints`` where one exists."""
+    ``runs`` on ``engine``, resumed from ``bdir/checkpoints`` where one exists; with
+    ``batch.tb`` its runs' TensorBoard scalars are written as they train, under
+    ``<tb>/<batch name>/`` and named over the whole batch (:func:`tb_names`)."""
     from cpgjax.experiments.runs import train_batch
 
     cfg = batch.cfg.replace(backend=engine.backend, mjx_impl=engine.mjx_impl)
+    tb = Path(batch.tb) / batch.name if batch.tb is not None else None
     return train_batch(
         cfg,
         runs,
@@ -79,7 +82,25 @@ def train_runs(batch: Batch, runs: list[dict], bdir: Path, engine: Engine, **kw)
         bar=kw["bar"],
         checkpoints=kw["checkpoints"],
         should_stop=kw["should_stop"],
+        tb=tb,
+        tb_names=tb_names(batch, runs) if tb is not None else None,
     )
+
+
+def tb_names(batch: Batch, runs: list[dict]) -> list[str]:
+    """The TensorBoard names of ``runs`` (some or all of ``batch.runs``), computed over the
+    whole batch (:func:`cpgjax.experiments.tblog.run_names`), so the parts of a split batch
+    name their runs as the whole would."""
+    import json
+
+    from cpgjax.experiments import tblog
+
+    def key(r):
+        return json.dumps(r, sort_keys=True, default=str)
+
+    all_names = tblog.run_names(batch.cfg.learner, batch.runs)
+    names = dict(zip(map(key, batch.runs), all_names, strict=True))
+    return [names[key(r)] for r in runs]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,7 +112,9 @@ class Batch:
     name) returning the batch's result. ``split``: whether the plan may split the batch
     between devices (its results are then joined by
     :func:`cpgjax.training.placement.join_results`). ``args``: what ``train`` needs beyond
-    the runs."""
+    the runs. ``tb``: the job's TensorBoard folder (absolute, so a cluster worker writes
+    where the driver reads), where ``train`` writes the runs' scalars while they train; None
+    writes none."""
 
     name: str
     cfg: TrainConfig
@@ -99,6 +122,7 @@ class Batch:
     train: Callable = train_runs
     split: bool = True
     args: dict = dataclasses.field(default_factory=dict)
+    tb: str | None = None
 
     @property
     def n_rollouts(self) -> int:

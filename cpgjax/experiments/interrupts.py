@@ -69,8 +69,9 @@ def saved_trials(out: str | Path) -> list[int]:
 def after_interrupt(out: str | Path, *, created: bool) -> str:
     """What to tell the user after an interrupt, and the clean-up it needs: with a complete
     checkpoint, how to resume; before the first one, that nothing is saved, and what the
-    run had begun to write is removed (the checkpoint metadata, and the folder if this
-    command ``created`` it), so that rerunning the same command works."""
+    run had begun to write is removed (the checkpoint metadata, the scalars of its first
+    trials, and the folder if this command ``created`` it), so that rerunning the same
+    command works."""
     out = Path(out)
     trials = saved_trials(out)
     if trials:
@@ -80,6 +81,8 @@ def after_interrupt(out: str | Path, *, created: bool) -> str:
         )
     if not (out / RESULTS).exists():  # the checkpointer's metadata alone blocks a rerun
         shutil.rmtree(out / "checkpoints", ignore_errors=True)
+        # and the TensorBoard scalars of trials no checkpoint keeps (a rerun writes them anew)
+        shutil.rmtree(out / "tb", ignore_errors=True)
         if created and out.is_dir() and not any(out.iterdir()):
             out.rmdir()
     return (

@@ -243,7 +243,8 @@ def train_batches(settings: Settings, out: Path, names: list[str]) -> list[dict]
     trained = train_placed(
         settings.runner(),
         out,
-        [Batch(b["name"], b["cfg"], b["runs"]) for b in batches],
+        # each run's TensorBoard scalars as it trains: out/tb/<batch>/<run>
+        [Batch(b["name"], b["cfg"], b["runs"], tb=str((out / "tb").resolve())) for b in batches],
     )
     records = []
     for b, (result, rows) in zip(batches, trained, strict=True):

@@ -15,7 +15,8 @@ video.mp4          the learned gait of the best seed, offscreen MuJoCo render
 report.html        the table, the figures and the video on one page
 params.npz         theta0, the learned thetas (seeds x P), config JSON
 checkpoints/       orbax checkpoints of the learner states (resume with ``--resume``)
-tb/                TensorBoard scalars, one event file a seed (:mod:`cpgjax.experiments.tblog`)
+tb/                TensorBoard scalars, one event stream a seed, written while the run trains
+                   (:mod:`cpgjax.experiments.tblog`)
 =================  ==========================================================================
 
 Every file is written atomically. A directory that holds another run is refused.
@@ -40,7 +41,7 @@ import numpy as np
 
 from cpgjax import progress as notes
 from cpgjax.control import frequency as F
-from cpgjax.experiments import plots
+from cpgjax.experiments import plots, tblog
 from cpgjax.experiments.interrupts import (  # noqa: F401 (re-exported)
     RESULTS,
     Interrupted,
@@ -157,6 +158,7 @@ def train_run(
         resume=resume,
         progress=progress,
         checkpoints=checkpoints,
+        tb=out / tblog.TB_DIR,
     )
     return write_results(result, engine, out, figures=figures, video=video)
 
@@ -172,12 +174,18 @@ def train_batch(
     checkpoints: bool = True,
     bar=None,
     should_stop=None,
+    tb: Path | None = None,
+    tb_names: list[str] | None = None,
 ) -> TrainResult:
     """Train ``runs`` (:meth:`cpgjax.training.trainer.Trainer.run`) as one batch with a
     progress bar, checkpoints in ``out/checkpoints`` and SIGINT/SIGTERM turned into a
-    checkpoint and :class:`Interrupted`; no other artefacts. ``bar`` (``update(report)``,
-    ``close()``) replaces the progress bar and ``should_stop`` (a :class:`SignalFlag`
-    entered by the caller) the signal handling, for batches trained in threads."""
+    checkpoint and :class:`Interrupted`; no other artefacts but, with ``tb``, the runs'
+    TensorBoard scalars under that folder, written after every trial from the trainer's
+    callback (:class:`cpgjax.experiments.tblog.LiveLog`; one stream per name of
+    ``tb_names``, default :func:`cpgjax.experiments.tblog.run_names`). ``bar``
+    (``update(report)``, ``close()``) replaces the progress bar and ``should_stop`` (a
+    :class:`SignalFlag` entered by the caller) the signal handling, for batches trained in
+    threads."""
     trainer = Trainer(config, engine, n_runs=len(runs))
     raise_if_interrupted()  # a Ctrl-C during start-up that Python dropped
     start = max(saved_trials(out), default=0) if resume and checkpoints else 0
@@ -185,14 +193,19 @@ def train_batch(
         bar = _Progress(config.n_trials, len(runs), start=start)
     steps_per_trial = len(runs) * trainer.learner_rollouts() * trainer.physics_steps_per_episode()
     trial_s: dict[int, float] = {}
+    live = tblog.LiveLog(tb) if tb is not None else None
+    names = tb_names or tblog.run_names(config.learner, runs)
+    sigma = [r.get("sigma") for r in runs]
 
     def on_trial(rep):
         trial_s[int(rep.trial)] = steps_per_trial / max(float(rep.steps_per_s), 1e-9)
+        if live is not None:
+            live.write(rep.trial, tblog.report_scalars(names, rep, sigma))
         if bar:
             bar.update(rep)
 
     flags = contextlib.nullcontext(should_stop) if should_stop is not None else SignalFlag()
-    with flags as flag:
+    with flags as flag, live or contextlib.nullcontext():
         try:
             result = trainer.run(
                 runs=runs,
@@ -302,9 +315,6 @@ def write_results(
         results["figures"] = write_figures(engine, results, before, after, out, video=video)
     atomic_write_text(out / RESULTS, dumps_json(results))
     _write_html(out, results)
-    from cpgjax.experiments import tblog
-
-    tblog.write_runs(out, tblog.train_histories(results))
     return results
 
 

@@ -77,7 +77,8 @@ def run_sweep(
     batches = []
     for h, points in by_h.items():
         cfg = config.replace(n_rollouts=h)
-        batches.append(Batch(f"H{h}", cfg, cross_runs(cfg, seeds, points)))
+        tb = str((out / tblog.TB_DIR).resolve())  # each run's scalars, written as it trains
+        batches.append(Batch(f"H{h}", cfg, cross_runs(cfg, seeds, points), tb=tb))
     settings = RunnerSettings(
         backend=config.backend,
         mjx_impl=config.mjx_impl,
@@ -177,7 +178,6 @@ def write_sweep(
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "sweep.json", dumps_json(table))
     atomic_write_text(out / "sweep.md", sweep_markdown(table, keys))
-    tblog.write_runs(out, tblog.sweep_histories(parts))
     return table
 
 

@@ -204,12 +204,15 @@ def run_condition(
     gate: bool = True,
     progress: Callable[[str], Any] | None = None,
     bar=None,
+    tb: str | Path | None = None,
 ) -> dict:
     """One (learner, H) condition over ``seeds`` for ``n_trials`` trials; the parameters are
     kept at each trial count of ``snapshots`` ({label: trial}) and rolled out unperturbed at
     the end. A gated seed that stopped keeps its parameters (as in the trainer). ``sigma``:
     None = the training default. ``bar``: a progress bar fed a
-    :class:`cpgjax.training.trainer.TrialReport` per trial (``update``, ``close``)."""
+    :class:`cpgjax.training.trainer.TrialReport` per trial (``update``, ``close``). ``tb``: a
+    folder for each seed's TensorBoard scalars (``<learner>_H<h>_seed<seed>``), written
+    after every trial (:class:`cpgjax.experiments.tblog.LiveLog`)."""
     p = engine.n_params
     cfg = train_config(
         engine.robot.name, learner_name, n_trials=n_trials, n_rollouts=n_rollouts, sigma=sigma
@@ -227,25 +230,32 @@ def run_condition(
     kept: dict[str, np.ndarray] = {}
     seconds = []
 
-    steps_per_trial = 0
-    if bar is not None:
+    steps_per_trial = 0  # physics steps of a trial, for the rate shown (a real engine's)
+    if bar is not None or tb is not None:
         steps_per_trial = len(seeds) * n_rollouts * engine.n_steps * engine.robot.n_substeps
+    tb_log = tblog.LiveLog(tb) if tb is not None else None
+    names = [f"{learner_name}_H{n_rollouts}_seed{s}" for s in seeds]
+    best = np.full(len(seeds), -np.inf)
 
     def on_trial(trial, _, metrics, dt):
+        nonlocal best
         seconds.append((seconds[-1] if seconds else 0.0) + dt)
+        m = metrics[0]
+        best = np.maximum(best, m["mean_return"])
+        report = TrialReport(
+            trial,
+            n_trials,
+            np.asarray(m["mean_return"]),
+            best,
+            np.asarray(m.get("n_accepted", np.zeros(0))),
+            np.asarray(m.get("stopped", False)),
+            steps_per_trial / max(dt, 1e-9),
+            np.asarray(m["mean_distance"]),
+        )
+        if tb_log is not None:
+            tb_log.write(trial, tblog.report_scalars(names, report, [cfg.sigma] * len(seeds)))
         if bar is not None:
-            m = metrics[0]
-            bar.update(
-                TrialReport(
-                    trial,
-                    n_trials,
-                    np.asarray(m["mean_return"]),
-                    np.asarray(m["mean_return"]),
-                    np.asarray(m.get("n_accepted", 0)),
-                    np.asarray(m.get("stopped", False)),
-                    steps_per_trial / max(dt, 1e-9),
-                )
-            )
+            bar.update(report)
         for label, at in snapshots.items():
             if at == trial:
                 kept[label] = group.theta()
@@ -265,6 +275,8 @@ def run_condition(
     finally:
         if bar is not None:
             bar.close()
+        if tb_log is not None:
+            tb_log.close()
     for label in snapshots:
         kept.setdefault(label, group.theta())  # every seed stopped earlier: frozen parameters
     labels = list(snapshots)
@@ -309,13 +321,25 @@ def say_to_stderr(message: str) -> None:
 
 
 def condition_batches(
-    task, names, hs, seeds, trials, budget, sigma, gate, seconds, backend, resume=False, say=None
+    task,
+    names,
+    hs,
+    seeds,
+    trials,
+    budget,
+    sigma,
+    gate,
+    seconds,
+    backend,
+    resume=False,
+    say=None,
+    tb=None,
 ) -> list:
     """The study's (learner, H) conditions as batches of
     :func:`cpgjax.experiments.batches.train_placed`, in the study's order (learner-major),
     each trained by :func:`train_condition` and never split: a condition's seconds are its
     own. A batch's name carries a digest of its settings, so a resumed study never takes a
-    condition of other settings."""
+    condition of other settings. ``tb``: the study's TensorBoard folder (absolute)."""
     import hashlib
     import json
 
@@ -356,6 +380,7 @@ def condition_batches(
                     train=train_condition,
                     split=False,
                     args=args,
+                    tb=None if tb is None else str(tb),
                 )
             )
     return out
@@ -384,6 +409,7 @@ def train_condition(batch, runs, bdir, engine, *, progress, bar, checkpoints, sh
         gate=a["gate"],
         progress=a.get("say"),
         bar=bar,
+        tb=batch.tb,
     )
     if checkpoints:
         done.parent.mkdir(parents=True, exist_ok=True)
@@ -472,6 +498,7 @@ def run_width(
         backend,
         resume,
         say if cluster is None else None,  # on a cluster the driver's display shows progress
+        None if out is None else (out / tblog.TB_DIR).resolve(),  # scalars while it trains
     )
     runner = RunnerSettings(
         backend=engine.backend if given_engine else backend,
@@ -776,7 +803,6 @@ def write_width(result: dict, out: str | Path) -> list[Path]:
         atomic_write_bytes(out / name, data)
     atomic_write_text(out / "width.md", md)
     atomic_write_text(out / "width.json", js)
-    tblog.write_runs(out, tblog.width_histories(result))
     return [out / f for f in FILES]
 
 

@@ -39,8 +39,9 @@ from cpgjax.training.step import (
     trial_physics_jit,  # noqa: F401 -- re-exported
 )
 
-#: Per-trial metrics a chunk returns, one (n, runs) array each (``Trainer`` history keys).
-CHUNK_METRICS = ("mean_return", *GATE_METRICS)
+#: Per-trial metrics a chunk returns, one (n, runs) array each (``Trainer`` history keys, and
+#: the mean distance (m) of each run's H rollouts, a diverged rollout counting 0).
+CHUNK_METRICS = ("mean_return", *GATE_METRICS, "mean_distance")
 
 
 def batched_returns(
@@ -50,13 +51,15 @@ def batched_returns(
     max_delay: int = 0,
     *,
     with_overflow: bool = False,
+    with_distance: bool = False,
 ):
     """Returns (R, H) of a population (R, H, P): the pure MJX episode
     (:func:`cpgjax.physics.episode.mjx_episode`) vmapped over every rollout, then the
     engine's reward. ``physics`` (factors (R, H, ...)) randomises each rollout's model
     (:func:`cpgjax.physics.episode.mjx_episodes`), with delays up to ``max_delay`` steps.
     ``with_overflow``: also the number of each run's rollouts whose MuJoCo Warp buffers
-    overflowed (R,), zeros under MJX-JAX (:func:`cpgjax.physics.episode.buffer_overflow`)."""
+    overflowed (R,), zeros under MJX-JAX (:func:`cpgjax.physics.episode.buffer_overflow`).
+    ``with_distance``: also each run's mean forward distance over its H rollouts (R,)."""
     runs, h, p = population.shape
     spec, mjx_model, data0 = engine.episode_parts(runs * h)
     flat = population.reshape(runs * h, p)
@@ -64,11 +67,15 @@ def batched_returns(
     if physics is not None:
         factors = jax.tree.map(lambda x: x.reshape((runs * h,) + x.shape[2:]), physics)
     raw = mjx_episodes(spec, mjx_model, data0, flat, factors, max_delay=max_delay)
-    ret = engine.finish(raw).ret.reshape(runs, h).astype(jnp.float32)
-    if not with_overflow:
-        return ret
-    over = jnp.zeros((runs, h), bool) if raw.overflow is None else raw.overflow != 0
-    return ret, jnp.sum(over.reshape(runs, h), axis=1)
+    result = engine.finish(raw)
+    ret = result.ret.reshape(runs, h).astype(jnp.float32)
+    out = (ret,)
+    if with_overflow:
+        over = jnp.zeros((runs, h), bool) if raw.overflow is None else raw.overflow != 0
+        out += (jnp.sum(over.reshape(runs, h), axis=1),)
+    if with_distance:
+        out += (jnp.mean(result.distance.reshape(runs, h), axis=1).astype(jnp.float32),)
+    return out[0] if len(out) == 1 else out
 
 
 def make_chunk(
@@ -76,7 +83,8 @@ def make_chunk(
 ):
     """``chunk(states, keys, hypers) -> (states, keys, metrics)``: ``n_trials`` trials of a
     batch of runs (leading axis R of states, keys and hypers) as one jit-compiled scan.
-    ``metrics`` holds :data:`CHUNK_METRICS`, each of shape (n_trials, R), and ``overflow``
+    ``metrics`` holds :data:`CHUNK_METRICS` (the gate's only under the gate), each of shape
+    (n_trials, R), and ``overflow``
     (rollouts whose MuJoCo Warp buffers overflowed, :func:`batched_returns`; the caller
     reruns the chunk with larger buffers, as :class:`~cpgjax.training.trainer.Trainer`
     does). ``physics``: the randomised physics of every rollout
@@ -92,11 +100,11 @@ def make_chunk(
         factors = None
         if physics is not None:
             factors = trial_physics(ask_keys, physics, population.shape[1], n_body)
-        returns, overflow = batched_returns(
-            engine, population, factors, max_delay, with_overflow=True
+        returns, overflow, distance = batched_returns(
+            engine, population, factors, max_delay, with_overflow=True, with_distance=True
         )
         states, out = learn(tell, proposal, returns, states, hypers)
-        return (states, keys, hypers), {**out, "overflow": overflow}
+        return (states, keys, hypers), {**out, "mean_distance": distance, "overflow": overflow}
 
     @jax.jit
     def chunk(states, keys, hypers):

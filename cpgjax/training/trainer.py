@@ -17,7 +17,10 @@ size). That includes randomised physics
 run's ask key of that trial (:func:`cpgjax.training.step.trial_physics`). The Cacla
 critic starts at the return of theta0 on the nominal model in either case.
 
-Progress reaches the caller through ``callback(TrialReport)`` outside the maths.
+Progress reaches the caller through ``callback(TrialReport)`` outside the maths, after every
+trial (on the MJX backend, every trial of a chunk once the chunk has run): the trial's mean
+return, best, accepted updates, stop flags, steps/s and the mean distance of its rollouts
+(what :mod:`cpgjax.experiments.tblog` writes while a run trains).
 Checkpoints (orbax) every ``checkpoint_every`` trials hold the learner states, keys,
 histories and the config; :meth:`Trainer.run` with ``resume=True`` continues from the
 latest one and ends bit-identical to an uninterrupted run on the native backend.
@@ -141,6 +144,7 @@ class TrialReport(NamedTuple):
     accepted_updates: np.ndarray  # (R,)
     stopped: np.ndarray  # (R,)
     steps_per_s: float
+    mean_distance: np.ndarray | None = None  # (R,) m, over the trial's H rollouts
 
 
 class TrainResult(NamedTuple):
@@ -220,7 +224,8 @@ class Trainer:
         trial (:func:`cpgjax.training.step.advance`); on the MJX backend ``n`` trials run as
         one on-device chunk."""
         if not self.on_device:
-            (metrics,) = advance([group], self.batch_engine.rollout, self.engine.model.nbody)
+            rollout, nbody = self.batch_engine.rollout, self.engine.model.nbody
+            (metrics,) = advance([group], rollout, nbody, outcomes=True)
             return metrics
         while True:  # again with larger buffers if MuJoCo Warp's overflowed (pure: same keys)
             if n not in self._chunks:
@@ -387,6 +392,7 @@ class Trainer:
                         m["n_accepted"],
                         m["stopped"],
                         per_trial / max(dt, 1e-9),
+                        m.get("mean_distance"),
                     )
                 )
 
