@@ -20,6 +20,7 @@ import pytest
 SCRIPTS = Path(__file__).resolve().parents[1] / "experiments"
 TINY = ["--backend", "native", "--trials", "1", "--seconds", "0.2", "--seeds", "1"]
 QUIET = ["--no-video", "--quiet"]
+CRAWL_DIRS = ("reshaping", "posture_x0_1.03", "posture_x0_1.08")
 
 
 def run_script(name: str, *args: str) -> int:
@@ -73,14 +74,17 @@ def test_posture_script_writes_both_postures(crawls):
     assert (crawls / "posture_limit_cycles.png").stat().st_size > 5000
 
 
-def test_transfer_script_moves_the_crawls(crawls):
+def test_transfer_script_moves_the_crawls_it_finds(crawls, capsys):
+    before = {d: (crawls / d / "params.npz").stat().st_mtime_ns for d in CRAWL_DIRS}
     assert run_script("transfer_test", "--out", str(crawls), "--seconds", "0.2") == 0
+    assert "moving the reshaping and posture crawls found in" in capsys.readouterr().out
+    assert {d: (crawls / d / "params.npz").stat().st_mtime_ns for d in CRAWL_DIRS} == before
     doc = json.loads((crawls / "transfer.json").read_text())
-    assert [s["source"] for s in doc["sets"]] == ["reshaping", "posture_x0_1.03", "posture_x0_1.08"]
+    assert [s["source"] for s in doc["sets"]] == list(CRAWL_DIRS)
     # in the training simulator each crawl goes as far as its run measured after learning
     after = [
         json.loads((crawls / d / "results.json").read_text())["distance_after"][0]
-        for d in ("reshaping", "posture_x0_1.03", "posture_x0_1.08")
+        for d in CRAWL_DIRS
     ]
     np.testing.assert_allclose(doc["training_simulator_distance"], after, rtol=1e-5, atol=1e-7)
     assert len(doc["real_robot_variants"]) == 9
@@ -88,11 +92,17 @@ def test_transfer_script_moves_the_crawls(crawls):
         assert len(v["distance"]) == 3 and v["n_crawl"] == sum(v["crawls"])
 
 
-def test_transfer_script_without_crawls_says_what_to_run(tmp_path, capsys):
-    assert run_script("transfer_test", "--out", str(tmp_path)) == 2
-    err = capsys.readouterr().err.strip()
-    assert "run the reshaping and posture tests" in err and len(err.splitlines()) == 1
-    assert not (tmp_path / "transfer.json").exists()
+def test_transfer_script_trains_the_crawls_it_needs_at_its_size(tmp_path, capsys):
+    """Issue 31.6: without the reshaping and posture runs in --out, the script trains them
+    first, at the size it was given, then moves them."""
+    assert run_script("transfer_test", "--out", str(tmp_path), *TINY, *QUIET) == 0
+    assert "reshaping and posture crawls not in" in capsys.readouterr().out
+    for d in CRAWL_DIRS:
+        res = json.loads((tmp_path / d / "results.json").read_text())
+        assert res["trials_run"] == 1 and res["episode_seconds"] == pytest.approx(0.2)
+        assert len(res["seeds"]) == 1
+    doc = json.loads((tmp_path / "transfer.json").read_text())
+    assert [s["source"] for s in doc["sets"]] == list(CRAWL_DIRS)
 
 
 def test_gallop_script_trains_both_learners(out):
