@@ -118,13 +118,20 @@ class Background:
                 proc.kill()
                 raise AssertionError(f"no checkpoint appeared: {proc.communicate()[1][-3000:]}")
             time.sleep(0.002)
-        live = [s for s, _ in tblog.events(run / "tb" / "enac_seed0")]
+        # the TensorBoard stream as it is now, copied in microseconds (parsed below, so the
+        # signal still reaches the run while it trains)
+        live = {p.name: p.read_bytes() for p in (run / "tb" / "enac_seed0").glob("*tfevents*")}
         alive = proc.poll() is None
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=300)
         steps, written = steps_on_disk(run), (run / "results.json").exists()
         res = RT.cpgjax([*BASE, "--resume", "--out", out], self.work, env=self.env)
-        return Interrupted(proc.returncode, err, steps, written, res, live, alive)
+        seen = self.work / f"tb-seen-{sig.name}"
+        seen.mkdir()
+        for name, data in live.items():
+            (seen / name).write_bytes(data)
+        live_steps = [s for s, _ in tblog.events(seen)]
+        return Interrupted(proc.returncode, err, steps, written, res, live_steps, alive)
 
 
 INTERRUPTS = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
