@@ -298,15 +298,32 @@ def test_sweep_runs_one_batch_per_h(tmp_path):
         (6, 0.2),
     ]
     assert all("lr" not in r for r in table["runs"])
+    # each run's TensorBoard stream, under its batch, named by what differs in the batch
+    from cpgjax.experiments import tblog
+
+    assert sorted(p.name for p in (out / "tb").iterdir()) == ["H4", "H6"]
+    names = sorted(p.name for p in (out / "tb" / "H4").iterdir())
+    assert names == [f"power_sigma{s}_seed{i}" for s in ("0.1", "0.2") for i in (0, 1)]
+    for r in table["runs"]:
+        written = tblog.events(
+            out / "tb" / f"H{r['rollouts']}" / f"power_sigma{r['sigma']:g}_seed{r['seed']}"
+        )
+        assert written[-1][1]["return/mean"] == pytest.approx(r["final_return"], rel=1e-6)
 
 
-def test_resume_with_another_h_names_the_flag(tmp_path):
+def test_resume_with_another_h_or_learner_names_the_flag(tmp_path):
+    """The refusal names the setting the user changed, not a field derived from it: another
+    learner brings other learner defaults (eNAC's baseline, PoWER's transform, ...), and it
+    is ``--learner`` that differs."""
     out = tmp_path / "run"
     args = ["train", "gallop", *CHEAP, "--learner", "power", "--rollouts", "4", "--json"]
     assert cli(*args, "--out", str(out)).exit_code == 0
     before = sorted(p.relative_to(out) for p in out.rglob("*"))
     res = cli(*args[:-2], "6", "--resume", "--out", str(out))
-    assert_one_line_exit_2(res, "belong to another run", "--rollouts: 4 there vs 6 now")
+    assert_one_line_exit_2(res, "belong to another run (--rollouts 4 there vs 6 now)")
+    enac = [a if a != "power" else "enac" for a in args]
+    res = cli(*enac, "--resume", "--out", str(out))
+    assert_one_line_exit_2(res, "belong to another run (--learner power there vs enac now);")
     assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
 
 
