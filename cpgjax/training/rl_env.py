@@ -1,0 +1,575 @@
+"""Closed loop: a policy that modulates the CPG at every control step (CPG-RL).
+
+Bellegarda & Ijspeert, "CPG-RL: Learning Central Pattern Generators for Quadruped
+Locomotion", RA-L 2022: a PPO policy sets, at each control step, every oscillator's intrinsic
+amplitude and frequency from proprioception; the CPG turns them into joint targets. Here the
+CPG is this project's (Li, Lowe & Ziemke 2014, section 2.1: phase oscillators -> periodic
+DMPs -> joint targets, :mod:`cpgjax.control.controller`) and the DMP weights are fixed: the
+unlearned gait (zeros) or an episodic run's learned theta. docs/design.md §10.
+
+**Action** (per control step, one pair per CPG cell, each in [-1, 1], clipped):
+
+* amplitude scale ``s_i = 1 + amplitude_bound * a_i`` (default bound 0.5: s in [0.5, 1.5];
+  CPG-RL's intrinsic amplitude mu lies in [1, 2], a range of a factor 2 as here). It sets the
+  cell's target amplitude ``R_i s_i``; the radius r_i follows at the oscillator's own rate
+  (a_i = 50 1/s, paper 2.1.1), so the policy cannot make the clock jump. The DMP is a linear
+  filter of ``amp A_i + f(W_i)`` (paper Eq. 1); ``A_i = r_i sin W_i`` scales with r_i and the
+  forcing term is scaled by ``r_i / R_i`` too, so the whole learned shape scales, not only
+  its unlearned sine.
+* frequency offset ``omega_i (1 + frequency_bound * b_i)`` on both the ascending and the
+  descending frequency (default bound 0.5: 0.5 to 1.5 x the gait's; CPG-RL bounds omega to
+  [0, 4.5] Hz). The DMP's tau = 1/omega follows it (paper Eq. 1), so the shape stays in phase.
+
+The zero action gives s = 1 and a factor 1 exactly, ``r_i / R_i = 1`` exactly (r starts at R
+and ``dr/dt = a (R - r)`` stays 0): the same float operations as the open-loop controller,
+so the same targets as ``cpgjax train``'s episode for the same weights (tests/test_rl.py).
+
+**Observation** (CPG-RL's proprioception): the cells' phases as (cos W, sin W) and their
+radii r; the joint positions ``qpos[7:]`` and velocities ``qvel[6:]``; gravity and the
+angular velocity in the torso frame; with ``contacts`` (needs the spec's ``[[feet]]``) each
+foot's floor contact (0/1).
+
+**Reward** per control step: the torso's forward progress ``dx`` (m) along the spec's
+forward axis, so an episode's sum of progress is the distance D of ``cpgjax train``. Shaping
+terms (:class:`Shaping`, each off at weight 0; ``Shaping.none()`` turns them all off):
+``- dt * tilt * (1 - up_z)`` (up_z: the torso's vertical axis component; 0 upright),
+``- dt * action_rate * mean((a_t - a_{t-1})^2)`` (smooth modulation), ``- fall`` once at a
+fall. A fall (the torso tilted past ``fall_tilt`` or lower than ``fall_height`` x its
+keyframe height) or a diverged state ends the episode (``done``); episodes start at the
+keyframe with the CPG phase-locked, as the open-loop episode does (no reset noise).
+
+**Physics.** ``backend="mjx"``: ``mjx.step`` inside the jitted step (:func:`cpgjax.physics.
+episode.mjx_control_step`); everything is one JAX program that ``jit``/``vmap``/``scan`` take
+whole, on a GPU with MuJoCo Warp (``mjx_impl="warp"``). ``backend="native"``: the controller
+and the policy stay in JAX, and the physics of the whole batch is one ``jax.pure_callback``
+into C MuJoCo's thread pool (``mujoco.rollout``, :class:`cpgjax.physics.native.NativePool`),
+``n_substeps`` steps per call. The physics state crosses into JAX as the bits of its float64
+``mjSTATE_FULLPHYSICS`` vector (uint32 pairs), so no precision is lost between control steps;
+the solver's warm start is not part of that state and restarts at zero each control step.
+Foot contacts come from MuJoCo contact sensors added to a copy of the model (sensors never
+change the dynamics).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import Env, State
+
+from cpgjax.control import controller, cpg
+from cpgjax.physics import episode as ep
+from cpgjax.physics import feedback as fbm
+from cpgjax.physics import perturb
+from cpgjax.physics.actuation import ctrl_from_targets, safe_ctrl, unstable
+from cpgjax.physics.geometry import quat_rotate
+
+ENV_BACKENDS = ("native", "mjx")
+
+
+class Shaping(NamedTuple):
+    """Weights of the reward's shaping terms (module docstring); 0 turns a term off."""
+
+    tilt: float = 0.5  # m/s equivalent per unit (1 - up_z)
+    action_rate: float = 0.1  # m/s equivalent per unit mean squared action change
+    fall: float = 0.5  # m, once, at a fall
+
+    @classmethod
+    def none(cls) -> Shaping:
+        return cls(0.0, 0.0, 0.0)
+
+
+class EnvConfig(NamedTuple):
+    """Settings of :class:`CPGEnv`; validated by :meth:`check`."""
+
+    backend: str = "native"
+    seconds: float = 10.0  # episode length, s
+    amplitude_bound: float = 0.5  # amplitude scale in [1 - b, 1 + b]
+    frequency_bound: float = 0.5  # frequency factor in [1 - b, 1 + b]
+    contacts: bool | None = None  # foot contacts in the observation; None: when the spec has feet
+    shaping: Shaping = Shaping()
+    fall_tilt: float = 1.2  # rad
+    fall_height: float = 0.4  # x the keyframe torso height
+    mjx_impl: str | None = None  # "jax" (default) or "warp"
+    nthread: int | None = None  # native threads (default: all cores)
+    amp_mode: str = "unit"
+    n_basis: int = 50
+
+    def check(self) -> EnvConfig:
+        if self.backend not in ENV_BACKENDS:
+            raise ValueError(
+                f"unknown backend {self.backend!r} for the closed-loop environment; use one of "
+                f"{', '.join(ENV_BACKENDS)}"
+            )
+        if not (self.seconds > 0 and math.isfinite(self.seconds)):
+            raise ValueError(f"--seconds must be a positive episode length, got {self.seconds!r}")
+        for name in ("amplitude_bound", "frequency_bound"):
+            v = getattr(self, name)
+            if not (0.0 <= v < 1.0):
+                raise ValueError(f"{name} must be in [0, 1) (a fraction of the gait's), got {v!r}")
+        if any(not (w >= 0 and math.isfinite(w)) for w in self.shaping):
+            raise ValueError(f"shaping weights must be finite and >= 0, got {tuple(self.shaping)}")
+        if not (0.0 < self.fall_tilt <= math.pi):
+            raise ValueError(f"fall_tilt must be in (0, pi] rad, got {self.fall_tilt!r}")
+        if not (0.0 <= self.fall_height < 1.0):
+            raise ValueError(f"fall_height must be in [0, 1), got {self.fall_height!r}")
+        return self
+
+
+# --- the modulated controller (pure) -------------------------------------------------------
+
+
+def modulate(params: controller.ControllerParams, amp_scale, freq_factor):
+    """The controller's parameters under an action: target amplitudes ``R_i s_i`` and both
+    frequencies ``omega_i f_i`` (``amp_scale``, ``freq_factor``: (n_cells,))."""
+    c = params.cpg
+    return params._replace(
+        cpg=c._replace(
+            target_amplitude=c.target_amplitude * amp_scale,
+            ascending_freq=c.ascending_freq * freq_factor,
+            descending_freq=c.descending_freq * freq_factor,
+        )
+    )
+
+
+def modulated_step(
+    params: controller.ControllerParams,
+    state: controller.ControllerState,
+    weights,
+    amp_scale,
+    freq_factor,
+    dt: float,
+    substeps: int = 1,
+) -> tuple[controller.ControllerState, controller.ControllerOutput]:
+    """:func:`cpgjax.control.controller.step` under a CPG-RL action: the CPG at the modulated
+    amplitudes and frequencies (:func:`modulate`), the DMP forcing scaled by each cell's
+    ``r_i / R_i`` at every RK4 stage. With ``amp_scale = freq_factor = 1`` every operation is
+    the open-loop step's (a factor of exactly 1)."""
+    mparams = modulate(params, amp_scale, freq_factor)
+    jw = controller.joint_weights(params, weights)
+    r0 = params.cpg.target_amplitude
+    h = dt / substeps
+
+    def deriv(x):
+        ratio = (x.cpg.amplitude / r0)[params.joint_cell]
+        return controller.derivatives(mparams, x, jw * ratio[:, None])
+
+    def substep(_, s):
+        return cpg.rk4(deriv, s, h)
+
+    state = jax.lax.fori_loop(0, substeps, substep, state) if substeps > 1 else substep(0, state)
+    return state, controller.targets(mparams, state)
+
+
+def up_z(quat):
+    """Vertical component of the torso's z axis (1 upright, 0 on its side), any leading axes."""
+    x, y = quat[..., 1], quat[..., 2]
+    return 1.0 - 2.0 * (x * x + y * y)
+
+
+# --- native physics behind a host callback ---------------------------------------------------
+
+
+def contact_sensor_model(robot, model):
+    """A copy of ``model`` (the robot's MJCF) with one MuJoCo contact sensor per foot geom
+    against the world body (``data="found"``), for the native backend's contact observation.
+    Refused when the recompiled MJCF's sizes differ from ``model`` (a model edited after
+    loading)."""
+    import mujoco
+
+    if robot.mjcf_path is None:
+        raise ValueError(
+            f"robot {robot.name!r} has no MJCF file to add contact sensors to; use --no-contacts"
+        )
+    spec = mujoco.MjSpec.from_file(str(robot.mjcf_path))
+    names = []
+    for foot in robot.feet:
+        for g in foot.geoms:
+            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(g))
+            if not name:
+                raise ValueError(
+                    f"robot {robot.name!r}: foot {foot.name!r} has an unnamed geom; name it in "
+                    "the MJCF for contact observations on the native backend, or use --no-contacts"
+                )
+            names.append(name)
+    xml = spec.to_xml()
+    sensors = "".join(
+        f'<contact geom1="{n}" body2="world" data="found" num="1"/>' for n in names
+    )
+    xml = xml.replace("</mujoco>", f"<sensor>{sensors}</sensor></mujoco>")
+    out = mujoco.MjModel.from_xml_string(xml)
+    for field in ("nq", "nv", "nu", "na", "nbody", "ngeom"):
+        if getattr(out, field) != getattr(model, field):
+            raise ValueError(
+                f"robot {robot.name!r}: its model differs from its MJCF ({field}); contact "
+                "observations on the native backend need the MJCF as loaded: use --no-contacts"
+            )
+    # the robot's model may be a variant (an incline, randomised physics): carry it over
+    from cpgjax.physics.randomize import FIELDS
+
+    out.opt.gravity[:] = model.opt.gravity
+    out.opt.timestep = model.opt.timestep
+    for field in FIELDS:
+        getattr(out, field)[...] = getattr(model, field)
+    foot_of_sensor = [k for k, foot in enumerate(robot.feet) for _ in foot.geoms]
+    return out, np.asarray(foot_of_sensor, np.int32)
+
+
+class NativePhysics:
+    """The native backend's step: a batch of physics states (bits of float64 state vectors)
+    and ctrl rows -> the states after ``n_substeps`` steps, with qpos, qvel, foot contacts
+    and a divergence flag; one ``mujoco.rollout`` call for the whole batch."""
+
+    def __init__(self, robot, model, n_substeps: int, ctrl0, max_speed: float, *,
+                 contacts: bool, nthread: int | None, push=None, dt: float = 0.0):
+        import os
+
+        import mujoco
+
+        from cpgjax.physics.native import NativePool
+
+        self.n_feet = len(robot.feet) if contacts else 0
+        if contacts:
+            model, self.foot_of_sensor = contact_sensor_model(robot, model)
+        else:
+            self.foot_of_sensor = np.zeros((0,), np.int32)
+        self.model = model
+        self.n_substeps = int(n_substeps)
+        self.ctrl0 = np.asarray(ctrl0, np.float64)
+        self.max_speed = float(max_speed)
+        self.pool = NativePool(model, nthread or os.cpu_count() or 1)
+        self.push, self.dt = push, float(dt)
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self.nstate = int(mujoco.mj_stateSize(model, spec))
+        self.control_spec = int(mujoco.mjtState.mjSTATE_CTRL)
+        if push is not None:
+            self.control_spec |= int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+        data = robot.make_data(model)
+        state0 = np.empty(self.nstate)
+        mujoco.mj_getState(model, data, state0, spec)
+        self.state0 = state0
+        self.contact0 = self._contacts(np.asarray(data.sensordata)[None])[0]
+
+    def _contacts(self, sensordata):
+        out = np.zeros(sensordata.shape[:-1] + (self.n_feet,), np.float32)
+        for s, foot in enumerate(self.foot_of_sensor):
+            out[..., foot] = np.maximum(out[..., foot], sensordata[..., s] > 0)
+        return out
+
+    def split(self, states):
+        nq, nv = self.model.nq, self.model.nv
+        return states[..., 1 : 1 + nq], states[..., 1 + nq : 1 + nq + nv]
+
+    def host_step(self, bits, ctrl, step):
+        """Host side (NumPy): ``bits`` (..., 2 nstate) uint32, ``ctrl`` (..., nu) float32,
+        ``step`` (...) int32 control step index (for a push)."""
+        lead = bits.shape[:-1]
+        states = np.ascontiguousarray(bits).reshape(-1, 2 * self.nstate).view(np.float64)
+        u, bad = safe_ctrl(np.asarray(ctrl, np.float64).reshape(-1, self.model.nu), self.ctrl0)
+        control = np.repeat(u[:, None, :], self.n_substeps, axis=1)
+        if self.push is not None:
+            steps = np.asarray(step).reshape(-1)
+            force = np.stack([perturb.push_force(self.push, float(k), self.dt) for k in steps])
+            frc = np.stack([perturb.xfrc(self.model.nbody, self.push, f) for f in force])
+            frc = np.repeat(frc.reshape(len(steps), 1, -1), self.n_substeps, axis=1)
+            control = np.concatenate([control, frc], axis=-1)
+        out, sens = self.pool.runner.rollout(
+            self.model, self.pool.datas, states, control, control_spec=self.control_spec,
+            initial_warmstart=np.zeros((states.shape[0], self.model.nv)),
+        )
+        # MuJoCo stops integrating a rollout it finds unstable: its time stops advancing
+        t_end = states[:, 0] + self.n_substeps * self.model.opt.timestep
+        stalled = np.abs(out[:, -1, 0] - t_end) > 0.5 * self.model.opt.timestep
+        final = np.ascontiguousarray(out[:, -1])
+        qpos, qvel = self.split(final)
+        diverged = bad.any(-1) | stalled | np.asarray(unstable(qpos, qvel, self.max_speed))
+        contact = self._contacts(sens[:, -1])
+        with np.errstate(invalid="ignore", over="ignore"):
+            return (
+                final.view(np.uint32).reshape(lead + (2 * self.nstate,)),
+                qpos.astype(np.float32).reshape(lead + (-1,)),
+                qvel.astype(np.float32).reshape(lead + (-1,)),
+                contact.reshape(lead + (self.n_feet,)),
+                diverged.reshape(lead),
+            )
+
+    def step(self, bits, ctrl, step):
+        """The JAX side: one ``pure_callback`` (batched over any vmap axes at once)."""
+        nq, nv = self.model.nq, self.model.nv
+        lead = bits.shape[:-1]
+        shapes = (
+            jax.ShapeDtypeStruct(lead + (2 * self.nstate,), jnp.uint32),
+            jax.ShapeDtypeStruct(lead + (nq,), jnp.float32),
+            jax.ShapeDtypeStruct(lead + (nv,), jnp.float32),
+            jax.ShapeDtypeStruct(lead + (self.n_feet,), jnp.float32),
+            jax.ShapeDtypeStruct(lead, jnp.bool_),
+        )
+        return jax.pure_callback(
+            self.host_step, shapes, bits, ctrl, step, vmap_method="broadcast_all"
+        )
+
+    def initial(self):
+        qpos, qvel = self.split(self.state0)
+        return {
+            "bits": jnp.asarray(self.state0.view(np.uint32)),
+            "qpos": jnp.asarray(qpos, jnp.float32),
+            "qvel": jnp.asarray(qvel, jnp.float32),
+            "contact": jnp.asarray(self.contact0, jnp.float32),
+        }
+
+    def close(self):
+        self.pool.close()
+
+
+# --- the environment -------------------------------------------------------------------------
+
+
+class CPGEnv(Env):
+    """The robot under the CPG-DMP controller with a CPG-RL action (module docstring), as a
+    brax environment (``reset(rng) -> State``, ``step(state, action) -> State``; wrap it with
+    ``brax.envs.wrappers.training.wrap`` for training).
+
+    Args:
+        robot: a :class:`cpgjax.physics.robot.Robot` (or name / spec path).
+        config: :class:`EnvConfig`.
+        theta: the DMP weights (P,) (None: zeros, the unlearned gait).
+        model: an MjModel replacing the robot's (a variant: randomised physics).
+        perturbation: a :class:`cpgjax.physics.perturb.Perturbation` (push, incline).
+    """
+
+    def __init__(self, robot, config: EnvConfig = EnvConfig(), theta=None, *, model=None,
+                 perturbation=None):
+        from cpgjax.physics.robot import Robot, load_robot
+
+        if not isinstance(robot, Robot):
+            robot = load_robot(robot)
+        config = config.check()
+        self.robot, self.config = robot, config
+        contacts = bool(robot.feet) if config.contacts is None else bool(config.contacts)
+        if contacts and not robot.feet:
+            raise ValueError(
+                f"contact observations need the robot's feet, and robot {robot.name!r} has "
+                "none: add [[feet]] to its robot.toml (robots/README.md) or use --no-contacts"
+            )
+        self.contacts = contacts
+        params = robot.controller_params(amp_mode=config.amp_mode, n_basis=config.n_basis)
+        self.params = params
+        self.n_cells = int(np.asarray(params.cpg.ascending_freq).shape[0])
+        self.n_basis = int(config.n_basis)
+        n_rows = controller.n_learned_rows(params)
+        self.n_params = n_rows * self.n_basis
+        theta = np.zeros(self.n_params, np.float32) if theta is None else np.asarray(theta)
+        if theta.shape != (self.n_params,):
+            raise ValueError(
+                f"theta must have {self.n_params} DMP weights for robot {robot.name!r} "
+                f"({n_rows} learned rows x {self.n_basis}), got shape {theta.shape}"
+            )
+        self.theta = theta.astype(np.float32)
+        self.weights = jnp.asarray(self.theta.reshape(n_rows, self.n_basis))
+        self.state0 = robot.controller_init(params)
+        self.dt = float(robot.control_dt)
+        self.substeps = int(robot.controller_substeps)
+        self.n_substeps = int(robot.n_substeps)
+        self.n_steps = robot.n_steps(config.seconds)
+        # RK4 must stay stable at the highest frequency the action can ask for
+        top = modulate(params, 1.0, 1.0 + config.frequency_bound)
+        controller.check_step(top, self.dt, self.substeps)
+        self.ctrl0 = np.asarray(robot.ctrl0, np.float64)
+        self.ctrl_index = np.asarray(robot.ctrl_index, np.int32)
+        self.forward = np.asarray(robot.forward_axis, np.float64)
+        self.height0 = float(robot.qpos0[2])
+        self.perturbation = None if perturbation is None else perturb.Perturbation(*perturbation)
+        model = robot.model if model is None else model
+        push = None
+        if self.perturbation is not None:
+            self.perturbation.check()
+            p = self.perturbation
+            if p.incline != 0.0:
+                model = perturb.inclined_model(model, p.incline, p.incline_heading, self.forward)
+            push = perturb.episode_push(p, self.forward, robot.torso_body_id)
+        self.model = model
+        self.push = push
+        self._native = None
+        if config.backend == "native":
+            self._native = NativePhysics(
+                robot, model, self.n_substeps, self.ctrl0, ep.DEFAULT_MAX_SPEED,
+                contacts=contacts, nthread=config.nthread, push=push, dt=self.dt,
+            )
+        else:
+            self._setup_mjx(model, push)
+        self._obs_size = int(self._obs(self.reset(jax.random.PRNGKey(0)).pipeline_state).shape[-1])
+
+    # -- MJX ----------------------------------------------------------------------------------
+    def _setup_mjx(self, model, push):
+        from cpgjax.physics.engine import check_mjx_impl
+
+        mjx = ep.import_mjx()
+        impl = check_mjx_impl(self.config.mjx_impl) or "jax"
+        self.mjx_model = mjx.put_model(model, impl=impl)
+        self.data0 = mjx.put_data(model, self.robot.make_data(model), impl=impl)
+        self.spec = ep.EpisodeSpec(
+            ctrl_params=self.params, ctrl_state0=self.state0, n_basis=self.n_basis, dt=self.dt,
+            substeps=self.substeps, n_substeps=self.n_substeps, n_steps=self.n_steps,
+            ctrl0=self.ctrl0, ctrl_index=self.ctrl_index, spine_axis=None,
+            forward_axis=self.forward, max_speed=ep.DEFAULT_MAX_SPEED, push=push,
+        )
+        if self.contacts:
+            self.foot_of_geom, self.ground_geom = fbm.geom_maps(self.robot, model)
+
+    def _mjx_contacts(self, d):
+        if not self.contacts:
+            return jnp.zeros((0,), jnp.float32)
+        c = fbm.foot_contacts(
+            self.foot_of_geom, self.ground_geom, len(self.robot.feet), *fbm.mjx_contact_list(d)
+        )
+        return c.astype(jnp.float32)
+
+    # -- brax Env -----------------------------------------------------------------------------
+    @property
+    def observation_size(self) -> int:
+        return self._obs_size
+
+    @property
+    def action_size(self) -> int:
+        return 2 * self.n_cells
+
+    @property
+    def backend(self) -> str:
+        return self.config.backend
+
+    def physics0(self):
+        """The physics part of the start state (the keyframe)."""
+        if self._native is not None:
+            return self._native.initial()
+        return self.data0
+
+    def reset(self, rng) -> State:
+        """The keyframe with the CPG phase-locked (no noise: the open-loop episode's start)."""
+        del rng
+        ps = {
+            "physics": self.physics0(),
+            "ctrl": self.state0,
+            "action": jnp.zeros((self.action_size,), jnp.float32),
+            "t": jnp.zeros((), jnp.int32),
+        }
+        zero = jnp.zeros(())
+        metrics = {"progress": zero, "fall": zero}
+        return State(ps, self._obs(ps), zero, zero, metrics)
+
+    def qpos_qvel(self, physics):
+        if self._native is not None:
+            return physics["qpos"], physics["qvel"]
+        return physics.qpos.astype(jnp.float32), physics.qvel.astype(jnp.float32)
+
+    def contact(self, physics):
+        if self._native is not None:
+            return physics["contact"]
+        return self._mjx_contacts(physics)
+
+    def _obs(self, ps):
+        qpos, qvel = self.qpos_qvel(ps["physics"])
+        c = ps["ctrl"].cpg
+        quat = qpos[3:7]
+        # world vectors in the torso frame: rotate by the conjugate quaternion
+        conj = quat * jnp.asarray([1.0, -1.0, -1.0, -1.0], quat.dtype)
+        gravity = quat_rotate(conj, jnp.asarray([0.0, 0.0, -1.0], quat.dtype))
+        parts = [
+            jnp.cos(c.phase), jnp.sin(c.phase), c.amplitude,
+            qpos[7:], qvel[6:], gravity, qvel[3:6],  # free joint: angular velocity, body frame
+        ]
+        if self.contacts:
+            parts.append(self.contact(ps["physics"]))
+        obs = jnp.concatenate([jnp.asarray(p, jnp.float32).reshape(-1) for p in parts])
+        return jnp.where(jnp.isfinite(obs), obs, 0.0)
+
+    def controls(self, cstate, action):
+        """One controller step under ``action`` (clipped to [-1, 1]): ``(state, output,
+        full ctrl row)``."""
+        a = jnp.clip(action, -1.0, 1.0)
+        n = self.n_cells
+        amp = 1.0 + self.config.amplitude_bound * a[:n]
+        fre = 1.0 + self.config.frequency_bound * a[n:]
+        cstate, out = modulated_step(
+            self.params, cstate, self.weights, amp, fre, self.dt, self.substeps
+        )
+        ctrl0 = jnp.asarray(self.ctrl0, jnp.float32)
+        return cstate, out, ctrl_from_targets(ctrl0, self.ctrl_index, out.targets)
+
+    def physics_step(self, physics, ctrl, t):
+        """``(physics, diverged)`` after one control step under ``ctrl`` (nu,)."""
+        if self._native is not None:
+            bits, qpos, qvel, contact, div = self._native.step(physics["bits"], ctrl, t)
+            return {"bits": bits, "qpos": qpos, "qvel": qvel, "contact": contact}, div
+        d = physics
+        if self.push is not None:
+            dtype = d.qpos.dtype
+            force = perturb.push_force(self.push, t.astype(dtype), self.dt)
+            frc = perturb.xfrc(d.xfrc_applied.shape[0], self.push, force.astype(dtype))
+            d = d.replace(xfrc_applied=frc.astype(d.xfrc_applied.dtype))
+        d, _, div = ep.mjx_control_step(self.spec, self.mjx_model, d, ctrl)
+        return d, div
+
+    def step(self, state: State, action) -> State:
+        ps = state.pipeline_state
+        a = jnp.clip(action, -1.0, 1.0).astype(jnp.float32)
+        cstate, _, ctrl = self.controls(ps["ctrl"], a)
+        qpos0, _ = self.qpos_qvel(ps["physics"])
+        physics, diverged = self.physics_step(ps["physics"], ctrl, ps["t"])
+        qpos, _ = self.qpos_qvel(physics)
+        fwd = jnp.asarray(self.forward, jnp.float32)
+        progress = jnp.dot(qpos[0:3] - qpos0[0:3], fwd)
+        upright = up_z(qpos[3:7])
+        fell = (
+            diverged
+            | (upright < math.cos(self.config.fall_tilt))
+            | (qpos[2] < self.config.fall_height * self.height0)
+            | ~jnp.isfinite(progress)
+        )
+        w = self.config.shaping
+        rate = jnp.mean((a - ps["action"]) ** 2)
+        reward = progress - self.dt * (w.tilt * (1.0 - upright) + w.action_rate * rate)
+        reward = jnp.where(jnp.isfinite(reward), reward, 0.0) - w.fall * fell
+        new = {"physics": physics, "ctrl": cstate, "action": a, "t": ps["t"] + 1}
+        metrics = {"progress": jnp.where(jnp.isfinite(progress), progress, 0.0),
+                   "fall": fell.astype(jnp.float32)}
+        return state.replace(
+            pipeline_state=new, obs=self._obs(new), reward=reward,
+            done=fell.astype(jnp.float32), metrics=metrics,
+        )
+
+    def close(self):
+        if self._native is not None:
+            self._native.close()
+
+
+def rollout(env: CPGEnv, policy, key, n_steps: int | None = None, *, record: bool = False):
+    """One episode of ``n_steps`` (default the env's) from the reset state under ``policy``
+    (``(obs, key) -> action``), without termination: ``(distance, fell, ctrl trace)``.
+    ``distance`` is the torso's forward displacement at the end (m), as in ``cpgjax train``;
+    ``fell`` whether a fall (or divergence) happened on the way. With ``record``: also qpos
+    (T, nq) and the targets (T, K). Pure; vmap it over keys or policies."""
+    n = env.n_steps if n_steps is None else int(n_steps)
+    state = env.reset(key)
+
+    def body(carry, k):
+        s, fell = carry
+        a = policy(s.obs, k)
+        s = env.step(s, a)
+        qpos, _ = env.qpos_qvel(s.pipeline_state["physics"])
+        rec = qpos if record else None
+        return (s, fell | (s.done > 0)), rec
+
+    keys = jax.random.split(key, n)
+    (final, fell), rec = jax.lax.scan(body, (state, jnp.zeros((), bool)), keys)
+    qpos0, _ = env.qpos_qvel(state.pipeline_state["physics"])
+    qpos1, _ = env.qpos_qvel(final.pipeline_state["physics"])
+    dist = jnp.dot(qpos1[0:3] - qpos0[0:3], jnp.asarray(env.forward, jnp.float32))
+    return dist, fell, rec
+
+
+def zero_policy(env: CPGEnv):
+    """The zero action: the open-loop controller (module docstring)."""
+    return lambda obs, key: jnp.zeros((env.action_size,), jnp.float32)
