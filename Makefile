@@ -1,8 +1,8 @@
 # cpgjax developer entry points. `make setup` is idempotent and is the only install path.
 # A plain `make setup` (and `make demo`) installs what a CPU machine runs; `make test` adds the
-# `warp` extra (MuJoCo Warp and warp-lang, about 400 MB) and the `cluster` extra (Ray, about
-# 250 MB) so the suite tests those paths too: `make setup EXTRAS=dev,warp,cluster` does the
-# same by hand.
+# `warp` extra (MuJoCo Warp and warp-lang, about 400 MB), the `cluster` extra (Ray, about
+# 250 MB) and the `rl` extra (brax, for `cpgjax rl`) so the suite tests those paths too:
+# `make setup EXTRAS=dev,warp,cluster,rl` does the same by hand.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -29,7 +29,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 setup: $(STAMP)
 
 test:
-	@$(MAKE) --no-print-directory setup EXTRAS=dev,warp,cluster
+	@$(MAKE) --no-print-directory setup EXTRAS=dev,warp,cluster,rl
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=25 --max-worker-restart=2
 
 test-fast:

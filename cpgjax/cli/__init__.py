@@ -1,5 +1,5 @@
 """Command-line interface:
-``cpgjax gait|robot|train|eval|transfer|sweep|paper|bench|demo|arena|width|runs``.
+``cpgjax gait|robot|train|eval|transfer|sweep|paper|bench|demo|arena|width|runs|rl``.
 
 User errors (``ValueError``/``TypeError``/``FileNotFoundError`` raised by the library with a
 message that says what is wrong) are printed as one line, ``error: ...``, with exit status 2
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import typer
 
-from cpgjax.cli import arena, bench, gait, robot, runs, train, transfer, width
+from cpgjax.cli import arena, bench, gait, rl, robot, runs, train, transfer, width
 from cpgjax.cli.common import OneLineErrors
 
 app = typer.Typer(
@@ -42,6 +42,7 @@ bench.register(app)
 arena.register(app)
 width.register(app)
 runs.register(app)
+rl.register(app)
 
 
 def main() -> None:

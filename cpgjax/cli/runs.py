@@ -51,7 +51,7 @@ def run_row(results_file: Path, root: Path | None = None) -> dict | None:
         "backend": res.get("backend"),
         "seeds": res.get("seeds", []),
         "n_seeds": len(res.get("seeds", [])),
-        "trials_run": res.get("trials_run"),
+        "trials_run": res.get("trials_run", res.get("iterations")),  # rl: PPO iterations
         "n_rollouts": res.get("n_rollouts"),
         "final_distance_m": sum(dist) / len(dist) if dist else None,
         "best_distance_m": max(dist) if dist else None,

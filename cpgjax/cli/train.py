@@ -282,6 +282,10 @@ def eval_cmd(
     """Replay a run's learned parameters, print the gait's metrics, redo the figures and
     report.html. The timing printed is the replay's own (its physics steps over its wall
     time)."""
+    from cpgjax.cli import rl
+
+    if rl.is_rl_run(out):  # a closed-loop PPO run (`cpgjax rl`)
+        return rl.eval_rl(out, video=video, backend=backend, as_json=as_json)
     from cpgjax.experiments.runs import eval_line, eval_run
 
     results = eval_run(out, video=video, backend=backend)

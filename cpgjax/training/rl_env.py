@@ -196,9 +196,7 @@ def contact_sensor_model(robot, model):
                 )
             names.append(name)
     xml = spec.to_xml()
-    sensors = "".join(
-        f'<contact geom1="{n}" body2="world" data="found" num="1"/>' for n in names
-    )
+    sensors = "".join(f'<contact geom1="{n}" body2="world" data="found" num="1"/>' for n in names)
     xml = xml.replace("</mujoco>", f"<sensor>{sensors}</sensor></mujoco>")
     out = mujoco.MjModel.from_xml_string(xml)
     for field in ("nq", "nv", "nu", "na", "nbody", "ngeom"):
@@ -223,8 +221,19 @@ class NativePhysics:
     and ctrl rows -> the states after ``n_substeps`` steps, with qpos, qvel, foot contacts
     and a divergence flag; one ``mujoco.rollout`` call for the whole batch."""
 
-    def __init__(self, robot, model, n_substeps: int, ctrl0, max_speed: float, *,
-                 contacts: bool, nthread: int | None, push=None, dt: float = 0.0):
+    def __init__(
+        self,
+        robot,
+        model,
+        n_substeps: int,
+        ctrl0,
+        max_speed: float,
+        *,
+        contacts: bool,
+        nthread: int | None,
+        push=None,
+        dt: float = 0.0,
+    ):
         import os
 
         import mujoco
@@ -277,7 +286,11 @@ class NativePhysics:
             frc = np.repeat(frc.reshape(len(steps), 1, -1), self.n_substeps, axis=1)
             control = np.concatenate([control, frc], axis=-1)
         out, sens = self.pool.runner.rollout(
-            self.model, self.pool.datas, states, control, control_spec=self.control_spec,
+            self.model,
+            self.pool.datas,
+            states,
+            control,
+            control_spec=self.control_spec,
             initial_warmstart=np.zeros((states.shape[0], self.model.nv)),
         )
         # MuJoCo stops integrating a rollout it finds unstable: its time stops advancing
@@ -340,8 +353,9 @@ class CPGEnv(Env):
         perturbation: a :class:`cpgjax.physics.perturb.Perturbation` (push, incline).
     """
 
-    def __init__(self, robot, config: EnvConfig = EnvConfig(), theta=None, *, model=None,
-                 perturbation=None):
+    def __init__(
+        self, robot, config: EnvConfig = EnvConfig(), theta=None, *, model=None, perturbation=None
+    ):
         from cpgjax.physics.robot import Robot, load_robot
 
         if not isinstance(robot, Robot):
@@ -395,8 +409,15 @@ class CPGEnv(Env):
         self._native = None
         if config.backend == "native":
             self._native = NativePhysics(
-                robot, model, self.n_substeps, self.ctrl0, ep.DEFAULT_MAX_SPEED,
-                contacts=contacts, nthread=config.nthread, push=push, dt=self.dt,
+                robot,
+                model,
+                self.n_substeps,
+                self.ctrl0,
+                ep.DEFAULT_MAX_SPEED,
+                contacts=contacts,
+                nthread=config.nthread,
+                push=push,
+                dt=self.dt,
             )
         else:
             self._setup_mjx(model, push)
@@ -411,10 +432,19 @@ class CPGEnv(Env):
         self.mjx_model = mjx.put_model(model, impl=impl)
         self.data0 = mjx.put_data(model, self.robot.make_data(model), impl=impl)
         self.spec = ep.EpisodeSpec(
-            ctrl_params=self.params, ctrl_state0=self.state0, n_basis=self.n_basis, dt=self.dt,
-            substeps=self.substeps, n_substeps=self.n_substeps, n_steps=self.n_steps,
-            ctrl0=self.ctrl0, ctrl_index=self.ctrl_index, spine_axis=None,
-            forward_axis=self.forward, max_speed=ep.DEFAULT_MAX_SPEED, push=push,
+            ctrl_params=self.params,
+            ctrl_state0=self.state0,
+            n_basis=self.n_basis,
+            dt=self.dt,
+            substeps=self.substeps,
+            n_substeps=self.n_substeps,
+            n_steps=self.n_steps,
+            ctrl0=self.ctrl0,
+            ctrl_index=self.ctrl_index,
+            spine_axis=None,
+            forward_axis=self.forward,
+            max_speed=ep.DEFAULT_MAX_SPEED,
+            push=push,
         )
         if self.contacts:
             self.foot_of_geom, self.ground_geom = fbm.geom_maps(self.robot, model)
@@ -477,8 +507,13 @@ class CPGEnv(Env):
         conj = quat * jnp.asarray([1.0, -1.0, -1.0, -1.0], quat.dtype)
         gravity = quat_rotate(conj, jnp.asarray([0.0, 0.0, -1.0], quat.dtype))
         parts = [
-            jnp.cos(c.phase), jnp.sin(c.phase), c.amplitude,
-            qpos[7:], qvel[6:], gravity, qvel[3:6],  # free joint: angular velocity, body frame
+            jnp.cos(c.phase),
+            jnp.sin(c.phase),
+            c.amplitude,
+            qpos[7:],
+            qvel[6:],
+            gravity,
+            qvel[3:6],  # free joint: angular velocity, body frame
         ]
         if self.contacts:
             parts.append(self.contact(ps["physics"]))
@@ -533,11 +568,16 @@ class CPGEnv(Env):
         reward = progress - self.dt * (w.tilt * (1.0 - upright) + w.action_rate * rate)
         reward = jnp.where(jnp.isfinite(reward), reward, 0.0) - w.fall * fell
         new = {"physics": physics, "ctrl": cstate, "action": a, "t": ps["t"] + 1}
-        metrics = {"progress": jnp.where(jnp.isfinite(progress), progress, 0.0),
-                   "fall": fell.astype(jnp.float32)}
+        metrics = {
+            "progress": jnp.where(jnp.isfinite(progress), progress, 0.0),
+            "fall": fell.astype(jnp.float32),
+        }
         return state.replace(
-            pipeline_state=new, obs=self._obs(new), reward=reward,
-            done=fell.astype(jnp.float32), metrics=metrics,
+            pipeline_state=new,
+            obs=self._obs(new),
+            reward=reward,
+            done=fell.astype(jnp.float32),
+            metrics=metrics,
         )
 
     def close(self):

@@ -70,6 +70,11 @@ class RLConfig:
     policy_hidden: tuple[int, ...] = (64, 64)
     value_hidden: tuple[int, ...] = (64, 64)
     checkpoint_every: int = 10  # iterations
+    #: Start env i's first episode i/n_envs of the way in (a shorter first episode), so the
+    #: envs' episodes are spread over time and every iteration samples every part of an
+    #: episode (otherwise all start together, from the same keyframe, and each iteration
+    #: sees one part: the start transient or the steady gait). False: brax's own start.
+    stagger: bool = True
 
     def replace(self, **kw) -> RLConfig:
         return dataclasses.replace(self, **kw)
@@ -117,7 +122,9 @@ class RLConfig:
                 f"minibatches = {self.steps_per_iteration} steps); raise --steps or lower --envs"
             )
         if self.shaping not in SHAPINGS:
-            raise ValueError(f"--shaping must be one of {', '.join(SHAPINGS)}, got {self.shaping!r}")
+            raise ValueError(
+                f"--shaping must be one of {', '.join(SHAPINGS)}, got {self.shaping!r}"
+            )
         for name in ("learning_rate", "discounting", "gae_lambda", "clipping_epsilon"):
             v = getattr(self, name)
             if not (v > 0 and math.isfinite(v)):
@@ -180,9 +187,7 @@ def build(config: RLConfig, env: CPGEnv | None = None, theta=None) -> Parts:
         env = CPGEnv(robot_for_task(config.task), config.env_config(), theta)
     n_envs = config.n_envs
     wrapped = wrappers.wrap(env, episode_length=env.n_steps, action_repeat=1)
-    normalize = running_statistics.normalize if config.normalize_observations else (
-        lambda x, y: x
-    )
+    normalize = running_statistics.normalize if config.normalize_observations else (lambda x, y: x)
     ppo_network = ppo_networks.make_ppo_networks(
         env.observation_size,
         env.action_size,
@@ -194,9 +199,7 @@ def build(config: RLConfig, env: CPGEnv | None = None, theta=None) -> Parts:
     optimizer = optax.adam(learning_rate=config.learning_rate)
     if config.max_grad_norm is not None:
         optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optimizer)
-    reward_scaling = (
-        1.0 / env.dt if config.reward_scaling is None else float(config.reward_scaling)
-    )
+    reward_scaling = 1.0 / env.dt if config.reward_scaling is None else float(config.reward_scaling)
     loss_fn = functools.partial(
         ppo_losses.compute_ppo_loss,
         ppo_network=ppo_network,
@@ -285,12 +288,14 @@ def build(config: RLConfig, env: CPGEnv | None = None, theta=None) -> Parts:
         extras = data.extras["state_extras"]
         done = extras["episode_done"]
         em = extras["episode_metrics"]
+        # whole episodes: those that fell or ran their full length (not a staggered first one)
+        whole = done * jnp.maximum(em["fall"], (em["length"] >= env.n_steps).astype(done.dtype))
         metrics = {
             "step_reward": jnp.mean(data.reward),
-            "episodes": jnp.sum(done),
+            "episodes": jnp.sum(whole),
             "falls": jnp.sum(done * em["fall"]),
-            "episode_return_sum": jnp.sum(em["sum_reward"] * done),
-            "episode_distance_sum": jnp.sum(em["progress"] * done),
+            "episode_return_sum": jnp.sum(em["sum_reward"] * whole),
+            "episode_distance_sum": jnp.sum(em["progress"] * whole),
             **jax.tree_util.tree_map(jnp.mean, loss_metrics),
         }
         return Carry(new_training_state, state, new_key), metrics
@@ -302,6 +307,9 @@ def build(config: RLConfig, env: CPGEnv | None = None, theta=None) -> Parts:
         local_key, key_env, _eval_key = jax.random.split(local_key, 3)
         key_policy, key_value = jax.random.split(global_key)
         env_state = wrapped.reset(jax.random.split(key_env, n_envs))
+        if config.stagger:
+            offsets = (jnp.arange(n_envs) * env.n_steps) // n_envs
+            env_state.info["steps"] = offsets.astype(env_state.info["steps"].dtype)
         init_params = ppo_losses.PPONetworkParams(
             policy=ppo_network.policy_network.init(key_policy),
             value=ppo_network.value_network.init(key_value),

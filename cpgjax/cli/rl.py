@@ -1,0 +1,191 @@
+"""``cpgjax rl``: a PPO policy that modulates the CPG at every control step (CPG-RL)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import typer
+
+from cpgjax.cli.common import UserError, emit_json, user_errors
+
+# The library (JAX, MuJoCo, brax) is imported inside the command: `cpgjax --help` must start
+# without it (tests/test_cli_startup.py).
+
+
+def _backend(name: str) -> str:
+    """``auto`` is native without an accelerator (MJX on a CPU steps ~10x fewer env steps/s
+    here, docs/design.md §10), else MJX; native and mjx as asked."""
+    if name not in ("auto", "native", "mjx"):
+        raise UserError(f"--backend must be auto, native or mjx, got {name!r}")
+    if name != "auto":
+        return name
+    from cpgjax.physics.engine import accelerator_available
+
+    return "mjx" if accelerator_available() else "native"
+
+
+@user_errors
+def rl(
+    task: str = typer.Argument(..., help="gallop, crawl, a robot name, or a robot.toml path"),
+    envs: int = typer.Option(64, help="parallel environments per seed"),
+    steps: int = typer.Option(300_000, help="environment (control) steps per seed"),
+    seeds: int = typer.Option(1, help="number of seeds, trained as one batch"),
+    seed: int = typer.Option(0, help="first seed"),
+    backend: str = typer.Option(
+        "auto", help="auto, native (C MuJoCo behind a host callback) or mjx"
+    ),
+    mjx_impl: str = typer.Option(None, help="with --backend mjx: jax (default) or warp"),
+    from_run: Path = typer.Option(
+        None,
+        "--from",
+        metavar="RUN",
+        help="modulate the DMP weights of an episodic run (its best seed) instead of the "
+        "unlearned gait's",
+    ),
+    out: Path = typer.Option(None, help="output directory (default runs/<task>-ppo)"),
+    resume: bool = typer.Option(False, help="continue the run in --out from its checkpoint"),
+    seconds: float = typer.Option(None, help="training episode length (s); default 10"),
+    contacts: bool = typer.Option(
+        None, help="foot contacts in the observation (default: when the spec has [[feet]])"
+    ),
+    shaping: str = typer.Option(
+        "default", help="reward shaping: default (tilt, action rate, fall) or none (progress only)"
+    ),
+    amplitude_bound: float = typer.Option(None, help="amplitude scale in [1-b, 1+b] (0.5)"),
+    frequency_bound: float = typer.Option(None, help="frequency factor in [1-b, 1+b] (0.5)"),
+    learning_rate: float = typer.Option(None, help="Adam learning rate (3e-4)"),
+    entropy_cost: float = typer.Option(None, help="PPO entropy bonus (1e-3)"),
+    unroll_length: int = typer.Option(None, help="steps per unroll (20)"),
+    minibatches: int = typer.Option(None, help="minibatches (= unrolls) per iteration (4)"),
+    epochs: int = typer.Option(None, help="SGD passes per iteration (4)"),
+    checkpoint_every: int = typer.Option(None, help="checkpoint every K iterations (10)"),
+    checkpoints: bool = typer.Option(True, help="orbax checkpoints (needed for --resume)"),
+    video: bool = typer.Option(True, help="render video.mp4 of the best seed's policy"),
+    figures: bool = typer.Option(True, help="write returns.png, progress.png"),
+    as_json: bool = typer.Option(False, "--json", help="print results.json to stdout"),
+):
+    """Train a PPO policy (brax) that sets each CPG cell's amplitude and frequency from
+    proprioception at every control step; write results.json, figures, video, policy,
+    checkpoints, TensorBoard scalars (tb/) and report.html to --out.
+
+    Env steps/s, as printed: the control steps of every env and seed in a chunk of PPO
+    iterations (rollouts and updates) over its wall time."""
+    from cpgjax.experiments.interrupts import Interrupted, after_interrupt
+
+    if seeds < 1:
+        raise UserError(f"--seeds must be >= 1, got {seeds}")
+    if resume and not checkpoints:
+        raise UserError("--resume needs checkpoints; drop --no-checkpoints or --resume")
+    out = out or Path("runs") / f"{Path(task).stem}-ppo"
+    created = not out.exists()
+    try:
+        from cpgjax.experiments.rl import rl_run
+        from cpgjax.training.rl_ppo import RLConfig
+
+        given = {
+            "seconds": seconds,
+            "contacts": contacts,
+            "amplitude_bound": amplitude_bound,
+            "frequency_bound": frequency_bound,
+            "learning_rate": learning_rate,
+            "entropy_cost": entropy_cost,
+            "unroll_length": unroll_length,
+            "num_minibatches": minibatches,
+            "num_updates_per_batch": epochs,
+            "checkpoint_every": checkpoint_every,
+            "mjx_impl": mjx_impl,
+            "from_run": None if from_run is None else str(from_run),
+        }
+        cfg = RLConfig(task=task, n_envs=envs, total_steps=steps, shaping=shaping)
+        cfg = cfg.replace(**{k: v for k, v in given.items() if v is not None})
+        cfg.validate()  # before the backend: a bad count says so without loading JAX
+        cfg = cfg.replace(backend=_backend(backend)).validate()
+        results = rl_run(
+            cfg,
+            list(range(seed, seed + seeds)),
+            out,
+            resume=resume,
+            progress=sys.stderr.isatty() or not as_json,
+            video=video,
+            figures=figures,
+            checkpoints=checkpoints,
+        )
+    except Interrupted as exc:
+        typer.echo(str(exc), err=True)
+        raise typer.Exit(128 + exc.signum) from None
+    except KeyboardInterrupt:
+        typer.echo(after_interrupt(out, created=created), err=True)
+        raise typer.Exit(130) from None
+    if as_json:
+        emit_json(results)
+        return
+    _summary(results)
+    typer.echo(f"results in {out}/ (results.json, returns.png, progress.png, policy/, tb/)")
+    typer.echo(f"report: {out / 'report.html'}")
+
+
+def _summary(results: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from cpgjax.experiments.rl import timing_line
+
+    t = Table(title=f"{results['robot']} / PPO-CPG on {results['backend']}")
+    for c in (
+        "seed",
+        "iterations",
+        "return first -> last",
+        "distance (m), zero action -> policy",
+        "fell",
+    ):
+        t.add_column(c, justify="right")
+    for i, s in enumerate(results["seeds"]):
+        r = [x for x in results["returns"][i] if x is not None]
+        t.add_row(
+            str(s),
+            str(results["iterations"]),
+            f"{r[0]:.3f} -> {r[-1]:.3f}",
+            f"{results['distance_before'][i]:.2f} -> {results['distance_after'][i]:.2f}",
+            "yes" if results["fell_after"][i] else "no",
+        )
+    c = Console()
+    c.print(t)
+    c.print(timing_line(results), markup=False)
+
+
+def is_rl_run(out: Path) -> bool:
+    """Whether ``out`` holds a finished ``cpgjax rl`` run (its results.json says so); reads
+    JSON only, so `cpgjax eval` of an episodic run imports nothing of the closed loop."""
+    import json
+
+    try:
+        return json.loads((Path(out) / "results.json").read_text()).get("kind") == "rl"
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def eval_rl(out: Path, *, video: bool, backend: str | None, as_json: bool) -> None:
+    """``cpgjax eval`` of a closed-loop run: replay the zero action and the policies."""
+    from cpgjax.experiments.rl import eval_rl_run
+
+    if backend is not None:
+        backend = _backend(backend)
+    results = eval_rl_run(out, video=video, backend=backend)
+    if as_json:
+        emit_json(results)
+        return
+    _summary(results)
+    e = results["eval"]
+    typer.echo(
+        f"replayed {e['episodes']} episodes on {e['backend']}: {e['physics_steps']:,} physics "
+        f"steps in {e['wall_s']:.1f} s"
+    )
+    typer.echo(f"report: {out / 'report.html'}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(rl)
+
+
+__all__ = ["register"]
