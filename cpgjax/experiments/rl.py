@@ -238,10 +238,18 @@ def rl_run(
     chunk = int(config.checkpoint_every)
     keys = jax.numpy.stack([jax.random.PRNGKey(s) for s in seeds])
     init = jax.jit(jax.vmap(parts.init))
-    run_chunk = jax.jit(
-        jax.vmap(lambda c, n=chunk: rl_ppo.run_iterations(parts, c, n)), static_argnums=()
-    )
     carry = init(keys)
+    compiled, compile_s = {}, [0.0]
+
+    def program(n: int):
+        """The compiled chunk of ``n`` iterations (compiled ahead, its time kept apart)."""
+        if n not in compiled:
+            t0 = time.perf_counter()
+            fn = jax.jit(jax.vmap(lambda c: rl_ppo.run_iterations(parts, c, n)))
+            compiled[n] = fn.lower(carry).compile()
+            compile_s[0] += time.perf_counter() - t0
+        return compiled[n]
+
     history = {k: np.zeros((0, len(seeds))) for k in HISTORY}
     start = 0
     ckpt = None
@@ -263,12 +271,8 @@ def rl_run(
             it = start
             while it < n_it:
                 n = min(chunk, n_it - it)
+                fn = program(n)
                 t0 = time.perf_counter()
-                fn = (
-                    run_chunk
-                    if n == chunk
-                    else jax.jit(jax.vmap(lambda c, n=n: rl_ppo.run_iterations(parts, c, n)))
-                )
                 carry, m = fn(carry)
                 m = jax.tree_util.tree_map(np.asarray, m)  # (seeds, n)
                 dt = time.perf_counter() - t0
@@ -313,6 +317,7 @@ def rl_run(
         timing={
             "train_s": train_s,
             "trained_from_iteration": start,
+            "compile_s": compile_s[0],
             "wall_s": time.perf_counter() - t_start,
         },
     )
@@ -477,6 +482,7 @@ def write_results(
         "eval_seconds": float(eval_env.n_steps * eval_env.dt),
         "wall_s": float(timing.get("wall_s", 0.0)),
         "train_s": train_s,
+        "compile_s": float(timing.get("compile_s", 0.0)),
         "env_steps_per_s": env_steps_timed / train_s if train_s > 0 else None,
         "steps_per_s": env_steps_timed * env.n_substeps / train_s if train_s > 0 else None,
         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
@@ -585,7 +591,8 @@ def timing_line(results: dict) -> str:
     rate = f"{sps / 1e3:.1f}k env steps/s" if sps else "timing not measured"
     return (
         f"trained {results['iterations']} iterations x {len(results['seeds'])} seed(s) in "
-        f"{results['train_s']:.1f} s ({rate}; the first chunk includes compilation); "
+        f"{results['train_s']:.1f} s ({rate}; compilation "
+        f"{results.get('compile_s', 0):.1f} s apart); "
         f"wall {results['wall_s']:.1f} s"
     )
 

@@ -482,6 +482,7 @@ class CPGEnv(Env):
         ps = {
             "physics": self.physics0(),
             "ctrl": self.state0,
+            "weights": self.weights,  # in the state, so that a batch can vary them (vmap)
             "action": jnp.zeros((self.action_size,), jnp.float32),
             "t": jnp.zeros((), jnp.int32),
         }
@@ -520,16 +521,15 @@ class CPGEnv(Env):
         obs = jnp.concatenate([jnp.asarray(p, jnp.float32).reshape(-1) for p in parts])
         return jnp.where(jnp.isfinite(obs), obs, 0.0)
 
-    def controls(self, cstate, action):
-        """One controller step under ``action`` (clipped to [-1, 1]): ``(state, output,
-        full ctrl row)``."""
+    def controls(self, cstate, action, weights=None):
+        """One controller step under ``action`` (clipped to [-1, 1]) with the DMP weights
+        ``weights`` (L, N) (default the env's): ``(state, output, full ctrl row)``."""
+        weights = self.weights if weights is None else weights
         a = jnp.clip(action, -1.0, 1.0)
         n = self.n_cells
         amp = 1.0 + self.config.amplitude_bound * a[:n]
         fre = 1.0 + self.config.frequency_bound * a[n:]
-        cstate, out = modulated_step(
-            self.params, cstate, self.weights, amp, fre, self.dt, self.substeps
-        )
+        cstate, out = modulated_step(self.params, cstate, weights, amp, fre, self.dt, self.substeps)
         ctrl0 = jnp.asarray(self.ctrl0, jnp.float32)
         return cstate, out, ctrl_from_targets(ctrl0, self.ctrl_index, out.targets)
 
@@ -550,7 +550,7 @@ class CPGEnv(Env):
     def step(self, state: State, action) -> State:
         ps = state.pipeline_state
         a = jnp.clip(action, -1.0, 1.0).astype(jnp.float32)
-        cstate, _, ctrl = self.controls(ps["ctrl"], a)
+        cstate, _, ctrl = self.controls(ps["ctrl"], a, ps["weights"])
         qpos0, _ = self.qpos_qvel(ps["physics"])
         physics, diverged = self.physics_step(ps["physics"], ctrl, ps["t"])
         qpos, _ = self.qpos_qvel(physics)
@@ -567,7 +567,7 @@ class CPGEnv(Env):
         rate = jnp.mean((a - ps["action"]) ** 2)
         reward = progress - self.dt * (w.tilt * (1.0 - upright) + w.action_rate * rate)
         reward = jnp.where(jnp.isfinite(reward), reward, 0.0) - w.fall * fell
-        new = {"physics": physics, "ctrl": cstate, "action": a, "t": ps["t"] + 1}
+        new = dict(ps, physics=physics, ctrl=cstate, action=a, t=ps["t"] + 1)
         metrics = {
             "progress": jnp.where(jnp.isfinite(progress), progress, 0.0),
             "fall": fell.astype(jnp.float32),
@@ -585,14 +585,20 @@ class CPGEnv(Env):
             self._native.close()
 
 
-def rollout(env: CPGEnv, policy, key, n_steps: int | None = None, *, record: bool = False):
+def rollout(
+    env: CPGEnv, policy, key, n_steps: int | None = None, *, record: bool = False, theta=None
+):
     """One episode of ``n_steps`` (default the env's) from the reset state under ``policy``
-    (``(obs, key) -> action``), without termination: ``(distance, fell, ctrl trace)``.
+    (``(obs, key) -> action``), without termination: ``(distance, fell, qpos or None)``.
     ``distance`` is the torso's forward displacement at the end (m), as in ``cpgjax train``;
-    ``fell`` whether a fall (or divergence) happened on the way. With ``record``: also qpos
-    (T, nq) and the targets (T, K). Pure; vmap it over keys or policies."""
+    ``fell`` whether a fall (or divergence) happened on the way; with ``record`` the qpos
+    (T, nq) after each control step. ``theta`` (P,): other DMP weights than the env's. Pure;
+    vmap it over keys, policies or thetas."""
     n = env.n_steps if n_steps is None else int(n_steps)
     state = env.reset(key)
+    if theta is not None:
+        w = jnp.asarray(theta, jnp.float32).reshape(env.weights.shape)
+        state = state.replace(pipeline_state=dict(state.pipeline_state, weights=w))
 
     def body(carry, k):
         s, fell = carry
