@@ -19,9 +19,17 @@
 #   latency  latency_<gpu>_<mode>.json: engine-only µs per step at 10 and 1024 worlds, both
 #            robots, under each CUDA-graph capture mode (warp, warp_staged, warp_staged_ex, jax)
 #   wide     paper_<gpu>_wide30.json: `cpgjax paper --seeds-per-condition 30`
+#   rl       rl_<gpu>_throughput.json: closed-loop PPO env steps/s on MuJoCo Warp at
+#            $RL_ENVS envs (benchmarks/rl_throughput.py), then rl_<gpu>_gallop.json:
+#            `cpgjax rl gallop --backend mjx --mjx-impl warp --envs $RL_TRAIN_ENVS --steps
+#            $RL_STEPS --time-limit $RL_TRAIN_S` (the target: >= 4.42 m within 10 min); needs
+#            the brax, jaxopt
+#            and ml-collections wheels (py3-none-any) in .whl/ besides the others
 # Knobs: OUT (default ./gpu_out), PYTHON, SITE (/tmp/site), PARTS, STEPS (default
 # "warp bench paper arena"), ARENA_TRIALS (5), GAIT_TRIALS (40), T_* per-step limits (s),
-# BENCH_NAO=0 / BENCH_NATIVE=0 (skip those bench rows), PAPER_RUNS (default "first second").
+# BENCH_NAO=0 / BENCH_NATIVE=0 (skip those bench rows), PAPER_RUNS (default "first second"),
+# RL_ENVS (1024,4096,16384), RL_TRAIN_ENVS (4096), RL_STEPS (50000000), RL_TRAIN_S (420: the
+# run's training time, so that compilation, evaluation and writing fit T_RL).
 set -u
 PY=${PYTHON:-python3}
 OUT=${OUT:-./gpu_out}
@@ -135,6 +143,19 @@ if has wide; then
     --no-video --no-checkpoints --out /tmp/paper_wide
   cp /tmp/paper_wide/summary.json "$OUT/paper_${tag}_wide30.json" 2>/dev/null \
     && stamp "$OUT/paper_${tag}_wide30.json" backend=auto "command_wall_s=$(($(date +%s) - t0))"
+fi
+if has rl; then  # closed-loop PPO (cpgjax rl) on MuJoCo Warp, each part bounded
+  step rl_throughput "${T_RL_BENCH:-300}" "$PY" benchmarks/rl_throughput.py --backends mjx \
+    --mjx-impl warp --envs "${RL_ENVS:-1024,4096,16384}" --repeats 2 \
+    --out "$OUT/rl_${tag}_throughput.json"
+  stamp "$OUT/rl_${tag}_throughput.json"
+  rm -rf /tmp/rl_gallop
+  t0=$(date +%s)
+  step rl_gallop "${T_RL:-600}" "$PY" -m cpgjax rl gallop --backend mjx --mjx-impl warp \
+    --envs "${RL_TRAIN_ENVS:-4096}" --steps "${RL_STEPS:-50000000}" --seeds 1 --no-video \
+    --time-limit "${RL_TRAIN_S:-420}" --json --out /tmp/rl_gallop
+  cp /tmp/rl_gallop/results.json "$OUT/rl_${tag}_gallop.json" 2>/dev/null \
+    && stamp "$OUT/rl_${tag}_gallop.json" "command_wall_s=$(($(date +%s) - t0))"
 fi
 cat "$LOG"
 exit 0

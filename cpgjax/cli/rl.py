@@ -61,6 +61,12 @@ def rl(
     epochs: int = typer.Option(None, help="SGD passes per iteration (4)"),
     checkpoint_every: int = typer.Option(None, help="checkpoint every K iterations (10)"),
     checkpoints: bool = typer.Option(True, help="orbax checkpoints (needed for --resume)"),
+    time_limit: float = typer.Option(
+        None,
+        metavar="SECONDS",
+        help="stop training after this much training time (compilation apart) and finish the "
+        "run there: evaluation, figures, report",
+    ),
     video: bool = typer.Option(True, help="render video.mp4 of the best seed's policy"),
     figures: bool = typer.Option(True, help="write returns.png, progress.png"),
     as_json: bool = typer.Option(False, "--json", help="print results.json to stdout"),
@@ -75,6 +81,8 @@ def rl(
 
     if seeds < 1:
         raise UserError(f"--seeds must be >= 1, got {seeds}")
+    if time_limit is not None and not time_limit > 0:
+        raise UserError(f"--time-limit must be a positive number of seconds, got {time_limit}")
     if resume and not checkpoints:
         raise UserError("--resume needs checkpoints; drop --no-checkpoints or --resume")
     out = out or Path("runs") / f"{Path(task).stem}-ppo"
@@ -110,6 +118,7 @@ def rl(
             video=video,
             figures=figures,
             checkpoints=checkpoints,
+            time_limit=time_limit,
         )
     except Interrupted as exc:
         typer.echo(str(exc), err=True)

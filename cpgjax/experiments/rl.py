@@ -194,7 +194,7 @@ HISTORY = (
 )
 
 
-def build_parts(config: RLConfig):
+def build_parts(config: RLConfig, n_seeds: int = 1):
     """``(parts, theta_info)`` of a run: the environment with the DMP weights of
     ``config.from_run`` (or zeros) and brax's PPO pieces."""
     from cpgjax.training.build import robot_for_task
@@ -204,7 +204,7 @@ def build_parts(config: RLConfig):
     theta, info = None, None
     if config.from_run is not None:
         theta, info = theta_from_run(config.from_run, robot.name)
-    env = CPGEnv(robot, config.env_config(), theta)
+    env = CPGEnv(robot, config.env_config(config.n_envs * n_seeds), theta)
     return rl_ppo.build(config, env), info
 
 
@@ -219,10 +219,13 @@ def rl_run(
     figures: bool = True,
     checkpoints: bool = True,
     should_stop=None,
+    time_limit: float | None = None,
 ) -> dict:
     """Train ``seeds`` as one batch and write every artefact to ``out``; return results.
     SIGINT/SIGTERM (or ``should_stop()`` true, checked after each chunk: a driver's own stop)
-    checkpoint the run and raise :class:`Interrupted`."""
+    checkpoint the run and raise :class:`Interrupted`. ``time_limit`` (s): stop training once
+    the chunks took that long (compilation apart) and finish the run there (its results say
+    ``stopped_by_time_limit``): a run of a given wall time."""
     import jax
 
     out = Path(out)
@@ -232,7 +235,7 @@ def rl_run(
     config.validate()
     check_out(out, resume)
     t_start = time.perf_counter()
-    parts, theta_info = build_parts(config)
+    parts, theta_info = build_parts(config, len(seeds))
     env = parts.env
     n_it = config.n_iterations
     chunk = int(config.checkpoint_every)
@@ -267,9 +270,16 @@ def rl_run(
         from cpgjax.experiments.runs import SignalFlag
 
         raise_if_interrupted()
+        timed_out = False
         with SignalFlag() as flag:
             it = start
             while it < n_it:
+                spent = (
+                    float(np.sum(history["seconds"][start:, 0])) if len(history["seconds"]) else 0
+                )
+                if time_limit is not None and spent >= time_limit:
+                    timed_out = True
+                    break
                 n = min(chunk, n_it - it)
                 fn = program(n)
                 t0 = time.perf_counter()
@@ -290,7 +300,7 @@ def rl_run(
         if bar:
             bar.close()
         tb.close()
-        if it < n_it:  # stopped by a signal or should_stop
+        if it < n_it and not timed_out:  # stopped by a signal or should_stop
             if ckpt is None:
                 raise KeyboardInterrupt
             raise Interrupted(it, out, flag.signum or 2)
@@ -319,6 +329,8 @@ def rl_run(
             "trained_from_iteration": start,
             "compile_s": compile_s[0],
             "wall_s": time.perf_counter() - t_start,
+            "stopped_by_time_limit": timed_out,
+            "time_limit_s": time_limit,
         },
     )
     return results
@@ -483,6 +495,8 @@ def write_results(
         "wall_s": float(timing.get("wall_s", 0.0)),
         "train_s": train_s,
         "compile_s": float(timing.get("compile_s", 0.0)),
+        "stopped_by_time_limit": bool(timing.get("stopped_by_time_limit", False)),
+        "time_limit_s": timing.get("time_limit_s"),
         "env_steps_per_s": env_steps_timed / train_s if train_s > 0 else None,
         "steps_per_s": env_steps_timed * env.n_substeps / train_s if train_s > 0 else None,
         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
@@ -605,7 +619,7 @@ def load_policy(out: Path, results: dict):
     from cpgjax.training.checkpoint import load_pytree
 
     config = RLConfig.from_dict(results["config"])
-    parts, _ = build_parts(config)
+    parts, _ = build_parts(config, len(results["seeds"]))
     like = jax.vmap(lambda k: rl_ppo.params_of(parts.init(k)))(
         jax.numpy.stack([jax.random.PRNGKey(s) for s in results["seeds"]])
     )

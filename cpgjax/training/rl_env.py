@@ -68,6 +68,8 @@ from cpgjax.physics.actuation import ctrl_from_targets, safe_ctrl, unstable
 from cpgjax.physics.geometry import quat_rotate
 
 ENV_BACKENDS = ("native", "mjx")
+#: MuJoCo Warp's foot contact (m): a sphere foot this close to the floor touches it.
+CONTACT_MARGIN = 0.002
 
 
 class Shaping(NamedTuple):
@@ -97,6 +99,9 @@ class EnvConfig(NamedTuple):
     nthread: int | None = None  # native threads (default: all cores)
     amp_mode: str = "unit"
     n_basis: int = 50
+    #: MuJoCo Warp only: the worlds that one program vmaps over (envs x seeds); its contact
+    #: and constraint buffers are shared by them and sized for that many.
+    warp_worlds: int = 1
 
     def check(self) -> EnvConfig:
         if self.backend not in ENV_BACKENDS:
@@ -425,12 +430,29 @@ class CPGEnv(Env):
 
     # -- MJX ----------------------------------------------------------------------------------
     def _setup_mjx(self, model, push):
-        from cpgjax.physics.engine import check_mjx_impl
+        from cpgjax.physics.engine import Engine, check_mjx_impl
 
         mjx = ep.import_mjx()
         impl = check_mjx_impl(self.config.mjx_impl) or "jax"
-        self.mjx_model = mjx.put_model(model, impl=impl)
-        self.data0 = mjx.put_data(model, self.robot.make_data(model), impl=impl)
+        data = self.robot.make_data(model)
+        if impl == "warp":
+            # the engine's sizing: C MuJoCo's own peak contacts and rows in the gait's
+            # episodes, with headroom (docs/design.md §5); its model carries the graph mode
+            # and warns only of real overflows
+            sizing = Engine(self.robot, "mjx", mjx_impl="warp", model=model, seconds=4.0)
+            self.mjx_model = sizing._put_model(mjx)
+            worlds = max(1, int(self.config.warp_worlds))
+            self.data0 = mjx.put_data(
+                model,
+                data,
+                impl="warp",
+                naconmax=sizing.warp_capacity() * worlds,
+                njmax=sizing.warp_rows(),
+            )
+            sizing.close()
+        else:
+            self.mjx_model = mjx.put_model(model, impl=impl)
+            self.data0 = mjx.put_data(model, data, impl=impl)
         self.spec = ep.EpisodeSpec(
             ctrl_params=self.params,
             ctrl_state0=self.state0,
@@ -446,12 +468,36 @@ class CPGEnv(Env):
             max_speed=ep.DEFAULT_MAX_SPEED,
             push=push,
         )
+        self.sphere_feet = None
         if self.contacts:
             self.foot_of_geom, self.ground_geom = fbm.geom_maps(self.robot, model)
+            if impl == "warp":
+                self.sphere_feet = self._sphere_feet(model)
+
+    def _sphere_feet(self, model):
+        """MuJoCo Warp keeps its contacts in buffers shared by the worlds, not per world as
+        MJX in JAX does: there a foot touches the (flat; an incline is tilted gravity) floor
+        when its sphere's lowest point is within CONTACT_MARGIN of z = 0. ``(geoms, radii,
+        foot of each)``."""
+        import mujoco
+
+        geoms = np.flatnonzero(self.foot_of_geom >= 0)
+        if np.any(model.geom_type[geoms] != mujoco.mjtGeom.mjGEOM_SPHERE):
+            raise ValueError(
+                f"contact observations on MuJoCo Warp need sphere feet, and robot "
+                f"{self.robot.name!r} has others; use --no-contacts or --mjx-impl jax"
+            )
+        return geoms, np.asarray(model.geom_size[geoms, 0]), self.foot_of_geom[geoms]
 
     def _mjx_contacts(self, d):
         if not self.contacts:
             return jnp.zeros((0,), jnp.float32)
+        if self.sphere_feet is not None:
+            geoms, radii, foot = self.sphere_feet
+            low = d.geom_xpos[geoms, 2] - jnp.asarray(radii, d.geom_xpos.dtype)
+            touch = (low <= CONTACT_MARGIN).astype(jnp.float32)
+            onehot = jnp.asarray(np.eye(len(self.robot.feet))[foot], jnp.float32)
+            return jnp.max(touch[:, None] * onehot, axis=0)
         c = fbm.foot_contacts(
             self.foot_of_geom, self.ground_geom, len(self.robot.feet), *fbm.mjx_contact_list(d)
         )

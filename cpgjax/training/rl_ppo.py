@@ -136,8 +136,11 @@ class RLConfig:
         self.env_config().check()
         return self
 
-    def env_config(self) -> EnvConfig:
+    def env_config(self, worlds: int | None = None) -> EnvConfig:
+        """The environment's settings; ``worlds``: envs x seeds one program steps (MuJoCo
+        Warp sizes its shared buffers for them; default ``n_envs``)."""
         return EnvConfig(
+            warp_worlds=self.n_envs if worlds is None else int(worlds),
             backend=self.backend,
             seconds=self.seconds,
             amplitude_bound=self.amplitude_bound,
