@@ -281,8 +281,9 @@ def _robot_without_feet(tmp_path: Path) -> Path:
         (["--seeds", "0"], "--seeds must be >= 1"),
         (["--shaping", "lots"], "--shaping must be one of"),
         (["--backend", "gpu"], "--backend must be auto, native or mjx"),
+        (["--time-limit", "0"], "--time-limit must be a positive number"),
     ],
-    ids=["envs", "steps", "seeds", "shaping", "backend"],
+    ids=["envs", "steps", "seeds", "shaping", "backend", "time-limit"],
 )
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, argv, message):
     out = tmp_path / "run"
