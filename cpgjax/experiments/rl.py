@@ -516,11 +516,12 @@ def write_figures(env, results, before, after, out: Path, *, video=True) -> dict
     notes.note("writing the figures")
     figs = {}
     curves = np.asarray(results["returns"], float).T  # (iterations, seeds)
-    figs["returns"] = plots.plot_returns(
-        {LABEL: curves},
+    figs["returns"] = plot_returns(
+        curves,
+        results["steps_per_iteration"],
         out / "returns.png",
         title=f"{results['robot']}: PPO modulating the CPG, {len(results['seeds'])} seed(s)",
-        ylabel="mean episode return at the iteration's policy",
+        baseline=results["distance_before"][0],
     ).name
     fwd = np.asarray(env.robot.forward_axis, float)
     x0 = float(np.asarray(env.robot.qpos0[:3]) @ fwd)
@@ -542,6 +543,44 @@ def write_figures(env, results, before, after, out: Path, *, video=True) -> dict
         except render.RenderUnavailable as exc:
             figs["render_error"] = str(exc)
     return {k: str(v) for k, v in figs.items()}
+
+
+def plot_returns(curves, steps_per_iteration: int, path: Path, *, title: str, baseline=None):
+    """Returns per PPO iteration (iterations, seeds) against env steps per seed: each seed,
+    the mean, and the zero action's distance (its return without shaping) for scale."""
+    from cpgjax.experiments.plots import pyplot
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+    curves = np.asarray(curves, float)
+    x = steps_per_iteration * np.arange(1, curves.shape[0] + 1) / 1e3
+    for k in range(curves.shape[1]):
+        ax.plot(
+            x,
+            curves[:, k],
+            color="C0",
+            alpha=0.35,
+            lw=0.8,
+            label="each seed" if k == 0 and curves.shape[1] > 1 else None,
+        )
+    ax.plot(
+        x,
+        np.nanmean(curves, axis=1),
+        color="C0",
+        lw=2,
+        label="mean over seeds" if curves.shape[1] > 1 else LABEL,
+    )
+    if baseline is not None:
+        ax.axhline(baseline, color="k", ls="--", lw=1, label="zero action: distance (m)")
+    ax.set_xlabel("env steps per seed (thousands)")
+    ax.set_ylabel("mean episode return at the iteration's policy")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
 
 
 def write_html(out: Path, results: dict) -> Path:
