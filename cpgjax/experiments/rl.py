@@ -56,9 +56,13 @@ def theta_from_run(run: str | Path, robot_name: str):
     ``distance_after``), for a robot of that name."""
     from cpgjax.experiments.runs import load_run
 
-    results, params = load_run(run)
-    if results.get("kind") == KIND:
+    try:
+        kind = json.loads((Path(run) / RESULTS).read_text()).get("kind")
+    except (OSError, ValueError, AttributeError):
+        kind = None
+    if kind == KIND:
         raise ValueError(f"--from {run} is a closed-loop run; give an episodic `cpgjax train` run")
+    results, params = load_run(run)
     if results.get("robot") != robot_name:
         raise ValueError(f"--from {run} trained robot {results.get('robot')!r}, not {robot_name!r}")
     if (results.get("frequency") or {}).get("learned"):
