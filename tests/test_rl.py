@@ -377,3 +377,24 @@ def test_cli_run_resume_is_bit_identical_and_known_to_eval_and_runs(tmp_path):
     res = CliRunner().invoke(app, ["runs", str(tmp_path), "--json"])
     rows = json.loads(res.output)
     assert {r["learner"] for r in rows} == {"ppo"} and {r["trials_run"] for r in rows} == {10}
+
+
+def test_from_run_takes_the_best_seeds_weights(tmp_path):
+    """--from RUN: the DMP weights of the episodic run's best seed (by distance_after); a
+    closed-loop run or another robot's is refused in one line."""
+    from cpgjax.experiments.rl import theta_from_run
+
+    run = tmp_path / "episodic"
+    run.mkdir()
+    thetas = np.arange(2 * 100, dtype=np.float32).reshape(2, 100)
+    np.savez(run / "params.npz", theta0=np.zeros(100), thetas=thetas, seeds=np.asarray([3, 4]))
+    doc = {"robot": "ghostdog", "learner": "power", "seeds": [3, 4], "distance_after": [1.0, 2.5]}
+    (run / "results.json").write_text(json.dumps(doc))
+    theta, info = theta_from_run(run, "ghostdog")
+    np.testing.assert_array_equal(theta, thetas[1])
+    assert info["seed"] == 4 and info["distance_after"] == 2.5
+    with pytest.raises(ValueError, match="trained robot 'ghostdog', not 'nao'"):
+        theta_from_run(run, "nao")
+    (run / "results.json").write_text(json.dumps(dict(doc, kind="rl")))
+    with pytest.raises(ValueError, match="is a closed-loop run"):
+        theta_from_run(run, "ghostdog")
