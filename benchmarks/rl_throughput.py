@@ -96,7 +96,17 @@ def measure(
             jax.block_until_ready(compiled(*args))
             best = min(best, time.perf_counter() - t0)
         row[f"{name}_s"] = best
+    # the policy's forward pass alone, on one batch of observations (one control step)
+    obs = carry.env_state.obs
+    forward = jax.jit(lambda o, k: ppo_policy(o, k)[0]).lower(obs, carry.key).compile()
+    jax.block_until_ready(forward(obs, carry.key))
+    t0 = time.perf_counter()
+    for _ in range(100):
+        out = forward(obs, carry.key)
+    jax.block_until_ready(out)
+    row["policy_forward_s_per_step"] = (time.perf_counter() - t0) / 100
     steps = n_envs * unroll
+    row["policy_forward_share"] = row["policy_forward_s_per_step"] * unroll / row["env_s"]
     row["env_steps_per_s"] = steps / row["env_s"]
     row["env_policy_steps_per_s"] = steps / row["policy_s"]
     row["iteration_env_steps"] = steps * minibatches
