@@ -64,6 +64,54 @@ def plot(doc: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def fmt(d: dict, digits: int = 2) -> str:
+    """``mean [lo, hi]`` of an interval dict."""
+    f = f"{{:.{digits}f}}"
+    return f"{f.format(d['mean'])} [{f.format(d['lo'])}, {f.format(d['hi'])}]"
+
+
+def markdown(doc: dict) -> str:
+    """comparison.md: the tables of comparison.json."""
+    lines = [
+        "| arm | physics steps / seed | training wall (s, batch of seeds) | distance (m) |",
+        "|---|---:|---:|---:|",
+    ]
+    for name, ep in doc["episodic"].items():
+        lines.append(
+            f"| {name} (100 trials x H = 10) | {ep['physics_steps'] / 1e6:.2f} M | "
+            f"{ep['trials_wall_s']:.0f} | {fmt(ep['distance_after'])} |"
+        )
+    for name, c in doc["ppo"].items():
+        for ep_name, at in c["at_episodic_budgets"].items():
+            for which, label in (("equal_physics_steps", "steps"), ("equal_wall_time", "wall")):
+                p = at[which]["point"]
+                lines.append(
+                    f"| {name}, at {ep_name}'s {label} | {p['physics_steps'] / 1e6:.2f} M "
+                    f"| {p['train_s']:.0f} | {fmt(at[which]['distance'])} |"
+                )
+        p = c["points"][-1]
+        lines.append(
+            f"| {name}, final | {p['physics_steps'] / 1e6:.2f} M | {p['train_s']:.0f} | "
+            f"{fmt(c['final_distance'])} |"
+        )
+    rob = doc.get("robustness")
+    if rob:
+        lines += [
+            "",
+            "| arm | nominal | pushes | slopes | physics variants | transfer success |",
+            "|---|---:|---:|---:|---:|---:|",
+        ]
+        for name, s in rob["summary"].items():
+            cells = []
+            for kind in ("nominal", "push", "incline", "physics"):
+                e = s.get(kind)
+                cells.append(f"{e['survived']}/{e['trials']}" if e else "-")
+            ts = s.get("physics", {}).get("transfer_success")
+            cells.append(fmt(ts) if ts else "-")
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, required=True)
@@ -82,11 +130,19 @@ def main() -> int:
     p.add_argument("--impulse", type=float, default=3.0)
     p.add_argument("--incline", type=float, default=5.0)
     p.add_argument("--conditions", type=int, default=None, help="only the first N (a smoke test)")
+    p.add_argument("--report", action="store_true", help="only write comparison.md again")
     a = p.parse_args()
     from cpgjax.machine import machine_info
     from cpgjax.training.rl_ppo import RLConfig
 
     out = a.out
+    if a.report:
+        import json
+
+        (out / "comparison.md").write_text(
+            markdown(json.loads((out / "comparison.json").read_text()))
+        )
+        return 0
     out.mkdir(parents=True, exist_ok=True)
     seeds = list(range(a.seeds))
     doc = {
@@ -177,6 +233,7 @@ def main() -> int:
     }
     doc["finished"] = time.strftime("%FT%T")
     rc.save(out, doc)
+    (out / "comparison.md").write_text(markdown(doc))
     for name, s in doc["robustness"]["summary"].items():
         print(name, {k: (v["survived"], v["trials"]) for k, v in s.items()})
     return 0
