@@ -270,7 +270,7 @@ def rl_run(
                     start, carry, history = got
         bar = _Bar(n_it, start, config.steps_per_iteration * len(seeds)) if progress else None
         tb = _TensorBoard(out, seeds, config, env)
-        tb.write(history, 0)
+        # a resumed run: its iterations so far are in the event files the first part wrote
         from cpgjax.experiments.runs import SignalFlag
 
         raise_if_interrupted()
