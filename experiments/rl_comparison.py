@@ -127,6 +127,8 @@ def main() -> int:
         default=None,
         help="env steps per seed of PPO on PoWER's gait (default: PoWER's physics steps)",
     )
+    p.add_argument("--policy-init", default="zero", help="zero (the open-loop gait) or brax")
+    p.add_argument("--tag", default="", help="suffix of the PPO arms' run folders")
     p.add_argument("--impulse", type=float, default=3.0)
     p.add_argument("--incline", type=float, default=5.0)
     p.add_argument("--conditions", type=int, default=None, help="only the first N (a smoke test)")
@@ -171,9 +173,12 @@ def main() -> int:
         print(f"  {doc['episodic'][learner]['distance_after']}", flush=True)
     rc.save(out, doc)
 
-    base = RLConfig(task="gallop", backend="native", n_envs=a.envs, total_steps=a.ppo_steps)
+    base = RLConfig(
+        task="gallop", backend="native", n_envs=a.envs, total_steps=a.ppo_steps,
+        policy_init=a.policy_init,
+    )
     print(f"PPO-CPG: {a.ppo_steps:,} env steps x {a.seeds} seeds", flush=True)
-    curve = rc.ppo_arm(base, seeds, out / "runs" / "gallop-ppo", eval_every=a.eval_every)
+    curve = rc.ppo_arm(base, seeds, out / "runs" / f"gallop-ppo{a.tag}", eval_every=a.eval_every)
     doc["ppo"]["PPO-CPG"] = curve
     power = doc["episodic"]["power"]
     from_steps = a.from_steps or int(power["physics_steps"] // 4)
@@ -184,7 +189,7 @@ def main() -> int:
     doc["ppo"]["PPO-CPG on PoWER's gait"] = rc.ppo_arm(
         cfg_from.replace(from_run=None),
         seeds,
-        out / "runs" / "gallop-ppo-from-power",
+        out / "runs" / f"gallop-ppo-from-power{a.tag}",
         eval_every=a.eval_every,
         theta=theta_power,
     )
@@ -206,9 +211,9 @@ def main() -> int:
     from cpgjax.training.build import robot_for_task
 
     robot = robot_for_task("gallop")
-    parts, params = rc.load_policies(base, seeds, out / "runs" / "gallop-ppo")
+    parts, params = rc.load_policies(base, seeds, out / "runs" / f"gallop-ppo{a.tag}")
     parts_f, params_f = rc.load_policies(
-        base, seeds, out / "runs" / "gallop-ppo-from-power", theta=theta_power
+        base, seeds, out / "runs" / f"gallop-ppo-from-power{a.tag}", theta=theta_power
     )
     arms = {
         "unlearned gait": {"thetas": np.zeros((1, thetas["power"].shape[1]), np.float32)},

@@ -202,6 +202,7 @@ def test_our_ppo_loop_is_braxs_ppo_train(native_env, monkeypatch):
         num_updates_per_batch=2,
         total_steps=4 * 5 * 2 * 3,
         stagger=False,
+        policy_init="brax",
     )
     parts = rl_ppo.build(cfg, native_env)
     carry, _ = jax.jit(lambda k: rl_ppo.run_iterations(parts, parts.init(k), 3))(
@@ -398,3 +399,25 @@ def test_from_run_takes_the_best_seeds_weights(tmp_path):
     (run / "results.json").write_text(json.dumps(dict(doc, kind="rl")))
     with pytest.raises(ValueError, match="is a closed-loop run"):
         theta_from_run(run, "ghostdog")
+
+
+def test_the_policy_starts_at_the_zero_action(native_env):
+    """policy_init="zero" (the default): the untrained deterministic policy is the zero
+    action (the open-loop gait) for any observation, its exploration std init_std; brax's
+    own start is not."""
+    import numpy.testing as npt
+
+    obs = jnp.asarray(np.random.default_rng(2).normal(size=(5, native_env.observation_size)))
+    for init, zero in (("zero", True), ("brax", False)):
+        cfg = rl_ppo.RLConfig(**TINY, total_steps=16 * 40, policy_init=init, init_std=0.3)
+        parts = rl_ppo.build(cfg, native_env)
+        params = rl_ppo.params_of(parts.init(jax.random.PRNGKey(0)))
+        policy = rl_ppo.policy_fn(parts, params)
+        act = jax.vmap(lambda o, policy=policy: policy(o, jax.random.PRNGKey(1)))(obs)
+        if zero:
+            npt.assert_array_equal(np.asarray(act), 0.0)
+            logits = parts.ppo_network.policy_network.apply(params[0], params[1], obs)
+            dist = parts.ppo_network.parametric_action_distribution.create_dist(logits)
+            npt.assert_allclose(np.asarray(dist.scale), 0.3, rtol=1e-5)
+        else:
+            assert float(jnp.abs(act).max()) > 0.01

@@ -54,6 +54,10 @@ def rl(
     ),
     amplitude_bound: float = typer.Option(None, help="amplitude scale in [1-b, 1+b] (0.5)"),
     frequency_bound: float = typer.Option(None, help="frequency factor in [1-b, 1+b] (0.5)"),
+    policy_init: str = typer.Option(
+        None, help="the policy's start: zero (the open-loop gait, default) or brax (random mean)"
+    ),
+    init_std: float = typer.Option(None, help="with --policy-init zero: exploration std (0.3)"),
     learning_rate: float = typer.Option(None, help="Adam learning rate (3e-4)"),
     entropy_cost: float = typer.Option(None, help="PPO entropy bonus (1e-3)"),
     unroll_length: int = typer.Option(None, help="steps per unroll (20)"),
@@ -104,6 +108,8 @@ def rl(
             "checkpoint_every": checkpoint_every,
             "mjx_impl": mjx_impl,
             "from_run": None if from_run is None else str(from_run),
+            "policy_init": policy_init,
+            "init_std": init_std,
         }
         cfg = RLConfig(task=task, n_envs=envs, total_steps=steps, shaping=shaping)
         cfg = cfg.replace(**{k: v for k, v in given.items() if v is not None})

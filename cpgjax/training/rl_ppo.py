@@ -38,6 +38,25 @@ from cpgjax.training.rl_env import CPGEnv, EnvConfig, Shaping
 
 #: Shaping presets of ``--shaping`` (:class:`cpgjax.training.rl_env.Shaping`).
 SHAPINGS = ("default", "none")
+#: Starts of the policy (:attr:`RLConfig.policy_init`).
+POLICY_INITS = ("zero", "brax")
+
+
+def zero_action_init(policy_params, action_size: int, std: float):
+    """brax's policy parameters with the output layer zeroed: the tanh-normal's mean is 0 (the
+    zero action, the open-loop gait) whatever the observation, and its scale
+    ``softplus(b) + 0.001 = std``. The hidden layers keep brax's initialisation; the output
+    layer's gradient is not zero, so PPO moves it from there (the usual start of a residual
+    policy around a working controller)."""
+    import jax.numpy as jnp
+
+    layers = policy_params["params"]
+    last = max(layers, key=lambda name: int(name.rsplit("_", 1)[1]))
+    kernel, bias = layers[last]["kernel"], layers[last]["bias"]
+    pre = float(np.log(np.expm1(std - 0.001)))  # softplus^-1
+    bias = jnp.concatenate([jnp.zeros(action_size), jnp.full(action_size, pre)]).astype(bias.dtype)
+    new = dict(layers, **{last: {"kernel": jnp.zeros_like(kernel), "bias": bias}})
+    return {**policy_params, "params": new}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,6 +94,11 @@ class RLConfig:
     #: episode (otherwise all start together, from the same keyframe, and each iteration
     #: sees one part: the start transient or the steady gait). False: brax's own start.
     stagger: bool = True
+    #: The policy's start: "zero" (its output layer zeroed, so the deterministic policy is the
+    #: zero action, the open-loop gait, and the exploration std is ``init_std`` before the
+    #: tanh) or "brax" (brax's own initialisation: a random mean, std softplus(0) = 0.69).
+    policy_init: str = "zero"
+    init_std: float = 0.3
 
     def replace(self, **kw) -> RLConfig:
         return dataclasses.replace(self, **kw)
@@ -121,6 +145,12 @@ class RLConfig:
                 f"({self.n_envs} envs x {self.unroll_length} steps x {self.num_minibatches} "
                 f"minibatches = {self.steps_per_iteration} steps); raise --steps or lower --envs"
             )
+        if self.policy_init not in POLICY_INITS:
+            raise ValueError(
+                f"policy_init must be one of {', '.join(POLICY_INITS)}, got {self.policy_init!r}"
+            )
+        if not (self.init_std > 0.001 and math.isfinite(self.init_std)):
+            raise ValueError(f"init_std must be > 0.001, got {self.init_std!r}")
         if self.shaping not in SHAPINGS:
             raise ValueError(
                 f"--shaping must be one of {', '.join(SHAPINGS)}, got {self.shaping!r}"
@@ -313,9 +343,11 @@ def build(config: RLConfig, env: CPGEnv | None = None, theta=None) -> Parts:
         if config.stagger:
             offsets = (jnp.arange(n_envs) * env.n_steps) // n_envs
             env_state.info["steps"] = offsets.astype(env_state.info["steps"].dtype)
+        policy = ppo_network.policy_network.init(key_policy)
+        if config.policy_init == "zero":
+            policy = zero_action_init(policy, env.action_size, config.init_std)
         init_params = ppo_losses.PPONetworkParams(
-            policy=ppo_network.policy_network.init(key_policy),
-            value=ppo_network.value_network.init(key_value),
+            policy=policy, value=ppo_network.value_network.init(key_value)
         )
         obs_spec = specs.Array((env.observation_size,), jnp.dtype("float32"))
         training_state = TrainingState(
