@@ -67,6 +67,8 @@ def plot(doc: dict, path: Path) -> None:
 def fmt(d: dict, digits: int = 2) -> str:
     """``mean [lo, hi]`` of an interval dict."""
     f = f"{{:.{digits}f}}"
+    if d.get("lo") is None or d.get("hi") is None:  # one seed: no interval
+        return f.format(d["mean"])
     return f"{f.format(d['mean'])} [{f.format(d['lo'])}, {f.format(d['hi'])}]"
 
 

@@ -20,7 +20,11 @@ as a pure function of a carry the same step gives what that driver cannot:
   normaliser, environment states, key) is checkpointed, so a resume is bit-identical.
 
 ``tests/test_rl.py`` checks that this loop gives the parameters ``brax.training.agents.ppo.
-train.train`` gives for the same seed and settings.
+train.train`` gives for the same seed and settings (with ``policy_init="brax"`` and
+``stagger=False``: brax's own start). Two choices differ from that start by default, both
+at initialisation only: the policy's output layer is zeroed (:func:`zero_action_init`: the
+untrained policy is the open-loop gait) and the envs' first episodes are staggered
+(:attr:`RLConfig.stagger`).
 """
 
 from __future__ import annotations
