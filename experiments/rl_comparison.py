@@ -129,7 +129,7 @@ def main() -> int:
         default=None,
         help="env steps per seed of PPO on PoWER's gait (default: PoWER's physics steps)",
     )
-    p.add_argument("--policy-init", default="zero", help="zero (the open-loop gait) or brax")
+    p.add_argument("--policy-init", default="brax", help="brax (cpgjax rl's default) or zero")
     p.add_argument("--tag", default="", help="suffix of the PPO arms' run folders")
     p.add_argument("--impulse", type=float, default=3.0)
     p.add_argument("--incline", type=float, default=5.0)
@@ -160,9 +160,9 @@ def main() -> int:
     for learner in rc.EPISODIC:
         print(f"{learner}: {a.trials} trials x {a.seeds} seeds", flush=True)
         res = rc.episodic_arm(
-            learner, seeds, out / "runs" / f"gallop-{learner}", a.trials, a.seconds
+            learner, seeds, out / "arms" / f"gallop-{learner}", a.trials, a.seconds
         )
-        thetas[learner] = np.load(out / "runs" / f"gallop-{learner}" / "params.npz")["thetas"]
+        thetas[learner] = np.load(out / "arms" / f"gallop-{learner}" / "params.npz")["thetas"]
         doc["episodic"][learner] = {
             "distance_after": interval_dict(res["distance_after"]),
             "distances": res["distance_after"],
@@ -176,26 +176,29 @@ def main() -> int:
     rc.save(out, doc)
 
     base = RLConfig(
-        task="gallop", backend="native", n_envs=a.envs, total_steps=a.ppo_steps,
+        task="gallop",
+        backend="native",
+        n_envs=a.envs,
+        total_steps=a.ppo_steps,
         policy_init=a.policy_init,
     )
     print(f"PPO-CPG: {a.ppo_steps:,} env steps x {a.seeds} seeds", flush=True)
-    curve = rc.ppo_arm(base, seeds, out / "runs" / f"gallop-ppo{a.tag}", eval_every=a.eval_every)
+    curve = rc.ppo_arm(base, seeds, out / "arms" / f"gallop-ppo{a.tag}", eval_every=a.eval_every)
     doc["ppo"]["PPO-CPG"] = curve
     power = doc["episodic"]["power"]
     from_steps = a.from_steps or int(power["physics_steps"] // 4)
     best = int(np.argmax(power["distances"]))
     theta_power = thetas["power"][best]
-    cfg_from = base.replace(total_steps=from_steps, from_run=str(out / "runs" / "gallop-power"))
+    cfg_from = base.replace(total_steps=from_steps, from_run=str(out / "arms" / "gallop-power"))
     print(f"PPO-CPG on PoWER's gait (seed {best}): {from_steps:,} env steps", flush=True)
     doc["ppo"]["PPO-CPG on PoWER's gait"] = rc.ppo_arm(
         cfg_from.replace(from_run=None),
         seeds,
-        out / "runs" / f"gallop-ppo-from-power{a.tag}",
+        out / "arms" / f"gallop-ppo-from-power{a.tag}",
         eval_every=a.eval_every,
         theta=theta_power,
     )
-    doc["ppo"]["PPO-CPG on PoWER's gait"]["from"] = {"run": "runs/gallop-power", "seed": best}
+    doc["ppo"]["PPO-CPG on PoWER's gait"]["from"] = {"run": "arms/gallop-power", "seed": best}
     for c in doc["ppo"].values():
         at = {}
         for ep_name, ep in doc["episodic"].items():
@@ -213,9 +216,9 @@ def main() -> int:
     from cpgjax.training.build import robot_for_task
 
     robot = robot_for_task("gallop")
-    parts, params = rc.load_policies(base, seeds, out / "runs" / f"gallop-ppo{a.tag}")
+    parts, params = rc.load_policies(base, seeds, out / "arms" / f"gallop-ppo{a.tag}")
     parts_f, params_f = rc.load_policies(
-        base, seeds, out / "runs" / f"gallop-ppo-from-power{a.tag}", theta=theta_power
+        base, seeds, out / "arms" / f"gallop-ppo-from-power{a.tag}", theta=theta_power
     )
     arms = {
         "unlearned gait": {"thetas": np.zeros((1, thetas["power"].shape[1]), np.float32)},

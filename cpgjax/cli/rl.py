@@ -55,7 +55,9 @@ def rl(
     amplitude_bound: float = typer.Option(None, help="amplitude scale in [1-b, 1+b] (0.5)"),
     frequency_bound: float = typer.Option(None, help="frequency factor in [1-b, 1+b] (0.5)"),
     policy_init: str = typer.Option(
-        None, help="the policy's start: zero (the open-loop gait, default) or brax (random mean)"
+        None,
+        help="the policy's start: brax (brax's own, a random mean; default) or zero "
+        "(the untrained policy is the open-loop gait)",
     ),
     init_std: float = typer.Option(None, help="with --policy-init zero: exploration std (0.3)"),
     learning_rate: float = typer.Option(None, help="Adam learning rate (3e-4)"),

@@ -20,11 +20,10 @@ as a pure function of a carry the same step gives what that driver cannot:
   normaliser, environment states, key) is checkpointed, so a resume is bit-identical.
 
 ``tests/test_rl.py`` checks that this loop gives the parameters ``brax.training.agents.ppo.
-train.train`` gives for the same seed and settings (with ``policy_init="brax"`` and
-``stagger=False``: brax's own start). Two choices differ from that start by default, both
-at initialisation only: the policy's output layer is zeroed (:func:`zero_action_init`: the
-untrained policy is the open-loop gait) and the envs' first episodes are staggered
-(:attr:`RLConfig.stagger`).
+train.train`` gives for the same seed and settings (with ``stagger=False``: brax's own
+start; by default the envs' first episodes are staggered, :attr:`RLConfig.stagger`).
+``policy_init="zero"`` starts the policy at the open-loop gait instead
+(:func:`zero_action_init`).
 """
 
 from __future__ import annotations
@@ -98,10 +97,13 @@ class RLConfig:
     #: episode (otherwise all start together, from the same keyframe, and each iteration
     #: sees one part: the start transient or the steady gait). False: brax's own start.
     stagger: bool = True
-    #: The policy's start: "zero" (its output layer zeroed, so the deterministic policy is the
-    #: zero action, the open-loop gait, and the exploration std is ``init_std`` before the
-    #: tanh) or "brax" (brax's own initialisation: a random mean, std softplus(0) = 0.69).
-    policy_init: str = "zero"
+    #: The policy's start: "brax" (brax's own initialisation, as mujoco_playground trains:
+    #: a random mean, std softplus(0) = 0.69) or "zero" (its output layer zeroed, so the
+    #: untrained deterministic policy is the zero action, the open-loop gait, with
+    #: exploration std ``init_std`` before the tanh). Measured on the gallop
+    #: (docs/results/rl/): from brax's start the returns rise as PPO undoes the random
+    #: modulation; from the zero start they fell.
+    policy_init: str = "brax"
     init_std: float = 0.3
 
     def replace(self, **kw) -> RLConfig:
