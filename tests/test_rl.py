@@ -402,9 +402,9 @@ def test_from_run_takes_the_best_seeds_weights(tmp_path):
 
 
 def test_the_policy_starts_at_the_zero_action(native_env):
-    """policy_init="zero" (the default): the untrained deterministic policy is the zero
-    action (the open-loop gait) for any observation, its exploration std init_std; brax's
-    own start is not."""
+    """policy_init="zero": the untrained deterministic policy is the zero action (the
+    open-loop gait) for any observation, its exploration std init_std; brax's own start (the
+    default) is not."""
     import numpy.testing as npt
 
     obs = jnp.asarray(np.random.default_rng(2).normal(size=(5, native_env.observation_size)))
