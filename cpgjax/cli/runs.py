@@ -67,7 +67,7 @@ def read_run(results_file: Path, root: Path | None = None) -> tuple[dict | None,
         "backend": res.get("backend"),
         "seeds": res.get("seeds", []),
         "n_seeds": len(res.get("seeds", [])),
-        "trials_run": res.get("trials_run"),
+        "trials_run": res.get("trials_run", res.get("iterations")),  # rl: PPO iterations
         "n_rollouts": res.get("n_rollouts"),
         "final_distance_m": sum(dist) / len(dist) if dist else None,
         "best_distance_m": max(dist) if dist else None,
