@@ -1,6 +1,6 @@
 """Closed loop against open loop on one task: PPO-CPG vs PoWER and OpenES (docs/results/rl/).
 
-The question of issue 32 (CPG-RL, Bellegarda & Ijspeert, RA-L 2022): on the GhostDog gallop,
+The closed-loop question (CPG-RL, Bellegarda & Ijspeert, RA-L 2022): on the GhostDog gallop,
 does a PPO policy that modulates the CPG at every control step beat the episodic learners of
 the paper's setting (PoWER, and OpenES, the arena's best), at equal physics steps and at equal
 wall time, and does it hold up where open-loop gaits have no means to react (a lateral push,
