@@ -34,9 +34,9 @@ def test_default_setup_and_demo_install_no_warp():
         assert "warp" not in plan, plan
 
 
-def test_make_test_installs_the_warp_and_cluster_extras():
+def test_make_test_installs_the_warp_cluster_and_rl_extras():
     plan = _plan("test")
-    assert "pip install -e '.[dev,warp,cluster]'" in plan, plan
+    assert "pip install -e '.[dev,warp,cluster,rl]'" in plan, plan
     assert "pytest" in plan
 
 
