@@ -350,6 +350,15 @@ def check_learner(name: str, **kw) -> dict:
     """Check the settings of the learner ``make_learner(name, **kw)`` would build, without
     building it: an unknown keyword, then each factory's own check (:data:`CHECKS`, and
     :func:`check_cacla` for a ``cacla_`` name). Returns the checked values by name."""
+    base_name, gate, inner_kw, gate_kw = split_keywords(name, kw)
+    out = CHECKS[base_name](**inner_kw)
+    return {**out, **check_cacla(**gate_kw)} if gate else out
+
+
+def split_keywords(name: str, kw: dict) -> tuple[str, bool, dict, dict]:
+    """``(base name, gated, the learner's keywords, the Cacla gate's)`` of a learner name
+    and its keywords; an unknown keyword raises ValueError naming it and the accepted ones
+    (for :func:`check_learner` and :func:`cpgjax.learners.make_learner`)."""
     base_name, gate = split_name(name)
     accepted = learner_keys(name)
     for k in kw:
@@ -357,9 +366,8 @@ def check_learner(name: str, **kw) -> dict:
             raise ValueError(
                 f"{name} has no hyperparameter {k!r}; its hyperparameters: {', '.join(accepted)}"
             )
-    gate_kw = {k: kw.pop(k) for k in CACLA_KEYS if k in kw}
-    out = CHECKS[base_name](**kw)
-    return {**out, **check_cacla(**gate_kw)} if gate else out
+    inner = {k: v for k, v in kw.items() if k not in CACLA_KEYS}
+    return base_name, gate, inner, {k: v for k, v in kw.items() if k in CACLA_KEYS}
 
 
 __all__ = [

@@ -21,6 +21,7 @@ from cpgjax.learner_settings import (  # noqa: F401 (CACLA_KEYS, GATE_PREFIX re-
     check_learner,
     known_learners,
     learner_keys,
+    split_keywords,
     split_name,
 )
 from cpgjax.learners.base import (
@@ -62,15 +63,8 @@ def make_learner(name: str, **kw) -> Learner:
     raises ValueError naming it and the accepted ones (:func:`check_learner` checks the same
     without building anything). ``make_learner(l.name)`` rebuilds a learner of the same kind.
     """
-    base_name, gate = split_name(name)
-    accepted = learner_keys(name)
-    for k in kw:
-        if k not in accepted:
-            raise ValueError(
-                f"{name} has no hyperparameter {k!r}; its hyperparameters: {', '.join(accepted)}"
-            )
-    gate_kw = {k: kw.pop(k) for k in CACLA_KEYS if k in kw}
-    inner = LEARNERS[base_name](**kw)
+    base_name, gate, inner_kw, gate_kw = split_keywords(name, kw)
+    inner = LEARNERS[base_name](**inner_kw)
     return cacla(inner, **gate_kw) if gate else inner
 
 
