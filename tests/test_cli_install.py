@@ -40,10 +40,16 @@ def test_make_test_installs_the_warp_cluster_and_rl_extras():
     assert "pytest" in plan
 
 
-def test_the_warp_extra_is_mjx_own_warp_extra():
+def test_the_pins_are_one_mujoco_release_and_warp_lang_1_20_1():
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    # MJX imports its bundled MuJoCo Warp on the warp-lang it pins, not the standalone package
-    assert project["optional-dependencies"]["warp"] == ["mujoco-mjx[warp]==3.17.0"]
-    assert "mujoco-mjx==3.17.0" in project["dependencies"]
+    deps = project["dependencies"]
+    pins = {d.split("==")[0]: d.split("==")[1] for d in deps if d.startswith("mujoco")}
+    assert pins == {"mujoco": "4.2.0", "mujoco-mjx": "4.2.0"}, pins
+    # MJX imports its bundled MuJoCo Warp; the extra is warp-lang alone, on the patch release
+    # of MJX's own pin (pyproject.toml says why)
+    assert project["optional-dependencies"]["warp"] == ["warp-lang==1.20.1"]
+    from importlib.metadata import version
+
+    assert version("mujoco") == version("mujoco-mjx") == pins["mujoco"]
     assert not any("warp" in d for d in project["dependencies"])
     assert any(d.startswith("tensorboardX") for d in project["dependencies"])
