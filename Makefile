@@ -10,7 +10,7 @@ EXTRAS ?= dev
 comma := ,
 STAMP = $(VENV)/.installed-$(subst $(comma),-,$(EXTRAS))
 
-.PHONY: setup test test-fast lint demo paper bench clean
+.PHONY: setup upgrade test test-fast lint demo paper bench clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -20,7 +20,15 @@ $(BIN)/python:
 # a minute or more. setuptools' information-only note on editable installs ("Editable
 # installation... folders with the same name as your package") is left out; its real
 # warnings are not.
+# MuJoCo 4 splits the package: `mujoco` is a thin wrapper over `mujoco-core`, which writes the
+# same files a 3.x `mujoco` owns, so pip's upgrade (install 4.x, then remove 3.x) deletes
+# mujoco-core's bindings and `import mujoco` fails. A venv that holds a 3.x MuJoCo therefore
+# drops it (and its MJX and MuJoCo Warp) before the install.
 $(STAMP): pyproject.toml | $(BIN)/python
+	@if $(BIN)/python -c "import importlib.metadata as m, sys; \
+	  sys.exit(0 if int(m.version('mujoco').split('.')[0]) < 4 else 1)" 2>/dev/null; then \
+	  echo "upgrading MuJoCo 3.x to 4.x: removing the old mujoco, mujoco-mjx and mujoco-warp first"; \
+	  $(BIN)/python -m pip uninstall -q -y mujoco mujoco-mjx mujoco-warp warp-lang; fi
 	PYTHONWARNINGS='ignore:Editable installation' $(BIN)/python -m pip install -e '.[$(EXTRAS)]'
 	@# Offscreen rendering (video, snapshots) on a headless CPU machine uses OSMesa.
 	-@if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then \
@@ -31,6 +39,11 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $@
 
 setup: $(STAMP)
+
+# Re-install into an existing venv (e.g. one made for an older pin), whatever its stamps say.
+upgrade:
+	rm -f $(VENV)/.installed-*
+	@$(MAKE) --no-print-directory setup EXTRAS=$(EXTRAS)
 
 test:
 	@$(MAKE) --no-print-directory setup EXTRAS=dev,warp,cluster,rl

@@ -280,10 +280,10 @@ def train_placed(
     works, placements = plan_batches(settings, batches, candidates)
     for p in placements:  # on stderr: stdout may carry a command's --json
         print(placement_line(settings, works, p), file=sys.stderr, flush=True)
+    engines = {}
     if settings.cluster is not None:
         done = _run_on_cluster(settings, out, batches, placements)
     else:
-        engines = {}
         for p in placements:  # built here, before the threads, so no two threads build one
             if engine is not None:
                 engines[p] = engine
@@ -310,8 +310,11 @@ def train_placed(
             done = pl.run_plan(placements, run)
     measured = [d["measured_s"] for d in done]
     rows = pl.plan_record(works, placements, measured)
-    for row, d in zip(rows, done, strict=True):
-        row.update({k: d[k] for k in ("node", "attempts") if k in d})
+    for row, d, p in zip(rows, done, placements, strict=True):
+        row.update({k: d[k] for k in ("node", "attempts", "warp_reruns") if k in d})
+        if p in engines and engines[p].mjx_impl == "warp":
+            # batches run again after a MuJoCo Warp buffer overflow (0 when sized right)
+            row["warp_reruns"] = engines[p].warp_reruns
     out_list = []
     for i, _ in enumerate(batches):
         parts = [d["result"] for d, p in zip(done, placements, strict=True) if p.work == i]
@@ -373,6 +376,7 @@ def cluster_task(batch, start, stop, candidate, bdir, checkpoints, nthread, labe
         "measured_s": time.perf_counter() - t0,
         "node": cluster.where(),
         "attempts": attempt["attempt"],
+        **({"warp_reruns": engine.warp_reruns} if engine.mjx_impl == "warp" else {}),
     }
 
 

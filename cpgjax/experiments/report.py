@@ -86,6 +86,8 @@ def _batch_lines(batches: list[dict]) -> list[str]:
         )
         for p in b.get("placement") or []:
             measured = "" if p["measured_s"] is None else f", measured {p['measured_s']:.0f} s"
+            if p.get("warp_reruns"):
+                measured += f", run again {p['warp_reruns']}x after a MuJoCo Warp overflow"
             lines.append(
                 f"  - runs {p['runs'][0]}-{p['runs'][1] - 1} on {p['device']} "
                 f"({p['physics']}): predicted {p['predicted_s']:.0f} s{measured}"

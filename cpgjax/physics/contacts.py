@@ -164,3 +164,69 @@ def floor_only(m: mujoco.MjModel, torso_id: int, mjcf: Path | None = None):
         "robot_world_pairs_added": added,
     }
     return m, info
+
+
+#: The most contacts MuJoCo Warp's narrowphase makes between a plane and one geom of each type
+#: (its ``plane_sphere`` ... ``plane_box`` kernels: a box's 8 corners, a cylinder's 4 rim
+#: points, a capsule's 2 end caps). Meshes and other types have no such small bound.
+PLANE_CONTACTS = {
+    mujoco.mjtGeom.mjGEOM_SPHERE: 1,
+    mujoco.mjtGeom.mjGEOM_CAPSULE: 2,
+    mujoco.mjtGeom.mjGEOM_ELLIPSOID: 1,
+    mujoco.mjtGeom.mjGEOM_CYLINDER: 4,
+    mujoco.mjtGeom.mjGEOM_BOX: 8,
+}
+
+
+def _rows_per_contact(m: mujoco.MjModel, a: int, b: int) -> int:
+    """Constraint rows of one contact between geoms a and b: its condim (the pair's larger,
+    MuJoCo's rule without priorities) as a pyramidal cone's 2 (condim - 1) edges, or condim
+    rows of an elliptic cone; a frictionless contact is 1 row either way."""
+    condim = int(max(m.geom_condim[a], m.geom_condim[b]))
+    if condim == 1:
+        return 1
+    return 2 * (condim - 1) if m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL else condim
+
+
+def other_rows(m: mujoco.MjModel) -> int:
+    """Constraint rows besides contacts that can be active at once: every limited joint and
+    tendon, every dof with friction loss, every equality's rows (connect 3, weld 6, else 1)."""
+    eq_rows = {mujoco.mjtEq.mjEQ_CONNECT: 3, mujoco.mjtEq.mjEQ_WELD: 6}
+    rows = int(np.count_nonzero(m.jnt_limited)) + int(np.count_nonzero(m.tendon_limited))
+    rows += int(np.count_nonzero(np.asarray(m.dof_frictionloss) > 0))
+    rows += sum(eq_rows.get(int(t), 1) for t in m.eq_type)
+    return rows
+
+
+def warp_contact_bound(m: mujoco.MjModel, torso_id: int) -> tuple[int, int] | None:
+    """``(contacts, rows)``: the most contacts and constraint rows one world of ``m`` can hold
+    in MuJoCo Warp, whatever the robot does (a fall included), where that is small and known:
+    every candidate pair joins a robot geom of a type in :data:`PLANE_CONTACTS` to a world
+    plane, and no robot geom may touch another. None otherwise (robot-robot pairs, meshes,
+    heightfields or boxes in the world): the caller then sizes from a measurement."""
+    if contact_pairs(m, torso_id)["robot_robot_pairs"]:
+        return None
+    robot = robot_geoms(m, torso_id)
+    excluded = _excluded(m)
+    plane = mujoco.mjtGeom.mjGEOM_PLANE
+    contacts, rows = 0, 0
+    pairs = [
+        (a, b)
+        for a in np.flatnonzero(robot)
+        for b in np.flatnonzero(~robot)
+        if _passes(m, int(a), int(b))
+        and not _body_pair_filtered(m, int(m.geom_bodyid[a]), int(m.geom_bodyid[b]), excluded)
+    ]
+    pairs += [
+        (int(m.pair_geom1[p]), int(m.pair_geom2[p]))
+        if robot[m.pair_geom1[p]]
+        else (int(m.pair_geom2[p]), int(m.pair_geom1[p]))
+        for p in range(m.npair)
+    ]
+    for a, b in pairs:
+        n = PLANE_CONTACTS.get(int(m.geom_type[a]))
+        if int(m.geom_type[b]) != plane or n is None:
+            return None
+        contacts += n
+        rows += n * _rows_per_contact(m, int(a), int(b))
+    return contacts, rows + other_rows(m)

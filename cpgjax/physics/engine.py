@@ -91,10 +91,12 @@ Array = jax.Array
 
 # The backends and MJX's implementations are named in cpgjax.physics.options (no MuJoCo).
 
-#: MuJoCo Warp's buffers per world are sized from C MuJoCo's own peak count of contacts and
-#: constraint rows in a few of the engine's episodes (:meth:`Engine.warp_capacity`), times
-#: this headroom, and at least the minima below; doubled on a real overflow up to
-#: :data:`WARP_MAX_CONTACTS` contacts per world.
+#: MuJoCo Warp's buffers per world hold, where the model allows it, every contact its geoms can
+#: make with the floor at once (:func:`cpgjax.physics.contacts.warp_contact_bound`: a fall
+#: included, so no batch overflows them); otherwise C MuJoCo's own peak count of contacts and
+#: constraint rows in a few of the engine's episodes (:meth:`Engine.warp_sizing`), times this
+#: headroom, and at least the minima below. Doubled on a real overflow (the batch then runs
+#: again, counted in :attr:`Engine.warp_reruns`) up to :data:`WARP_MAX_CONTACTS` per world.
 WARP_HEADROOM = 2
 WARP_MIN_CONTACTS = 8
 WARP_MIN_ROWS = 16
@@ -406,6 +408,8 @@ class Engine:
         ):
             raise ValueError(f"warp_contacts must be an integer >= 1, got {warp_contacts!r}")
         self.warp_contacts = warp_contacts
+        #: Batches run again because MuJoCo Warp's buffers overflowed (:meth:`grow_warp_capacity`).
+        self.warp_reruns = 0
         fb_spec, self.feedback_info = None, None
         if self.feedback is not None:
             fb_spec, self.feedback_info = fbm.build(
@@ -584,24 +588,36 @@ class Engine:
         return self.spec, mjx_model, self._cache[key]
 
     def _put_model(self, mjx):
-        """The MJX model; under MuJoCo Warp with this engine's graph mode and with warnings
-        only for buffer overflows: the robots' few solver iterations reach their limit by
-        design (as in C MuJoCo, which stops there silently), and a warning per step would
-        bury the output (docs/design.md §5)."""
+        """The MJX model; under MuJoCo Warp with this engine's graph mode and with none of
+        Warp's own per-step prints: the engine reads the overflow bits once per batch or
+        chunk (:meth:`_run_mjx`, :func:`cpgjax.physics.episode.buffer_overflow`) and warns
+        once per rerun; a print per step would bury the output (docs/design.md §5)."""
         if self.mjx_impl != "warp":
             return mjx.put_model(self.model, impl=self.mjx_impl)
         m = mjx.put_model(self.model, impl="warp", graph_mode=self.warp_graph_mode)
-        impl = m.opt._impl.replace(warn_overflow=int(ep.WARP_BUFFER_OVERFLOW_BITS))
+        impl = m.opt._impl.replace(warn_overflow=0)
         return m.replace(opt=m.opt.replace(_impl=impl))
+
+    def warp_bound(self) -> tuple[int, int] | None:
+        """``(contacts, rows)`` per world that this engine's model can never exceed, where
+        every candidate pair is a robot primitive against a floor plane
+        (:func:`cpgjax.physics.contacts.warp_contact_bound`); None otherwise."""
+        from cpgjax.physics.contacts import warp_contact_bound
+
+        return self.cached(
+            "warp_bound", lambda: warp_contact_bound(self.model, self.robot.torso_body_id)
+        )
 
     def warp_capacity(self) -> int:
         """Contacts per world MuJoCo Warp's buffer holds now: ``warp_contacts`` if given, else
-        :data:`WARP_HEADROOM` x the most that C MuJoCo meets in the engine's own episodes
-        (:meth:`warp_sizing`), at least :data:`WARP_MIN_CONTACTS`; doubled by
-        :meth:`grow_warp_capacity`."""
+        the model's floor-contact bound (:meth:`warp_bound`), else :data:`WARP_HEADROOM` x the
+        most that C MuJoCo meets in the engine's own episodes (:meth:`warp_sizing`); at least
+        :data:`WARP_MIN_CONTACTS`; doubled by :meth:`grow_warp_capacity`."""
         if "warp_capacity" not in self._cache:
             if self.warp_contacts is not None:
                 cap = int(self.warp_contacts)
+            elif self.warp_bound() is not None:
+                cap = max(WARP_MIN_CONTACTS, self.warp_bound()[0])
             else:
                 ncon, _ = self.warp_sizing()
                 cap = max(WARP_MIN_CONTACTS, WARP_HEADROOM * ncon)
@@ -611,9 +627,9 @@ class Engine:
     def warp_rows(self) -> int:
         """Constraint rows per world of MuJoCo Warp's buffer now: with ``warp_contacts`` given,
         4 per contact (a pyramidal friction cone of condim 3) plus every joint limit and
-        equality; else :data:`WARP_HEADROOM` x C MuJoCo's peak (at least
-        :data:`WARP_MIN_ROWS`). Never below the keyframe's rows, which MuJoCo Warp requires;
-        grows with the contacts."""
+        equality; else the bound's rows (:meth:`warp_bound`), else :data:`WARP_HEADROOM` x C
+        MuJoCo's peak (at least :data:`WARP_MIN_ROWS`). Never below the keyframe's rows,
+        which MuJoCo Warp requires; grows with the contacts."""
         if "warp_rows" not in self._cache:
             import mujoco
 
@@ -622,6 +638,8 @@ class Engine:
             cap = self.warp_capacity()
             if self.warp_contacts is not None:
                 rows = 4 * cap + self.model.njnt + self.model.neq
+            elif self.warp_bound() is not None:
+                rows = max(WARP_MIN_ROWS, self.warp_bound()[1])
             else:
                 rows = max(WARP_MIN_ROWS, WARP_HEADROOM * self.warp_sizing()[1])
             self._cache["warp_rows"] = max(int(rows), int(d.nefc))
@@ -660,6 +678,7 @@ class Engine:
         }
         self._cache["warp_capacity"] = cap
         self._cache["warp_rows"] = 2 * self.warp_rows()
+        self.warp_reruns += 1
         import warnings
 
         warnings.warn(

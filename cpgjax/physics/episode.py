@@ -120,6 +120,11 @@ class RawEpisode(NamedTuple):
 #: as it is by design with the robots' few Newton iterations (C MuJoCo stops there too,
 #: silently); a rerun with larger buffers cannot clear them, so they are not overflows here.
 WARP_BUFFER_OVERFLOW_BITS = 0b1111_1111_1111 & ~((1 << 9) | (1 << 10))
+#: MuJoCo Warp's BADQACC bit (4.2): a NaN, infinite or huge (> 1e10) acceleration in that world.
+#: C MuJoCo resets such a simulation and warns; Warp integrates on. Either way the physics has
+#: blown up, so the rollout counts as diverged (:func:`mjx_control_step`), never as an overflow
+#: that larger buffers would clear.
+WARP_BADQACC_BIT = 1 << 12
 
 
 def buffer_overflow(data) -> Array | None:
@@ -130,6 +135,16 @@ def buffer_overflow(data) -> Array | None:
     impl = getattr(data, "_impl", None)
     bits = getattr(impl, "overflow", None)
     return None if bits is None else bits & WARP_BUFFER_OVERFLOW_BITS
+
+
+def bad_acceleration(data) -> Array:
+    """Whether MuJoCo Warp flagged a bad acceleration (:data:`WARP_BADQACC_BIT`) in this
+    world since the episode began (the bits accumulate); False for MJX's JAX implementation,
+    whose blow-ups show in the state itself (:func:`unstable`)."""
+    bits = getattr(getattr(data, "_impl", None), "overflow", None)
+    if bits is None:
+        return jnp.zeros((), bool)
+    return jnp.any((bits & WARP_BADQACC_BIT) != 0)
 
 
 def drop_final(raw: RawEpisode) -> RawEpisode:
@@ -288,7 +303,7 @@ def mjx_control_step(spec: EpisodeSpec, mjx_model, data, ctrl):
         angle = spine_angle(data.qpos[3:7], jnp.asarray(spec.spine_axis, data.qpos.dtype))
     angle = jnp.where(jnp.isfinite(angle), angle, 0.0)
     diverged = jnp.any(bad) | unstable(data.qpos, data.qvel, spec.max_speed)
-    return data, angle, diverged
+    return data, angle, diverged | bad_acceleration(data)
 
 
 def _raw(spec, data0, final, angle_sum, diverged, traj):
