@@ -3,7 +3,7 @@
 # default STEPS), from the repository root on an NVIDIA machine with Python 3.12 and JAX but no
 # package index. What it needs (BENCHMARKS.md "Running on a GPU machine"):
 #   .whl/     the cp312 wheels (mujoco, mujoco-mjx, evosax, typer, ...), installed into $SITE;
-#   $PARTS    warp-lang 1.18.0 in parts (warp_py.tar.xz, warpso.xz.part00..),
+#   $PARTS    warp-lang 1.20.1 in parts (warp_py.tar.xz, warpso.xz.part00..),
 #             reassembled into $SITE; default .wparts/, or /tmp/wparts where parts were staged.
 # Steps (STEPS, space-separated; each cut at its own limit; a failing step does not stop the
 # others; every JSON lands in $OUT with a "machine" field naming the GPU and cores):

@@ -2,11 +2,11 @@
 # MuJoCo Warp beside MJX-JAX on a GPU machine (benchmarks/warp_probe.py), from the repository
 # root. warp-lang's wheel (150 MB) is larger than one transfer can hold, so it arrives in
 # parts under $PARTS (default /tmp/wparts):
-#   warp_py.tar.xz                      warp-lang 1.18.0 without bin/, examples and tests
+#   warp_py.tar.xz                      warp-lang 1.20.1 without bin/, examples and tests
 #   warpso.xz.part00 .. part04          warp/bin/warp.so, xz-compressed and split (`split -b`)
 # Made from the wheel with:
-#   unzip warp_lang-1.18.0-*.whl -d w && xz -9 -T0 -c w/warp/bin/warp.so | split -b 20000000 -d - warpso.xz.part
-#   tar -cJf warp_py.tar.xz -C w --exclude warp/bin --exclude warp/examples --exclude warp/tests warp warp_lang-1.18.0.dist-info
+#   unzip warp_lang-1.20.1-*.whl -d w && xz -9 -T0 -c w/warp/bin/warp.so | split -b 20000000 -d - warpso.xz.part
+#   tar -cJf warp_py.tar.xz -C w --exclude warp/bin --exclude warp/examples --exclude warp/tests warp warp_lang-1.20.1.dist-info
 # (warp-clang.so, Warp's CPU compiler, is not needed on a GPU.) Knobs: OUT, PYTHON, PARTS,
 # SITE (default /tmp/site), INSTALL=0 (keep the installed mujoco), T_PROBE (default 300 s),
 # PROBE_ARGS (extra warp_probe.py arguments), T_BENCH (default 200 s).

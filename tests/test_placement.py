@@ -39,8 +39,46 @@ def test_each_batch_goes_where_it_finishes_first():
         "device": "gpu",
         "physics": "mjx-warp",
         "predicted_s": 40.0,
+        "uncorrected_s": 40.0,
         "measured_s": 2.0,
     }
+
+
+def test_cpu_predictions_are_corrected_by_the_last_concurrent_job(tmp_path, monkeypatch):
+    """The H100 host's paper set: crawl and gallop PoWER predicted 24 s and 8 s on the cores
+    beside the GPU's gallop eNAC, measured 49 s and 25 s. The line through them (1.5 x + 13 s)
+    predicts the next such job; a job that uses one device is predicted uncorrected."""
+    monkeypatch.setenv("CPGJAX_CACHE", str(tmp_path))
+    works = [
+        _work("crawl", 7, 600.0, 24.0 / 7),
+        _work("gallop", 50, 98.0, 50.0),
+        _work("power", 3, 90, 8 / 3),
+    ]
+    first = pl.plan(works, CANDIDATES, split=False)
+    assert {works[p.work].name: p.device for p in first} == {
+        "gallop": "gpu",
+        "crawl": "cpu",
+        "power": "cpu",
+    }
+    measured = [49.0, 98.0, 25.0]  # in plan order: crawl, gallop, power
+    fixes = pl.corrections_from(first, measured)
+    assert fixes["cpu"].scale == pytest.approx(1.5) and fixes["cpu"].offset_s == pytest.approx(13.0)
+    assert fixes["gpu"] == pl.Correction(1.0, 0.0)
+    pl.record_corrections(fixes)
+    assert pl.recorded_corrections() == fixes
+    second = pl.plan(works, CANDIDATES, split=False, corrections=pl.recorded_corrections())
+    rows = pl.plan_record(works, second, measured)
+    for row, m in zip(rows, measured, strict=True):  # within 25 % of what was measured
+        assert abs(row["predicted_s"] - m) <= 0.25 * m, row
+    assert rows[0]["uncorrected_s"] == pytest.approx(24.0)
+    # one device, nothing beside it: the step model alone
+    alone = pl.plan(works, ["native"], corrections=fixes)
+    assert all(p.predicted_s == p.uncorrected_s for p in alone)
+    assert pl.corrections_from(alone, [1.0] * len(alone)) == {}
+    # a single pair gives the ratio; bounds keep a wild measurement sane
+    assert pl.fit_correction([(10.0, 20.0)]) == pl.Correction(2.0, 0.0)
+    assert pl.fit_correction([(1.0, 1e6)]).scale == pl.SCALE_RANGE[1]
+    assert pl.fit_correction([]) == pl.Correction()
 
 
 def test_one_big_batch_is_split_when_both_devices_finish_sooner():

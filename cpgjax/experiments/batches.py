@@ -238,7 +238,10 @@ def plan_batches(settings: RunnerSettings, batches: list[Batch], candidates: lis
 
     works = [work(b) for b in batches]
     split = all(b.split for b in batches)
-    return works, pl.plan(works, candidates, split=split)
+    # two devices at once: this machine's measured-vs-predicted lines of its last such job
+    devices = {pl.DEVICE_OF[c] for c in candidates}
+    fixes = pl.recorded_corrections() if len(devices) > 1 and not settings.cluster else {}
+    return works, pl.plan(works, candidates, split=split, corrections=fixes)
 
 
 def batch_dir(out: Path, batch: Batch, placement) -> Path:
@@ -310,6 +313,8 @@ def train_placed(
             done = pl.run_plan(placements, run)
     measured = [d["measured_s"] for d in done]
     rows = pl.plan_record(works, placements, measured)
+    if settings.cluster is None:  # the next concurrent plan on this machine learns from it
+        pl.record_corrections(pl.corrections_from(placements, measured))
     for row, d, p in zip(rows, done, placements, strict=True):
         row.update({k: d[k] for k in ("node", "attempts", "warp_reruns") if k in d})
         if p in engines and engines[p].mjx_impl == "warp":
