@@ -43,7 +43,7 @@ def measure(
     import jax.numpy as jnp
     from brax.training import acting
 
-    from cpgjax.training import rl_ppo
+    from cpgjax.rl import ppo as rl_ppo
 
     cfg = rl_ppo.RLConfig(
         backend=backend,

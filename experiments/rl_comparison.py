@@ -1,6 +1,6 @@
 """PPO-CPG (a PPO policy modulating the CPG, CPG-RL) against PoWER and OpenES on the GhostDog
 gallop, at equal physics steps and equal wall time, then under pushes, slopes and held-out
-physics (cpgjax/experiments/rl_compare.py says what each arm and rule is). Writes
+physics (cpgjax/rl/compare.py says what each arm and rule is). Writes
 comparison.json, curves.png and the runs into --out; a finished part is read back, so a
 stopped study continues where it was.
 
@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cpgjax.experiments import rl_compare as rc
 from cpgjax.experiments.stats import interval_dict
+from cpgjax.rl import compare as rc
 
 
 def equal_points(points, physics_steps: float, wall_s: float):
@@ -137,7 +137,7 @@ def main() -> int:
     p.add_argument("--report", action="store_true", help="only write comparison.md again")
     a = p.parse_args()
     from cpgjax.machine import machine_info
-    from cpgjax.training.rl_ppo import RLConfig
+    from cpgjax.rl.ppo import RLConfig
 
     out = a.out
     if a.report:

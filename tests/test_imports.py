@@ -1,6 +1,6 @@
 """The import graph of cpgjax (tools/import_graph.py, read from the source, imports inside
 functions included) has no cycles and no import up the layers: ground (control, learners,
-io, machine) < physics < training < experiments (and bench) < cli."""
+io, machine) < physics < training < experiments (and rl, bench) < cli."""
 
 from __future__ import annotations
 

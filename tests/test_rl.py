@@ -21,8 +21,9 @@ from cpgjax.cli import app  # noqa: E402
 from cpgjax.control import controller  # noqa: E402
 from cpgjax.physics.engine import Engine  # noqa: E402
 from cpgjax.physics.robot import ROBOTS_DIR, load_robot  # noqa: E402
-from cpgjax.training import rl_env, rl_ppo  # noqa: E402
-from cpgjax.training.rl_env import CPGEnv, EnvConfig, rollout, zero_policy  # noqa: E402
+from cpgjax.rl import env as rl_env
+from cpgjax.rl import ppo as rl_ppo  # noqa: E402
+from cpgjax.rl.env import CPGEnv, EnvConfig, rollout, zero_policy  # noqa: E402
 
 SECONDS = 0.8
 
@@ -333,8 +334,8 @@ def test_cli_run_resume_is_bit_identical_and_known_to_eval_and_runs(tmp_path):
     """10 iterations straight, and the same run stopped after 2 iterations and resumed: the
     same returns and the same policy parameters, bit for bit; `cpgjax eval` and `cpgjax
     runs` read the run."""
-    from cpgjax.experiments import rl as rl_exp
     from cpgjax.experiments.interrupts import Interrupted
+    from cpgjax.rl import run as rl_exp
 
     straight = tmp_path / "straight"
     res = CliRunner().invoke(app, ["rl", "gallop", *RUN_ARGS, "--out", str(straight)])
@@ -383,7 +384,7 @@ def test_cli_run_resume_is_bit_identical_and_known_to_eval_and_runs(tmp_path):
 def test_from_run_takes_the_best_seeds_weights(tmp_path):
     """--from RUN: the DMP weights of the episodic run's best seed (by distance_after); a
     closed-loop run or another robot's is refused in one line."""
-    from cpgjax.experiments.rl import theta_from_run
+    from cpgjax.rl.run import theta_from_run
 
     run = tmp_path / "episodic"
     run.mkdir()

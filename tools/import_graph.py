@@ -9,7 +9,7 @@ one. ``from cpgjax.a import b`` is an edge to ``cpgjax.a.b`` when that is a modu
    ``cpgjax.learners.*``, ``cpgjax.learner_settings``
 1. ``cpgjax.physics.*``
 2. ``cpgjax.training.*``
-3. ``cpgjax.experiments.*`` and ``cpgjax.bench``
+3. ``cpgjax.experiments.*``, ``cpgjax.rl.*`` (the closed loop) and ``cpgjax.bench``
 4. ``cpgjax.cli.*`` and ``cpgjax.__main__``
 
 A module may import its own layer and the ones below. ``python tools/import_graph.py``
@@ -39,6 +39,7 @@ _LAYER_OF_PREFIX = (
     ("cpgjax.physics", 1),
     ("cpgjax.training", 2),
     ("cpgjax.experiments", 3),
+    ("cpgjax.rl", 3),
     ("cpgjax.bench", 3),
     ("cpgjax.cli", 4),
     ("cpgjax.__main__", 4),

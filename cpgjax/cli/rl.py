@@ -94,8 +94,8 @@ def rl(
     out = out or Path("runs") / f"{Path(task).stem}-ppo"
     created = not out.exists()
     try:
-        from cpgjax.experiments.rl import rl_run
-        from cpgjax.training.rl_ppo import RLConfig
+        from cpgjax.rl.ppo import RLConfig
+        from cpgjax.rl.run import rl_run
 
         given = {
             "seconds": seconds,
@@ -146,7 +146,7 @@ def _summary(results: dict) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from cpgjax.experiments.rl import timing_line
+    from cpgjax.rl.run import timing_line
 
     t = Table(title=f"{results['robot']} / PPO-CPG on {results['backend']}")
     for c in (
@@ -184,7 +184,7 @@ def is_rl_run(out: Path) -> bool:
 
 def eval_rl(out: Path, *, video: bool, backend: str | None, as_json: bool) -> None:
     """``cpgjax eval`` of a closed-loop run: replay the zero action and the policies."""
-    from cpgjax.experiments.rl import eval_rl_run
+    from cpgjax.rl.run import eval_rl_run
 
     if backend is not None:
         backend = _backend(backend)

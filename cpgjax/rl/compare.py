@@ -8,7 +8,7 @@ a slope, held-out physics)?
 
 * **Episodic arms**: ``cpgjax train gallop --learner power|openes --seeds K --trials 100``
   (native, the 100-trial budget of H = 10 rollouts of 10 s: 2.5 M physics steps a seed).
-* **PPO-CPG**: :mod:`cpgjax.training.rl_ppo` over the unlearned gait's DMP weights, K seeds
+* **PPO-CPG**: :mod:`cpgjax.rl.ppo` over the unlearned gait's DMP weights, K seeds
   as one ``jit(vmap)`` batch of 64 envs each, for ``ppo_steps`` env steps a seed; every
   ``eval_every`` iterations the deterministic policy of each seed runs one 10 s episode
   without termination (its distance is the curve's point; the training time excludes these
@@ -16,7 +16,7 @@ a slope, held-out physics)?
 * **PPO-CPG on PoWER's gait** (``--from``): the same over the best PoWER seed's weights, for
   as many physics steps as one PoWER run.
 * **Robustness**: every final policy and gait in the same closed-loop environment
-  (:class:`cpgjax.training.rl_env.CPGEnv`, native MuJoCo; an open-loop gait is its zero
+  (:class:`cpgjax.rl.env.CPGEnv`, native MuJoCo; an open-loop gait is its zero
   action): lateral pushes (``--impulse`` N s over 0.1 s, left and right, at 3 s and at 3 s +
   half a gait cycle), slopes of ``--incline`` degrees (uphill, downhill, both sides), and a
   randomised-physics transfer matrix (whole-robot mass x friction, servo gain).
@@ -81,10 +81,10 @@ def ppo_arm(config, seeds, out: Path, *, eval_every: int, theta=None, log=print)
     parameters to ``out/policy``; a finished arm is read back."""
     import jax
 
-    from cpgjax.training import rl_ppo
+    from cpgjax.rl import ppo as rl_ppo
+    from cpgjax.rl.env import CPGEnv, rollout
     from cpgjax.training.build import robot_for_task
     from cpgjax.training.checkpoint import save_pytree
-    from cpgjax.training.rl_env import CPGEnv, rollout
 
     if (out / "curve.json").exists():
         doc = json.loads((out / "curve.json").read_text())
@@ -171,10 +171,10 @@ def load_policies(config, seeds, out: Path, theta=None):
     """``(parts, params)`` of a finished PPO arm (its ``out/policy``)."""
     import jax
 
-    from cpgjax.training import rl_ppo
+    from cpgjax.rl import ppo as rl_ppo
+    from cpgjax.rl.env import CPGEnv
     from cpgjax.training.build import robot_for_task
     from cpgjax.training.checkpoint import load_pytree
-    from cpgjax.training.rl_env import CPGEnv
 
     env = CPGEnv(robot_for_task(config.task), config.env_config(), theta)
     parts = rl_ppo.build(config, env)
@@ -233,7 +233,7 @@ def conditions(impulse: float, incline_deg: float, robot) -> list[dict]:
 
 def _env_for(cond: dict, robot, config, theta=None):
     from cpgjax.physics import perturb, randomize
-    from cpgjax.training.rl_env import CPGEnv
+    from cpgjax.rl.env import CPGEnv
 
     env_cfg = config.env_config()._replace(seconds=10.0)
     model, pert = None, None
@@ -267,9 +267,9 @@ def robustness(arms: dict, config, conds: list[dict], log=print) -> dict:
     (a PPO arm over its env's weights)."""
     import jax
 
-    from cpgjax.training import rl_ppo
+    from cpgjax.rl import ppo as rl_ppo
+    from cpgjax.rl.env import rollout, zero_policy
     from cpgjax.training.build import robot_for_task
-    from cpgjax.training.rl_env import rollout, zero_policy
 
     robot = robot_for_task(config.task)
     table = {name: [] for name in arms}

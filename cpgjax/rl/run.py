@@ -1,7 +1,7 @@
 """Closed-loop PPO runs with their artefacts: what ``cpgjax rl`` and ``cpgjax eval`` write.
 
 A PPO policy modulates the CPG at every control step (CPG-RL, Bellegarda & Ijspeert, RA-L
-2022; :mod:`cpgjax.training.rl_env`), trained with brax's PPO (:mod:`cpgjax.training.rl_ppo`).
+2022; :mod:`cpgjax.rl.env`), trained with brax's PPO (:mod:`cpgjax.rl.ppo`).
 The seeds of a run train as one batch: ``jit(vmap(...))`` over seeds of chunks of PPO
 iterations; between chunks the progress line, the TensorBoard scalars and an orbax
 checkpoint of the whole carry (so ``--resume`` continues bit-identically).
@@ -38,8 +38,8 @@ import numpy as np
 from cpgjax import progress as notes
 from cpgjax.experiments.interrupts import RESULTS, Interrupted, raise_if_interrupted
 from cpgjax.io import atomic_write_text, dumps_json
-from cpgjax.training import rl_ppo
-from cpgjax.training.rl_ppo import RLConfig
+from cpgjax.rl import ppo as rl_ppo
+from cpgjax.rl.ppo import RLConfig
 
 KIND = "rl"
 LEARNER = "ppo"
@@ -201,8 +201,8 @@ HISTORY = (
 def build_parts(config: RLConfig, n_seeds: int = 1):
     """``(parts, theta_info)`` of a run: the environment with the DMP weights of
     ``config.from_run`` (or zeros) and brax's PPO pieces."""
+    from cpgjax.rl.env import CPGEnv
     from cpgjax.training.build import robot_for_task
-    from cpgjax.training.rl_env import CPGEnv
 
     robot = robot_for_task(config.task)
     theta, info = None, None
@@ -408,7 +408,7 @@ def evaluate(parts, params_batched, n_seeds: int, *, seconds: float = EVAL_SECON
     of ``distance`` (m), ``fell`` and ``qpos`` (T, nq)."""
     import jax
 
-    from cpgjax.training.rl_env import CPGEnv, rollout, zero_policy
+    from cpgjax.rl.env import CPGEnv, rollout, zero_policy
 
     env0 = parts.env
     env = (

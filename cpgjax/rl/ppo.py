@@ -37,9 +37,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpgjax.training.rl_env import CPGEnv, EnvConfig, Shaping
+from cpgjax.rl.env import CPGEnv, EnvConfig, Shaping
 
-#: Shaping presets of ``--shaping`` (:class:`cpgjax.training.rl_env.Shaping`).
+#: Shaping presets of ``--shaping`` (:class:`cpgjax.rl.env.Shaping`).
 SHAPINGS = ("default", "none")
 #: Starts of the policy (:attr:`RLConfig.policy_init`).
 POLICY_INITS = ("zero", "brax")
