@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
 from pathlib import Path
 
@@ -25,11 +27,45 @@ def _backend(name: str) -> str:
     return "mjx" if accelerator_available() else "native"
 
 
+def _has_brax() -> bool:
+    """Whether brax is installed (found, not imported: importing it loads JAX)."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("brax") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Everything printed, by Python or a library's C code (MuJoCo Warp's start-up banner),
+    goes to stderr, so that stdout holds only the JSON document."""
+    sys.stdout.flush()
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # a captured stdout: Python's alone
+        fd = None
+    saved = os.dup(fd) if fd is not None else None
+    if saved is not None:
+        os.dup2(sys.stderr.fileno(), fd)
+    try:
+        with contextlib.redirect_stdout(sys.stderr):
+            yield
+    finally:
+        sys.stderr.flush()
+        if saved is not None:
+            os.dup2(saved, fd)
+            os.close(saved)
+
+
 @user_errors
 def rl(
     task: str = typer.Argument(..., help="gallop, crawl, a robot name, or a robot.toml path"),
     envs: int = typer.Option(64, help="parallel environments per seed"),
-    steps: int = typer.Option(300_000, help="environment (control) steps per seed"),
+    steps: int = typer.Option(
+        1_000_000, help="environment (control) steps per seed, whatever --decision-steps"
+    ),
     seeds: int = typer.Option(1, help="number of seeds, trained as one batch"),
     seed: int = typer.Option(0, help="first seed"),
     backend: str = typer.Option(
@@ -47,7 +83,15 @@ def rl(
     resume: bool = typer.Option(False, help="continue the run in --out from its checkpoint"),
     seconds: float = typer.Option(None, help="training episode length (s); default 10"),
     contacts: bool = typer.Option(
-        None, help="foot contacts in the observation (default: when the spec has [[feet]])"
+        None, help="foot contacts in the observation (default: when the spec has \\[\\[feet]])"
+    ),
+    decision_steps: int = typer.Option(
+        None, help="control steps each action is held, its rewards summed (4)"
+    ),
+    markov: bool = typer.Option(
+        None,
+        help="observe the previous action, the DMP state and the actuators' state besides "
+        "the oscillators and the body (default on)",
     ),
     shaping: str = typer.Option(
         "default", help="reward shaping: default (tilt, action rate, fall) or none (progress only)"
@@ -56,13 +100,23 @@ def rl(
     frequency_bound: float = typer.Option(None, help="frequency factor in [1-b, 1+b] (0.5)"),
     policy_init: str = typer.Option(
         None,
-        help="the policy's start: brax (brax's own, a random mean; default) or zero "
-        "(the untrained policy is the open-loop gait)",
+        help="the policy's start: zero (the untrained policy is the open-loop gait; default) "
+        "or brax (brax's own, a random mean)",
     ),
-    init_std: float = typer.Option(None, help="with --policy-init zero: exploration std (0.3)"),
+    init_std: float = typer.Option(None, help="the zero start's exploration std (0.3)"),
+    keep: str = typer.Option(
+        None,
+        help="the policy kept: best (of the start and each checkpoint's, by the 10 s "
+        "evaluation episode; default) or last",
+    ),
+    discount: float = typer.Option(
+        None,
+        help="discount per decision (default: its horizon spans 4 gait cycles and the "
+        "actuation lag, docs/design.md §10)",
+    ),
     learning_rate: float = typer.Option(None, help="Adam learning rate (3e-4)"),
     entropy_cost: float = typer.Option(None, help="PPO entropy bonus (1e-3)"),
-    unroll_length: int = typer.Option(None, help="steps per unroll (20)"),
+    unroll_length: int = typer.Option(None, help="decisions per unroll (20)"),
     minibatches: int = typer.Option(None, help="minibatches (= unrolls) per iteration (4)"),
     epochs: int = typer.Option(None, help="SGD passes per iteration (4)"),
     checkpoint_every: int = typer.Option(None, help="checkpoint every K iterations (10)"),
@@ -78,46 +132,95 @@ def rl(
     as_json: bool = typer.Option(False, "--json", help="print results.json to stdout"),
 ):
     """Train a PPO policy (brax) that sets each CPG cell's amplitude and frequency from
-    proprioception at every control step; write results.json, figures, video, policy,
-    checkpoints, TensorBoard scalars (tb/) and report.html to --out.
+    proprioception once per decision (a few control steps); write results.json, figures,
+    video, policy, checkpoints, TensorBoard scalars (tb/) and report.html to --out.
 
     Env steps/s, as printed: the control steps of every env and seed in a chunk of PPO
     iterations (rollouts and updates) over its wall time."""
-    from cpgjax.experiments.interrupts import Interrupted, after_interrupt
+    # every check before JAX loads: a bad value answers at once
+    from cpgjax.rl.config import RLConfig
+    from cpgjax.rl.folder import check_out
 
+    if not _has_brax():
+        raise UserError("cpgjax rl needs brax: pip install 'cpgjax[rl]'")
     if seeds < 1:
         raise UserError(f"--seeds must be >= 1, got {seeds}")
     if time_limit is not None and not time_limit > 0:
         raise UserError(f"--time-limit must be a positive number of seconds, got {time_limit}")
     if resume and not checkpoints:
         raise UserError("--resume needs checkpoints; drop --no-checkpoints or --resume")
+    if backend not in ("auto", "native", "mjx"):
+        raise UserError(f"--backend must be auto, native or mjx, got {backend!r}")
     out = out or Path("runs") / f"{Path(task).stem}-ppo"
+    given = {
+        "seconds": seconds,
+        "contacts": contacts,
+        "decision_steps": decision_steps,
+        "markov": markov,
+        "amplitude_bound": amplitude_bound,
+        "frequency_bound": frequency_bound,
+        "learning_rate": learning_rate,
+        "entropy_cost": entropy_cost,
+        "discounting": discount,
+        "unroll_length": unroll_length,
+        "num_minibatches": minibatches,
+        "num_updates_per_batch": epochs,
+        "checkpoint_every": checkpoint_every,
+        "mjx_impl": mjx_impl,
+        "from_run": None if from_run is None else str(from_run),
+        "policy_init": policy_init,
+        "init_std": init_std,
+        "keep": keep,
+    }
+    cfg = RLConfig(task=task, n_envs=envs, total_steps=steps, shaping=shaping)
+    cfg = cfg.replace(**{k: v for k, v in given.items() if v is not None}).validate()
+    check_out(out, resume)
     created = not out.exists()
+    quiet = _stdout_to_stderr() if as_json else contextlib.nullcontext()
+    with quiet:
+        results = _train(
+            cfg,
+            backend,
+            seed,
+            seeds,
+            out,
+            created,
+            resume,
+            as_json,
+            video,
+            figures,
+            checkpoints,
+            time_limit,
+        )
+    if as_json:
+        emit_json(results)
+        return
+    _summary(results)
+    typer.echo(f"results in {out}/ (results.json, returns.png, progress.png, policy/, tb/)")
+    typer.echo(f"report: {out / 'report.html'}")
+
+
+def _train(
+    cfg,
+    backend,
+    seed,
+    seeds,
+    out,
+    created,
+    resume,
+    as_json,
+    video,
+    figures,
+    checkpoints,
+    time_limit,
+) -> dict:
+    from cpgjax.experiments.interrupts import Interrupted, after_interrupt
+
     try:
-        from cpgjax.rl.ppo import RLConfig
         from cpgjax.rl.run import rl_run
 
-        given = {
-            "seconds": seconds,
-            "contacts": contacts,
-            "amplitude_bound": amplitude_bound,
-            "frequency_bound": frequency_bound,
-            "learning_rate": learning_rate,
-            "entropy_cost": entropy_cost,
-            "unroll_length": unroll_length,
-            "num_minibatches": minibatches,
-            "num_updates_per_batch": epochs,
-            "checkpoint_every": checkpoint_every,
-            "mjx_impl": mjx_impl,
-            "from_run": None if from_run is None else str(from_run),
-            "policy_init": policy_init,
-            "init_std": init_std,
-        }
-        cfg = RLConfig(task=task, n_envs=envs, total_steps=steps, shaping=shaping)
-        cfg = cfg.replace(**{k: v for k, v in given.items() if v is not None})
-        cfg.validate()  # before the backend: a bad count says so without loading JAX
         cfg = cfg.replace(backend=_backend(backend)).validate()
-        results = rl_run(
+        return rl_run(
             cfg,
             list(range(seed, seed + seeds)),
             out,
@@ -134,12 +237,6 @@ def rl(
     except KeyboardInterrupt:
         typer.echo(after_interrupt(out, created=created), err=True)
         raise typer.Exit(130) from None
-    if as_json:
-        emit_json(results)
-        return
-    _summary(results)
-    typer.echo(f"results in {out}/ (results.json, returns.png, progress.png, policy/, tb/)")
-    typer.echo(f"report: {out / 'report.html'}")
 
 
 def _summary(results: dict) -> None:

@@ -53,7 +53,6 @@ change the dynamics).
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -66,62 +65,15 @@ from cpgjax.physics import feedback as fbm
 from cpgjax.physics import perturb
 from cpgjax.physics.actuation import ctrl_from_targets, safe_ctrl, unstable
 from cpgjax.physics.geometry import quat_rotate
+from cpgjax.rl.config import ENV_BACKENDS, EnvConfig, Shaping
 
-ENV_BACKENDS = ("native", "mjx")
+__all__ = ["ENV_BACKENDS", "CPGEnv", "EnvConfig", "Shaping", "rollout", "zero_policy"]
+
 #: MuJoCo Warp's foot contact (m): a sphere foot this close to the floor touches it.
 CONTACT_MARGIN = 0.002
-
-
-class Shaping(NamedTuple):
-    """Weights of the reward's shaping terms (module docstring); 0 turns a term off."""
-
-    tilt: float = 0.5  # m/s equivalent per unit (1 - up_z)
-    action_rate: float = 0.1  # m/s equivalent per unit mean squared action change
-    fall: float = 0.5  # m, once, at a fall
-
-    @classmethod
-    def none(cls) -> Shaping:
-        return cls(0.0, 0.0, 0.0)
-
-
-class EnvConfig(NamedTuple):
-    """Settings of :class:`CPGEnv`; validated by :meth:`check`."""
-
-    backend: str = "native"
-    seconds: float = 10.0  # episode length, s
-    amplitude_bound: float = 0.5  # amplitude scale in [1 - b, 1 + b]
-    frequency_bound: float = 0.5  # frequency factor in [1 - b, 1 + b]
-    contacts: bool | None = None  # foot contacts in the observation; None: when the spec has feet
-    shaping: Shaping = Shaping()
-    fall_tilt: float = 1.2  # rad
-    fall_height: float = 0.4  # x the keyframe torso height
-    mjx_impl: str | None = None  # "jax" (default) or "warp"
-    nthread: int | None = None  # native threads (default: all cores)
-    amp_mode: str = "unit"
-    n_basis: int = 50
-    #: MuJoCo Warp only: the worlds that one program vmaps over (envs x seeds); its contact
-    #: and constraint buffers are shared by them and sized for that many.
-    warp_worlds: int = 1
-
-    def check(self) -> EnvConfig:
-        if self.backend not in ENV_BACKENDS:
-            raise ValueError(
-                f"unknown backend {self.backend!r} for the closed-loop environment; use one of "
-                f"{', '.join(ENV_BACKENDS)}"
-            )
-        if not (self.seconds > 0 and math.isfinite(self.seconds)):
-            raise ValueError(f"--seconds must be a positive episode length, got {self.seconds!r}")
-        for name in ("amplitude_bound", "frequency_bound"):
-            v = getattr(self, name)
-            if not (0.0 <= v < 1.0):
-                raise ValueError(f"{name} must be in [0, 1) (a fraction of the gait's), got {v!r}")
-        if any(not (w >= 0 and math.isfinite(w)) for w in self.shaping):
-            raise ValueError(f"shaping weights must be finite and >= 0, got {tuple(self.shaping)}")
-        if not (0.0 < self.fall_tilt <= math.pi):
-            raise ValueError(f"fall_tilt must be in (0, pi] rad, got {self.fall_tilt!r}")
-        if not (0.0 <= self.fall_height < 1.0):
-            raise ValueError(f"fall_height must be in [0, 1), got {self.fall_height!r}")
-        return self
+#: The controller's own lag (s): on the GhostDog an amplitude change reaches 63 % of its
+#: effect on the joint targets after 0.19 s (the oscillator's radius and the DMP's filter).
+CONTROLLER_LAG = 0.2
 
 
 # --- the modulated controller (pure) -------------------------------------------------------
@@ -274,8 +226,13 @@ class NativePhysics:
         return out
 
     def split(self, states):
-        nq, nv = self.model.nq, self.model.nv
-        return states[..., 1 : 1 + nq], states[..., 1 + nq : 1 + nq + nv]
+        """qpos, qvel and act of ``mjSTATE_FULLPHYSICS`` vectors (time, qpos, qvel, act, ...)."""
+        nq, nv, na = self.model.nq, self.model.nv, self.model.na
+        return (
+            states[..., 1 : 1 + nq],
+            states[..., 1 + nq : 1 + nq + nv],
+            states[..., 1 + nq + nv : 1 + nq + nv + na],
+        )
 
     def host_step(self, bits, ctrl, step):
         """Host side (NumPy): ``bits`` (..., 2 nstate) uint32, ``ctrl`` (..., nu) float32,
@@ -302,7 +259,7 @@ class NativePhysics:
         t_end = states[:, 0] + self.n_substeps * self.model.opt.timestep
         stalled = np.abs(out[:, -1, 0] - t_end) > 0.5 * self.model.opt.timestep
         final = np.ascontiguousarray(out[:, -1])
-        qpos, qvel = self.split(final)
+        qpos, qvel, act = self.split(final)
         diverged = bad.any(-1) | stalled | np.asarray(unstable(qpos, qvel, self.max_speed))
         contact = self._contacts(sens[:, -1])
         with np.errstate(invalid="ignore", over="ignore"):
@@ -310,6 +267,7 @@ class NativePhysics:
                 final.view(np.uint32).reshape(lead + (2 * self.nstate,)),
                 qpos.astype(np.float32).reshape(lead + (-1,)),
                 qvel.astype(np.float32).reshape(lead + (-1,)),
+                act.astype(np.float32).reshape(lead + (-1,)),
                 contact.reshape(lead + (self.n_feet,)),
                 diverged.reshape(lead),
             )
@@ -322,6 +280,7 @@ class NativePhysics:
             jax.ShapeDtypeStruct(lead + (2 * self.nstate,), jnp.uint32),
             jax.ShapeDtypeStruct(lead + (nq,), jnp.float32),
             jax.ShapeDtypeStruct(lead + (nv,), jnp.float32),
+            jax.ShapeDtypeStruct(lead + (self.model.na,), jnp.float32),
             jax.ShapeDtypeStruct(lead + (self.n_feet,), jnp.float32),
             jax.ShapeDtypeStruct(lead, jnp.bool_),
         )
@@ -330,11 +289,12 @@ class NativePhysics:
         )
 
     def initial(self):
-        qpos, qvel = self.split(self.state0)
+        qpos, qvel, act = self.split(self.state0)
         return {
             "bits": jnp.asarray(self.state0.view(np.uint32)),
             "qpos": jnp.asarray(qpos, jnp.float32),
             "qvel": jnp.asarray(qvel, jnp.float32),
+            "act": jnp.asarray(act, jnp.float32),
             "contact": jnp.asarray(self.contact0, jnp.float32),
         }
 
@@ -393,6 +353,9 @@ class CPGEnv(Env):
         self.substeps = int(robot.controller_substeps)
         self.n_substeps = int(robot.n_substeps)
         self.n_steps = robot.n_steps(config.seconds)
+        self.decision_steps = int(config.decision_steps)
+        #: Decisions per episode: the episode's control steps, the last decision whole.
+        self.n_decisions = -(-self.n_steps // self.decision_steps)
         # RK4 must stay stable at the highest frequency the action can ask for
         top = modulate(params, 1.0, 1.0 + config.frequency_bound)
         controller.check_step(top, self.dt, self.substeps)
@@ -402,6 +365,7 @@ class CPGEnv(Env):
         self.height0 = float(robot.qpos0[2])
         self.perturbation = None if perturbation is None else perturb.Perturbation(*perturbation)
         model = robot.model if model is None else model
+        self.base_model = model  # before a perturbation's incline
         push = None
         if self.perturbation is not None:
             self.perturbation.check()
@@ -541,6 +505,38 @@ class CPGEnv(Env):
             return physics["qpos"], physics["qvel"]
         return physics.qpos.astype(jnp.float32), physics.qvel.astype(jnp.float32)
 
+    def act(self, physics):
+        """The actuators' internal state (na,): a filtered actuator's output (empty if none)."""
+        if self._native is not None:
+            return physics["act"]
+        return physics.act.astype(jnp.float32)
+
+    @property
+    def decision_seconds(self) -> float:
+        """The time one decision lasts: ``decision_steps`` control steps (s)."""
+        return self.decision_steps * self.dt
+
+    @property
+    def gait_period(self) -> float:
+        """The unmodulated gait's cycle (s): half a cycle at the ascending frequency, half at
+        the descending one (paper 2.1.1), the slowest cell's."""
+        c = self.params.cpg
+        asc, desc = np.asarray(c.ascending_freq, float), np.asarray(c.descending_freq, float)
+        return float(np.max(0.5 / asc + 0.5 / desc))
+
+    @property
+    def actuation_lag(self) -> float:
+        """From an action to the joints (s): the controller's lag (:data:`CONTROLLER_LAG`)
+        plus the slowest first-order filter of the model's actuators (``dynprm[0]``)."""
+        import mujoco
+
+        m = self.model
+        filt = np.isin(
+            m.actuator_dyntype, [mujoco.mjtDyn.mjDYN_FILTER, mujoco.mjtDyn.mjDYN_FILTEREXACT]
+        )
+        tau = float(np.max(m.actuator_dynprm[filt, 0])) if filt.any() else 0.0
+        return CONTROLLER_LAG + tau
+
     def contact(self, physics):
         if self._native is not None:
             return physics["contact"]
@@ -562,6 +558,12 @@ class CPGEnv(Env):
             gravity,
             qvel[3:6],  # free joint: angular velocity, body frame
         ]
+        if self.config.markov:
+            # with these the state of the controller is observed whole: the action held
+            # (which the action-rate term penalises changing), the DMPs' filter state and
+            # the actuators' filter outputs, which lag the targets
+            d = ps["ctrl"].dmp
+            parts += [ps["action"], d.y, d.z, self.act(ps["physics"])]
         if self.contacts:
             parts.append(self.contact(ps["physics"]))
         obs = jnp.concatenate([jnp.asarray(p, jnp.float32).reshape(-1) for p in parts])
@@ -582,8 +584,8 @@ class CPGEnv(Env):
     def physics_step(self, physics, ctrl, t):
         """``(physics, diverged)`` after one control step under ``ctrl`` (nu,)."""
         if self._native is not None:
-            bits, qpos, qvel, contact, div = self._native.step(physics["bits"], ctrl, t)
-            return {"bits": bits, "qpos": qpos, "qvel": qvel, "contact": contact}, div
+            bits, qpos, qvel, act, contact, div = self._native.step(physics["bits"], ctrl, t)
+            return {"bits": bits, "qpos": qpos, "qvel": qvel, "act": act, "contact": contact}, div
         d = physics
         if self.push is not None:
             dtype = d.qpos.dtype
@@ -593,8 +595,9 @@ class CPGEnv(Env):
         d, _, div = ep.mjx_control_step(self.spec, self.mjx_model, d, ctrl)
         return d, div
 
-    def step(self, state: State, action) -> State:
-        ps = state.pipeline_state
+    def control_step(self, ps, action):
+        """One control step under ``action`` (clipped): ``(ps, progress (m), upright, fell)``;
+        ``ps["action"]`` becomes the action held."""
         a = jnp.clip(action, -1.0, 1.0).astype(jnp.float32)
         cstate, _, ctrl = self.controls(ps["ctrl"], a, ps["weights"])
         qpos0, _ = self.qpos_qvel(ps["physics"])
@@ -609,15 +612,38 @@ class CPGEnv(Env):
             | (qpos[2] < self.config.fall_height * self.height0)
             | ~jnp.isfinite(progress)
         )
-        w = self.config.shaping
-        rate = jnp.mean((a - ps["action"]) ** 2)
-        reward = progress - self.dt * (w.tilt * (1.0 - upright) + w.action_rate * rate)
-        reward = jnp.where(jnp.isfinite(reward), reward, 0.0) - w.fall * fell
         new = dict(ps, physics=physics, ctrl=cstate, action=a, t=ps["t"] + 1)
-        metrics = {
-            "progress": jnp.where(jnp.isfinite(progress), progress, 0.0),
-            "fall": fell.astype(jnp.float32),
-        }
+        return new, jnp.where(jnp.isfinite(progress), progress, 0.0), upright, fell
+
+    def step(self, state: State, action) -> State:
+        """One decision: ``action`` held for ``decision_steps`` control steps. The reward
+        (m/s) is the decision's forward progress over its duration, less the shaping terms
+        (module docstring); progress and shaping stop counting at a fall."""
+        ps = state.pipeline_state
+        a = jnp.clip(action, -1.0, 1.0).astype(jnp.float32)
+        rate = jnp.mean((a - ps["action"]) ** 2)
+
+        def one(carry, _):
+            ps, fell, progress, lean = carry
+            ps, dx, upright, f = self.control_step(ps, a)
+            alive = ~fell
+            progress = progress + jnp.where(alive, dx, 0.0)
+            lean = lean + jnp.where(alive, 1.0 - upright, 0.0)
+            return (ps, fell | f, progress, lean), None
+
+        zero = jnp.zeros((), jnp.float32)
+        carry = (ps, jnp.zeros((), bool), zero, zero)
+        if self.decision_steps == 1:
+            (new, fell, progress, lean), _ = one(carry, None)
+        else:
+            (new, fell, progress, lean), _ = jax.lax.scan(
+                one, carry, None, length=self.decision_steps
+            )
+        w = self.config.shaping
+        tau = self.decision_seconds
+        reward = progress / tau - w.tilt * lean / self.decision_steps - w.action_rate * rate
+        reward = jnp.where(jnp.isfinite(reward), reward, 0.0) - (w.fall / tau) * fell
+        metrics = {"progress": progress, "fall": fell.astype(jnp.float32)}
         return state.replace(
             pipeline_state=new,
             obs=self._obs(new),
@@ -634,30 +660,33 @@ class CPGEnv(Env):
 def rollout(
     env: CPGEnv, policy, key, n_steps: int | None = None, *, record: bool = False, theta=None
 ):
-    """One episode of ``n_steps`` (default the env's) from the reset state under ``policy``
-    (``(obs, key) -> action``), without termination: ``(distance, fell, qpos or None)``.
-    ``distance`` is the torso's forward displacement at the end (m), as in ``cpgjax train``;
-    ``fell`` whether a fall (or divergence) happened on the way; with ``record`` the qpos
-    (T, nq) after each control step. ``theta`` (P,): other DMP weights than the env's. Pure;
-    vmap it over keys, policies or thetas."""
+    """One episode of ``n_steps`` control steps (default the env's) from the reset state
+    under ``policy`` (``(obs, key) -> action``), which decides every ``decision_steps``
+    control steps (the action held between), without termination: ``(distance, fell, qpos
+    or None)``. ``distance`` is the torso's forward displacement at the end (m), as in
+    ``cpgjax train``; ``fell`` whether a fall (or divergence) happened on the way; with
+    ``record`` the qpos (T, nq) after each control step. ``theta`` (P,): other DMP weights
+    than the env's. Pure; vmap it over keys, policies or thetas."""
     n = env.n_steps if n_steps is None else int(n_steps)
     state = env.reset(key)
+    ps0 = state.pipeline_state
     if theta is not None:
         w = jnp.asarray(theta, jnp.float32).reshape(env.weights.shape)
-        state = state.replace(pipeline_state=dict(state.pipeline_state, weights=w))
+        ps0 = dict(ps0, weights=w)
+    k = env.decision_steps
 
-    def body(carry, k):
-        s, fell = carry
-        a = policy(s.obs, k)
-        s = env.step(s, a)
-        qpos, _ = env.qpos_qvel(s.pipeline_state["physics"])
-        rec = qpos if record else None
-        return (s, fell | (s.done > 0)), rec
+    def body(carry, key):
+        ps, fell = carry
+        decide = ps["t"] % k == 0
+        a = jnp.where(decide, jnp.clip(policy(env._obs(ps), key), -1.0, 1.0), ps["action"])
+        ps, _, _, f = env.control_step(ps, a)
+        qpos, _ = env.qpos_qvel(ps["physics"])
+        return (ps, fell | f), (qpos if record else None)
 
     keys = jax.random.split(key, n)
-    (final, fell), rec = jax.lax.scan(body, (state, jnp.zeros((), bool)), keys)
-    qpos0, _ = env.qpos_qvel(state.pipeline_state["physics"])
-    qpos1, _ = env.qpos_qvel(final.pipeline_state["physics"])
+    (final, fell), rec = jax.lax.scan(body, (ps0, jnp.zeros((), bool)), keys)
+    qpos0, _ = env.qpos_qvel(ps0["physics"])
+    qpos1, _ = env.qpos_qvel(final["physics"])
     dist = jnp.dot(qpos1[0:3] - qpos0[0:3], jnp.asarray(env.forward, jnp.float32))
     return dist, fell, rec
 

@@ -28,21 +28,17 @@ start; by default the envs' first episodes are staggered, :attr:`RLConfig.stagge
 
 from __future__ import annotations
 
-import dataclasses
 import functools
-import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpgjax.rl.env import CPGEnv, EnvConfig, Shaping
+from cpgjax.rl.config import POLICY_INITS, SHAPINGS, RLConfig, derived_discount
+from cpgjax.rl.env import CPGEnv
 
-#: Shaping presets of ``--shaping`` (:class:`cpgjax.rl.env.Shaping`).
-SHAPINGS = ("default", "none")
-#: Starts of the policy (:attr:`RLConfig.policy_init`).
-POLICY_INITS = ("zero", "brax")
+__all__ = ["POLICY_INITS", "SHAPINGS", "RLConfig", "build", "make_rl_train", "policy_fn"]
 
 
 def zero_action_init(policy_params, action_size: int, std: float):
@@ -60,131 +56,6 @@ def zero_action_init(policy_params, action_size: int, std: float):
     bias = jnp.concatenate([jnp.zeros(action_size), jnp.full(action_size, pre)]).astype(bias.dtype)
     new = dict(layers, **{last: {"kernel": jnp.zeros_like(kernel), "bias": bias}})
     return {**policy_params, "params": new}
-
-
-@dataclasses.dataclass(frozen=True)
-class RLConfig:
-    """Every setting of a closed-loop PPO run; validated by :meth:`validate`."""
-
-    task: str = "gallop"
-    backend: str = "native"  # native or mjx (the CLI resolves auto)
-    n_envs: int = 64
-    total_steps: int = 300_000  # environment (control) steps per seed
-    seconds: float = 10.0  # episode length
-    amplitude_bound: float = 0.5
-    frequency_bound: float = 0.5
-    contacts: bool | None = None
-    shaping: str = "default"
-    from_run: str | None = None  # an episodic run's folder whose learned theta is modulated
-    mjx_impl: str | None = None
-    # PPO (brax's names)
-    unroll_length: int = 20
-    num_minibatches: int = 4
-    num_updates_per_batch: int = 4
-    learning_rate: float = 3e-4
-    entropy_cost: float = 1e-3
-    discounting: float = 0.97
-    gae_lambda: float = 0.95
-    clipping_epsilon: float = 0.2
-    max_grad_norm: float | None = 1.0
-    reward_scaling: float | None = None  # None: 1 / control_dt (rewards in m/s)
-    normalize_observations: bool = True
-    policy_hidden: tuple[int, ...] = (64, 64)
-    value_hidden: tuple[int, ...] = (64, 64)
-    checkpoint_every: int = 10  # iterations
-    #: Start env i's first episode i/n_envs of the way in (a shorter first episode), so the
-    #: envs' episodes are spread over time and every iteration samples every part of an
-    #: episode (otherwise all start together, from the same keyframe, and each iteration
-    #: sees one part: the start transient or the steady gait). False: brax's own start.
-    stagger: bool = True
-    #: The policy's start: "brax" (brax's own initialisation, as mujoco_playground trains:
-    #: a random mean, std softplus(0) = 0.69) or "zero" (its output layer zeroed, so the
-    #: untrained deterministic policy is the zero action, the open-loop gait, with
-    #: exploration std ``init_std`` before the tanh). Measured on the gallop
-    #: (docs/results/rl/): from brax's start the returns rise as PPO undoes the random
-    #: modulation; from the zero start they fell.
-    policy_init: str = "brax"
-    init_std: float = 0.3
-
-    def replace(self, **kw) -> RLConfig:
-        return dataclasses.replace(self, **kw)
-
-    def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["policy_hidden"] = list(self.policy_hidden)
-        d["value_hidden"] = list(self.value_hidden)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> RLConfig:
-        names = {f.name for f in dataclasses.fields(cls)}
-        kw = {k: v for k, v in d.items() if k in names}
-        for k in ("policy_hidden", "value_hidden"):
-            if k in kw:
-                kw[k] = tuple(int(x) for x in kw[k])
-        return cls(**kw)
-
-    @property
-    def steps_per_iteration(self) -> int:
-        """Environment steps of one PPO iteration: every env unrolls ``unroll_length`` steps
-        ``num_minibatches`` times (brax's ``batch_size = n_envs``)."""
-        return self.n_envs * self.unroll_length * self.num_minibatches
-
-    @property
-    def n_iterations(self) -> int:
-        return self.total_steps // self.steps_per_iteration
-
-    def validate(self) -> RLConfig:
-        def count(flag, v, low=1):
-            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
-                raise ValueError(f"{flag} must be an integer >= {low}, got {v!r}")
-
-        count("--envs", self.n_envs)
-        count("--steps", self.total_steps)
-        count("--unroll-length", self.unroll_length)
-        count("--minibatches", self.num_minibatches)
-        count("--epochs", self.num_updates_per_batch)
-        count("--checkpoint-every", self.checkpoint_every)
-        if self.total_steps < self.steps_per_iteration:
-            raise ValueError(
-                f"--steps {self.total_steps} is fewer than one PPO iteration "
-                f"({self.n_envs} envs x {self.unroll_length} steps x {self.num_minibatches} "
-                f"minibatches = {self.steps_per_iteration} steps); raise --steps or lower --envs"
-            )
-        if self.policy_init not in POLICY_INITS:
-            raise ValueError(
-                f"policy_init must be one of {', '.join(POLICY_INITS)}, got {self.policy_init!r}"
-            )
-        if not (self.init_std > 0.001 and math.isfinite(self.init_std)):
-            raise ValueError(f"init_std must be > 0.001, got {self.init_std!r}")
-        if self.shaping not in SHAPINGS:
-            raise ValueError(
-                f"--shaping must be one of {', '.join(SHAPINGS)}, got {self.shaping!r}"
-            )
-        for name in ("learning_rate", "discounting", "gae_lambda", "clipping_epsilon"):
-            v = getattr(self, name)
-            if not (v > 0 and math.isfinite(v)):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
-        if not (self.discounting < 1 and self.gae_lambda <= 1):
-            raise ValueError("discounting must be < 1 and gae_lambda <= 1")
-        if self.entropy_cost < 0:
-            raise ValueError(f"entropy_cost must be >= 0, got {self.entropy_cost!r}")
-        self.env_config().check()
-        return self
-
-    def env_config(self, worlds: int | None = None) -> EnvConfig:
-        """The environment's settings; ``worlds``: envs x seeds one program steps (MuJoCo
-        Warp sizes its shared buffers for them; default ``n_envs``)."""
-        return EnvConfig(
-            warp_worlds=self.n_envs if worlds is None else int(worlds),
-            backend=self.backend,
-            seconds=self.seconds,
-            amplitude_bound=self.amplitude_bound,
-            frequency_bound=self.frequency_bound,
-            contacts=self.contacts,
-            shaping=Shaping() if self.shaping == "default" else Shaping.none(),
-            mjx_impl=self.mjx_impl,
-        )
 
 
 class Carry(NamedTuple):
@@ -205,6 +76,7 @@ class Parts(NamedTuple):
     init: object  # key -> Carry
     iteration: object  # Carry -> (Carry, metrics)
     reward_scaling: float
+    discounting: float  # per decision
 
 
 def build(config: RLConfig, env: CPGEnv | None = None, theta=None) -> Parts:
@@ -225,7 +97,7 @@ def build(config: RLConfig, env: CPGEnv | None = None, theta=None) -> Parts:
 
         env = CPGEnv(robot_for_task(config.task), config.env_config(), theta)
     n_envs = config.n_envs
-    wrapped = wrappers.wrap(env, episode_length=env.n_steps, action_repeat=1)
+    wrapped = wrappers.wrap(env, episode_length=env.n_decisions, action_repeat=1)
     normalize = running_statistics.normalize if config.normalize_observations else (lambda x, y: x)
     ppo_network = ppo_networks.make_ppo_networks(
         env.observation_size,
@@ -238,12 +110,13 @@ def build(config: RLConfig, env: CPGEnv | None = None, theta=None) -> Parts:
     optimizer = optax.adam(learning_rate=config.learning_rate)
     if config.max_grad_norm is not None:
         optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optimizer)
-    reward_scaling = 1.0 / env.dt if config.reward_scaling is None else float(config.reward_scaling)
+    reward_scaling = float(config.reward_scaling)
+    discounting = discount_of(config, env)
     loss_fn = functools.partial(
         ppo_losses.compute_ppo_loss,
         ppo_network=ppo_network,
         entropy_cost=config.entropy_cost,
-        discounting=config.discounting,
+        discounting=discounting,
         reward_scaling=reward_scaling,
         gae_lambda=config.gae_lambda,
         clipping_epsilon=config.clipping_epsilon,
@@ -328,12 +201,13 @@ def build(config: RLConfig, env: CPGEnv | None = None, theta=None) -> Parts:
         done = extras["episode_done"]
         em = extras["episode_metrics"]
         # whole episodes: those that fell or ran their full length (not a staggered first one)
-        whole = done * jnp.maximum(em["fall"], (em["length"] >= env.n_steps).astype(done.dtype))
+        whole = done * jnp.maximum(em["fall"], (em["length"] >= env.n_decisions).astype(done.dtype))
         metrics = {
             "step_reward": jnp.mean(data.reward),
             "episodes": jnp.sum(whole),
             "falls": jnp.sum(done * em["fall"]),
-            "episode_return_sum": jnp.sum(em["sum_reward"] * whole),
+            # rewards are m/s over a decision: x its duration, the return is in metres
+            "episode_return_sum": jnp.sum(em["sum_reward"] * whole) * env.decision_seconds,
             "episode_distance_sum": jnp.sum(em["progress"] * whole),
             **jax.tree_util.tree_map(jnp.mean, loss_metrics),
         }
@@ -347,7 +221,7 @@ def build(config: RLConfig, env: CPGEnv | None = None, theta=None) -> Parts:
         key_policy, key_value = jax.random.split(global_key)
         env_state = wrapped.reset(jax.random.split(key_env, n_envs))
         if config.stagger:
-            offsets = (jnp.arange(n_envs) * env.n_steps) // n_envs
+            offsets = (jnp.arange(n_envs) * env.n_decisions) // n_envs
             env_state.info["steps"] = offsets.astype(env_state.info["steps"].dtype)
         policy = ppo_network.policy_network.init(key_policy)
         if config.policy_init == "zero":
@@ -365,7 +239,17 @@ def build(config: RLConfig, env: CPGEnv | None = None, theta=None) -> Parts:
         epoch_key, local_key = jax.random.split(local_key)  # brax's one epoch
         return Carry(training_state, env_state, jax.random.split(epoch_key, 1)[0])
 
-    return Parts(env, config, ppo_network, make_policy, init, iteration, reward_scaling)
+    return Parts(
+        env, config, ppo_network, make_policy, init, iteration, reward_scaling, discounting
+    )
+
+
+def discount_of(config: RLConfig, env: CPGEnv) -> float:
+    """The discount per decision: ``config.discounting``, or the one derived from the
+    decision period, the gait's period and the actuation lag (:func:`derived_discount`)."""
+    if config.discounting is not None:
+        return float(config.discounting)
+    return derived_discount(env.decision_seconds, env.gait_period, env.actuation_lag)
 
 
 def run_iterations(parts: Parts, carry: Carry, n: int):

@@ -32,6 +32,7 @@ import json
 import shutil
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -39,9 +40,9 @@ from cpgjax import progress as notes
 from cpgjax.experiments.interrupts import RESULTS, Interrupted, raise_if_interrupted
 from cpgjax.io import atomic_write_text, dumps_json
 from cpgjax.rl import ppo as rl_ppo
-from cpgjax.rl.ppo import RLConfig
+from cpgjax.rl.config import RLConfig
+from cpgjax.rl.folder import KIND, check_out
 
-KIND = "rl"
 LEARNER = "ppo"
 LABEL = "PPO-CPG"
 #: Episode length of the before/after evaluation (s), as ``cpgjax train``'s default.
@@ -83,29 +84,6 @@ def theta_from_run(run: str | Path, robot_name: str):
 
 
 # --- the output folder -------------------------------------------------------------------------
-
-
-def check_out(out: Path, resume: bool) -> None:
-    """Refuse a folder holding anything but this kind of run (or any run, without --resume),
-    and ``--resume`` with nothing to resume."""
-    meta = out / "checkpoints" / "run.json"
-    if not out.exists():
-        if resume:
-            raise ValueError(f"--resume: {out} does not exist, so there is nothing to resume")
-        return
-    if not out.is_dir():
-        raise ValueError(f"--out {out} exists and is not a directory")
-    entries = [p for p in out.iterdir() if not p.name.startswith(".")]
-    if not entries:
-        if resume:
-            raise ValueError(f"--resume: {out} is empty, so there is nothing to resume")
-        return
-    if not resume:
-        raise ValueError(
-            f"output directory {out} is not empty; choose a new --out (or --resume a run there)"
-        )
-    if not meta.exists():
-        raise ValueError(f"--resume: {out} holds no cpgjax rl checkpoint; choose a new --out")
 
 
 class _Checkpoints:
@@ -195,6 +173,8 @@ HISTORY = (
     "v_loss",
     "entropy_loss",
     "seconds",
+    "eval_distance",  # the deterministic policy's evaluation episode after the chunk (NaN
+    "eval_fell",  # in the iterations that end no chunk)
 )
 
 
@@ -210,6 +190,37 @@ def build_parts(config: RLConfig, n_seeds: int = 1):
         theta, info = theta_from_run(config.from_run, robot.name)
     env = CPGEnv(robot, config.env_config(config.n_envs * n_seeds), theta)
     return rl_ppo.build(config, env), info
+
+
+def score(distance, fell):
+    """What the kept policy is chosen by: not fallen first, then the distance (m)."""
+    distance, fell = np.asarray(distance, np.float32), np.asarray(fell, bool)
+    # float32, as a checkpoint restores it
+    return (np.where(np.isfinite(distance), distance, -np.inf) - 1e6 * fell).astype(np.float32)
+
+
+class Kept(NamedTuple):
+    """The best policy so far per seed: its parameters (batched over seeds), its
+    :func:`score` and the iteration after which it was evaluated (0: the start)."""
+
+    params: object
+    score: np.ndarray
+    iteration: np.ndarray
+
+    def update(self, params, new_score, iteration: int) -> Kept:
+        import jax
+
+        better = np.asarray(new_score) > np.asarray(self.score)
+
+        def pick(old, new):
+            mask = better.reshape((-1,) + (1,) * (np.ndim(new) - 1))
+            return jax.numpy.where(mask, new, old)
+
+        return Kept(
+            jax.tree_util.tree_map(pick, self.params, params),
+            np.where(better, new_score, self.score).astype(np.float32),
+            np.where(better, iteration, self.iteration).astype(np.int32),
+        )
 
 
 def rl_run(
@@ -247,6 +258,18 @@ def rl_run(
     init = jax.jit(jax.vmap(parts.init))
     carry = init(keys)
     compiled, compile_s = {}, [0.0]
+    eval_env = evaluation_env(parts)
+    t0 = time.perf_counter()
+    evaluate_batch = (
+        jax.jit(jax.vmap(lambda p: evaluation_episode(parts, eval_env, p)))
+        .lower(rl_ppo.params_of(carry))
+        .compile()
+    )
+    compile_s[0] += time.perf_counter() - t0
+    # the policy kept: the start (the zero action with --policy-init zero) until a chunk's
+    # policy does better in the evaluation episode (config.keep == "best")
+    d0, f0 = (np.asarray(x) for x in evaluate_batch(rl_ppo.params_of(carry)))
+    kept = Kept(rl_ppo.params_of(carry), score(d0, f0), np.zeros(len(seeds), np.int32))
 
     def program(n: int):
         """The compiled chunk of ``n`` iterations (compiled ahead, its time kept apart)."""
@@ -265,9 +288,9 @@ def rl_run(
         if checkpoints:
             ckpt = _Checkpoints(out / "checkpoints", meta)
             if resume:
-                got = ckpt.restore(carry, HISTORY, len(seeds))
+                got = ckpt.restore((carry, kept), HISTORY, len(seeds))
                 if got is not None:
-                    start, carry, history = got
+                    start, (carry, kept), history = got
         bar = _Bar(n_it, start, config.steps_per_iteration * len(seeds)) if progress else None
         tb = _TensorBoard(out, seeds, config, env)
         # a resumed run: its iterations so far are in the event files the first part wrote
@@ -292,13 +315,18 @@ def rl_run(
                 dt = time.perf_counter() - t0
                 rows = {k: np.asarray(m[k], np.float64).T for k in HISTORY if k in m}
                 rows["seconds"] = np.full((n, len(seeds)), dt / n)
+                d, f = (np.asarray(x) for x in evaluate_batch(rl_ppo.params_of(carry)))
+                for key, v in (("eval_distance", d), ("eval_fell", f)):
+                    rows[key] = np.full((n, len(seeds)), np.nan)
+                    rows[key][-1] = v
                 history = {k: np.concatenate([history[k], rows[k]]) for k in HISTORY}
                 tb.write(history, it)
                 it += n
+                kept = kept.update(rl_ppo.params_of(carry), score(d, f), it)
                 if ckpt is not None:
-                    ckpt.save(it, carry, history)
+                    ckpt.save(it, (carry, kept), history)
                 if bar:
-                    bar.update(it, history, env.n_steps)
+                    bar.update(it, history, eval_env.n_steps * eval_env.dt)
                 if flag() or (should_stop is not None and should_stop()):
                     break
         if bar:
@@ -312,7 +340,8 @@ def rl_run(
         if ckpt is not None:
             ckpt.close()
     train_s = float(np.nansum(history["seconds"][start:, 0])) if start < n_it else 0.0
-    params = rl_ppo.params_of(carry)
+    last = rl_ppo.params_of(carry)
+    params = kept.params if config.keep == "best" else last
     from cpgjax.training.checkpoint import save_pytree
 
     policy_dir = out / "policy"
@@ -328,6 +357,7 @@ def rl_run(
         theta_info=theta_info,
         video=video,
         figures=figures,
+        kept_iteration=kept.iteration if config.keep == "best" else None,
         timing={
             "train_s": train_s,
             "trained_from_iteration": start,
@@ -351,7 +381,7 @@ class _TensorBoard:
             SummaryWriter(logdir=str(out / "tb" / f"ppo-seed{s}"), flush_secs=5) for s in seeds
         ]
         self.per_it = config.steps_per_iteration
-        self.episode = env.n_steps
+        self.episode = env.n_steps * env.dt  # s: x the mean reward (m/s), metres
 
     def write(self, history: dict, start: int) -> None:
         n = len(history["step_reward"])
@@ -364,6 +394,8 @@ class _TensorBoard:
                     w.add_scalar("episode/return", h["episode_return_sum"] / h["episodes"], step)
                     w.add_scalar("distance", h["episode_distance_sum"] / h["episodes"], step)
                 w.add_scalar("episode/falls", h["falls"], step)
+                if np.isfinite(h["eval_distance"]):
+                    w.add_scalar("eval/distance", h["eval_distance"], step)
                 w.add_scalar("loss/policy", h["policy_loss"], step)
                 w.add_scalar("loss/value", h["v_loss"], step)
                 w.add_scalar("steps_per_s", self.per_it * len(self.writers) / h["seconds"], step)
@@ -389,8 +421,8 @@ class _Bar:
         self.task = self.progress.add_task("rl", total=n_it, completed=start, info="")
         self.progress.start()
 
-    def update(self, it: int, history: dict, episode_steps: int) -> None:
-        ret = history["step_reward"][-1].mean() * episode_steps
+    def update(self, it: int, history: dict, episode_seconds: float) -> None:
+        ret = history["step_reward"][-1].mean() * episode_seconds
         sec = history["seconds"][-1, 0]
         info = f"return {ret:.3f}  {self.steps_per_it / sec / 1e3:.1f}k env steps/s"
         self.progress.update(self.task, completed=it, info=info)
@@ -402,33 +434,47 @@ class _Bar:
 # --- evaluation and artefacts ----------------------------------------------------------------
 
 
+def evaluation_env(parts, seconds: float = EVAL_SECONDS):
+    """The run's environment with episodes of ``seconds`` (the evaluation's, 10 s)."""
+    from cpgjax.rl.env import CPGEnv
+
+    env0 = parts.env
+    if abs(env0.n_steps * env0.dt - seconds) < 1e-9:
+        return env0
+    return CPGEnv(
+        env0.robot,
+        env0.config._replace(seconds=seconds),
+        env0.theta,
+        model=env0.base_model,
+        perturbation=env0.perturbation,
+    )
+
+
+def evaluation_episode(parts, env, params, *, record: bool = False):
+    """The deterministic policy of ``params`` in one episode of ``env`` without termination:
+    ``(distance, fell[, qpos])``."""
+    import jax
+
+    from cpgjax.rl.env import rollout
+
+    out = rollout(env, rl_ppo.policy_fn(parts, params), jax.random.PRNGKey(0), record=record)
+    return out if record else out[:2]
+
+
 def evaluate(parts, params_batched, n_seeds: int, *, seconds: float = EVAL_SECONDS):
     """``(before, after)`` of 10 s episodes without termination on the run's backend:
     before = the zero action (once), after = each seed's deterministic policy. Each is a dict
     of ``distance`` (m), ``fell`` and ``qpos`` (T, nq)."""
     import jax
 
-    from cpgjax.rl.env import CPGEnv, rollout, zero_policy
+    from cpgjax.rl.env import rollout, zero_policy
 
-    env0 = parts.env
-    env = (
-        env0
-        if abs(env0.n_steps * env0.dt - seconds) < 1e-9
-        else CPGEnv(
-            env0.robot,
-            env0.config._replace(seconds=seconds),
-            env0.theta,
-            model=None,
-            perturbation=env0.perturbation,
-        )
-    )
+    env = evaluation_env(parts, seconds)
     key = jax.random.PRNGKey(0)
     before = jax.jit(lambda k: rollout(env, zero_policy(env), k, record=True))(key)
-
-    def one(params):
-        return rollout(env, rl_ppo.policy_fn(parts, params), key, record=True)
-
-    after = jax.jit(jax.vmap(one))(params_batched)
+    after = jax.jit(jax.vmap(lambda p: evaluation_episode(parts, env, p, record=True)))(
+        params_batched
+    )
     b = {"distance": float(before[0]), "fell": bool(before[1]), "qpos": np.asarray(before[2])}
     a = {
         "distance": np.asarray(after[0], float),
@@ -449,12 +495,13 @@ def write_results(
     video=True,
     figures=True,
     timing=None,
+    kept_iteration=None,
 ) -> dict:
     notes.note("evaluating the zero action and the policy (10 s episodes)")
     config = parts.config
     env = parts.env
     before, after, eval_env = evaluate(parts, params, len(seeds))
-    n_ep = env.n_steps
+    n_ep = env.n_steps * env.dt  # s: x the mean reward (m/s), the return in metres
     episodes = history["episodes"]
     with np.errstate(invalid="ignore", divide="ignore"):
         ep_ret = np.where(episodes > 0, history["episode_return_sum"] / episodes, np.nan)
@@ -484,6 +531,11 @@ def write_results(
         "action_size": env.action_size,
         "episode_seconds": float(env.n_steps * env.dt),
         "steps_per_iteration": config.steps_per_iteration,
+        "decision_steps": env.decision_steps,
+        "decision_seconds": env.decision_seconds,
+        "discounting": parts.discounting,
+        "gait_period_s": env.gait_period,
+        "actuation_lag_s": env.actuation_lag,
         "iterations": int(len(returns)),
         "env_steps": steps_per_seed,
         "physics_steps": steps_per_seed * env.n_substeps,
@@ -495,6 +547,13 @@ def write_results(
         "fell_before": before["fell"],
         "distance_after": [float(d) for d in after["distance"]],
         "fell_after": [bool(f) for f in after["fell"]],
+        "keep": config.keep,
+        # the iteration after which each kept policy was trained (0: the start)
+        "kept_iteration": None if kept_iteration is None else [int(i) for i in kept_iteration],
+        # the evaluation episode after every chunk of iterations (null between chunks)
+        "eval_distances": [col(history["eval_distance"], i) for i in range(len(seeds))],
+        "eval_fell": [col(history["eval_fell"], i) for i in range(len(seeds))],
+        "distance_last": [last_distance(history["eval_distance"][:, i]) for i in range(len(seeds))],
         "eval_seconds": float(eval_env.n_steps * eval_env.dt),
         "wall_s": float(timing.get("wall_s", 0.0)),
         "train_s": train_s,
@@ -511,6 +570,13 @@ def write_results(
     atomic_write_text(out / RESULTS, dumps_json(results))
     write_html(out, results)
     return results
+
+
+def last_distance(column):
+    """The last evaluated distance of a seed's column (None if none was)."""
+    v = np.asarray(column, float)
+    v = v[np.isfinite(v)]
+    return float(v[-1]) if len(v) else None
 
 
 def write_figures(env, results, before, after, out: Path, *, video=True) -> dict:

@@ -1,0 +1,243 @@
+"""The closed loop's settings and their checks, without JAX (docs/design.md §10).
+
+:class:`EnvConfig` (the environment) and :class:`RLConfig` (a whole PPO run) live here, apart
+from the modules that import JAX and brax, so that ``cpgjax rl`` refuses a bad value in a
+fraction of a second, as ``cpgjax train`` does (:mod:`cpgjax.learner_settings`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import operator
+from typing import NamedTuple
+
+ENV_BACKENDS = ("native", "mjx")
+#: Shaping presets of ``--shaping`` (:class:`Shaping`).
+SHAPINGS = ("default", "none")
+#: Starts of the policy (:attr:`RLConfig.policy_init`).
+POLICY_INITS = ("zero", "brax")
+#: Which policy a run keeps (:attr:`RLConfig.keep`).
+KEEPS = ("best", "last")
+#: Gait cycles the discount's horizon spans beyond the actuation lag (:func:`derived_discount`).
+HORIZON_CYCLES = 4.0
+#: The actuation lag (s) the discount's horizon covers: on the GhostDog an amplitude change
+#: reaches 63 % of its effect on the joint targets after 0.19 s, and the hip servos add
+#: 0.15 s (docs/design.md §10).
+ACTUATION_LAG = 0.35
+
+
+class Shaping(NamedTuple):
+    """Weights of the reward's shaping terms (:mod:`cpgjax.rl.env`); 0 turns a term off.
+    The reward is in m/s of forward progress, and each weight in that unit."""
+
+    tilt: float = 0.5  # m/s per unit (1 - up_z), averaged over the decision
+    action_rate: float = 0.1  # m/s per unit mean squared change of the action between decisions
+    fall: float = 0.5  # m of progress, once, at a fall
+
+    @classmethod
+    def none(cls) -> Shaping:
+        return cls(0.0, 0.0, 0.0)
+
+
+def _count(flag: str, v, low: int = 1) -> None:
+    """``v`` an integer (Python's or NumPy's, not a bool) of at least ``low``."""
+    if isinstance(v, bool) or not hasattr(v, "__index__") or operator.index(v) < low:
+        raise ValueError(f"{flag} must be an integer >= {low}, got {v!r}")
+
+
+class EnvConfig(NamedTuple):
+    """Settings of :class:`cpgjax.rl.env.CPGEnv`; validated by :meth:`check`."""
+
+    backend: str = "native"
+    seconds: float = 10.0  # episode length, s
+    amplitude_bound: float = 0.5  # amplitude scale in [1 - b, 1 + b]
+    frequency_bound: float = 0.5  # frequency factor in [1 - b, 1 + b]
+    contacts: bool | None = None  # foot contacts in the observation; None: when the spec has feet
+    shaping: Shaping = Shaping()
+    fall_tilt: float = 1.2  # rad
+    fall_height: float = 0.4  # x the keyframe torso height
+    mjx_impl: str | None = None  # "jax" (default) or "warp"
+    nthread: int | None = None  # native threads (default: all cores)
+    amp_mode: str = "unit"
+    n_basis: int = 50
+    #: MuJoCo Warp only: the worlds that one program vmaps over (envs x seeds); its contact
+    #: and constraint buffers are shared by them and sized for that many.
+    warp_worlds: int = 1
+    #: Control steps each action is held (one decision); its rewards are summed.
+    decision_steps: int = 4
+    #: Observe the previous action, the DMP state (y, z) and the actuators' internal state
+    #: besides the oscillators and the body (a Markov state of the controller).
+    markov: bool = True
+
+    def check(self) -> EnvConfig:
+        if self.backend not in ENV_BACKENDS:
+            raise ValueError(
+                f"unknown backend {self.backend!r} for the closed-loop environment; use one of "
+                f"{', '.join(ENV_BACKENDS)}"
+            )
+        if not (self.seconds > 0 and math.isfinite(self.seconds)):
+            raise ValueError(f"--seconds must be a positive episode length, got {self.seconds!r}")
+        for name in ("amplitude_bound", "frequency_bound"):
+            v = getattr(self, name)
+            if not (0.0 <= v < 1.0):
+                raise ValueError(f"{name} must be in [0, 1) (a fraction of the gait's), got {v!r}")
+        if any(not (w >= 0 and math.isfinite(w)) for w in self.shaping):
+            raise ValueError(f"shaping weights must be finite and >= 0, got {tuple(self.shaping)}")
+        if not (0.0 < self.fall_tilt <= math.pi):
+            raise ValueError(f"fall_tilt must be in (0, pi] rad, got {self.fall_tilt!r}")
+        if not (0.0 <= self.fall_height < 1.0):
+            raise ValueError(f"fall_height must be in [0, 1), got {self.fall_height!r}")
+        _count("--decision-steps", self.decision_steps)
+        return self
+
+
+def derived_discount(decision_s: float, period_s: float, lag_s: float = ACTUATION_LAG) -> float:
+    """The discount per decision whose horizon ``decision_s / (1 - gamma)`` spans
+    :data:`HORIZON_CYCLES` gait cycles plus the actuation lag: ``gamma = 1 - decision_s / H``,
+    ``H = HORIZON_CYCLES period_s + lag_s`` (docs/design.md §10). A decision of 64 ms on a
+    0.5 s gait: H = 2.35 s, gamma = 0.973."""
+    horizon = HORIZON_CYCLES * float(period_s) + float(lag_s)
+    return 1.0 - float(decision_s) / max(horizon, 2.0 * float(decision_s))
+
+
+@dataclasses.dataclass(frozen=True)
+class RLConfig:
+    """Every setting of a closed-loop PPO run; validated by :meth:`validate`."""
+
+    task: str = "gallop"
+    backend: str = "native"  # native or mjx (the CLI resolves auto)
+    n_envs: int = 64
+    #: Environment (control) steps per seed, whatever the decision period: the budget in
+    #: the physics' time, comparable between decision periods.
+    total_steps: int = 1_000_000
+    seconds: float = 10.0  # episode length
+    amplitude_bound: float = 0.5
+    frequency_bound: float = 0.5
+    contacts: bool | None = None
+    shaping: str = "default"
+    from_run: str | None = None  # an episodic run's folder whose learned theta is modulated
+    mjx_impl: str | None = None
+    #: Control steps each action is held (:attr:`EnvConfig.decision_steps`).
+    decision_steps: int = 4
+    markov: bool = True  # :attr:`EnvConfig.markov`
+    # PPO (brax's names)
+    unroll_length: int = 20  # decisions
+    num_minibatches: int = 4
+    num_updates_per_batch: int = 4
+    learning_rate: float = 3e-4
+    entropy_cost: float = 1e-3
+    #: Discount per decision; None: :func:`derived_discount` of the decision period and the
+    #: gait's period.
+    discounting: float | None = None
+    gae_lambda: float = 0.95
+    clipping_epsilon: float = 0.2
+    max_grad_norm: float | None = 1.0
+    reward_scaling: float = 1.0  # the rewards are in m/s already
+    normalize_observations: bool = True
+    policy_hidden: tuple[int, ...] = (64, 64)
+    value_hidden: tuple[int, ...] = (64, 64)
+    checkpoint_every: int = 10  # iterations
+    #: Start env i's first episode i/n_envs of the way in (a shorter first episode), so the
+    #: envs' episodes are spread over time and every iteration samples every part of an
+    #: episode (otherwise all start together, from the same keyframe, and each iteration
+    #: sees one part: the start transient or the steady gait). False: brax's own start.
+    stagger: bool = True
+    #: The policy's start: "zero" (its output layer zeroed, so the untrained deterministic
+    #: policy is the zero action, the open-loop gait, with exploration std ``init_std``
+    #: before the tanh) or "brax" (brax's own initialisation, as mujoco_playground trains:
+    #: a random mean, std softplus(0) = 0.69).
+    policy_init: str = "zero"
+    init_std: float = 0.3
+    #: The policy a run ends with: "best" (of the start and the policy after every chunk of
+    #: ``checkpoint_every`` iterations, by the deterministic evaluation episode) or "last".
+    keep: str = "best"
+
+    def replace(self, **kw) -> RLConfig:
+        return dataclasses.replace(self, **kw)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["policy_hidden"] = list(self.policy_hidden)
+        d["value_hidden"] = list(self.value_hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> RLConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        kw = {k: v for k, v in d.items() if k in names}
+        for k in ("policy_hidden", "value_hidden"):
+            if k in kw:
+                kw[k] = tuple(int(x) for x in kw[k])
+        return cls(**kw)
+
+    @property
+    def decisions_per_iteration(self) -> int:
+        """Decisions of one PPO iteration: every env unrolls ``unroll_length`` decisions
+        ``num_minibatches`` times (brax's ``batch_size = n_envs``)."""
+        return self.n_envs * self.unroll_length * self.num_minibatches
+
+    @property
+    def steps_per_iteration(self) -> int:
+        """Environment (control) steps of one PPO iteration."""
+        return self.decisions_per_iteration * self.decision_steps
+
+    @property
+    def n_iterations(self) -> int:
+        return self.total_steps // self.steps_per_iteration
+
+    def validate(self) -> RLConfig:
+        _count("--envs", self.n_envs)
+        _count("--steps", self.total_steps)
+        _count("--decision-steps", self.decision_steps)
+        _count("--unroll-length", self.unroll_length)
+        _count("--minibatches", self.num_minibatches)
+        _count("--epochs", self.num_updates_per_batch)
+        _count("--checkpoint-every", self.checkpoint_every)
+        if self.total_steps < self.steps_per_iteration:
+            raise ValueError(
+                f"--steps {self.total_steps} is fewer than one PPO iteration "
+                f"({self.n_envs} envs x {self.unroll_length} decisions x {self.num_minibatches} "
+                f"minibatches x {self.decision_steps} control steps = "
+                f"{self.steps_per_iteration} steps); raise --steps or lower --envs"
+            )
+        if self.policy_init not in POLICY_INITS:
+            raise ValueError(
+                f"--policy-init must be one of {', '.join(POLICY_INITS)}, got {self.policy_init!r}"
+            )
+        if not (self.init_std > 0.001 and math.isfinite(self.init_std)):
+            raise ValueError(f"--init-std must be > 0.001, got {self.init_std!r}")
+        if self.shaping not in SHAPINGS:
+            raise ValueError(
+                f"--shaping must be one of {', '.join(SHAPINGS)}, got {self.shaping!r}"
+            )
+        if self.keep not in KEEPS:
+            raise ValueError(f"--keep must be one of {', '.join(KEEPS)}, got {self.keep!r}")
+        for name in ("learning_rate", "gae_lambda", "clipping_epsilon", "reward_scaling"):
+            v = getattr(self, name)
+            if not (v > 0 and math.isfinite(v)):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        if self.discounting is not None and not (0 < self.discounting < 1):
+            raise ValueError(f"--discount must be in (0, 1), got {self.discounting!r}")
+        if not self.gae_lambda <= 1:
+            raise ValueError(f"gae_lambda must be <= 1, got {self.gae_lambda!r}")
+        if not (self.entropy_cost >= 0 and math.isfinite(self.entropy_cost)):
+            raise ValueError(f"--entropy-cost must be >= 0, got {self.entropy_cost!r}")
+        self.env_config().check()
+        return self
+
+    def env_config(self, worlds: int | None = None) -> EnvConfig:
+        """The environment's settings; ``worlds``: envs x seeds one program steps (MuJoCo
+        Warp sizes its shared buffers for them; default ``n_envs``)."""
+        return EnvConfig(
+            warp_worlds=self.n_envs if worlds is None else int(worlds),
+            backend=self.backend,
+            seconds=self.seconds,
+            amplitude_bound=self.amplitude_bound,
+            frequency_bound=self.frequency_bound,
+            contacts=self.contacts,
+            shaping=Shaping() if self.shaping == "default" else Shaping.none(),
+            mjx_impl=self.mjx_impl,
+            decision_steps=self.decision_steps,
+            markov=self.markov,
+        )
