@@ -174,6 +174,8 @@ TINY = dict(
     num_minibatches=4,
     num_updates_per_batch=4,
     learning_rate=1e-3,
+    decision_steps=1,
+    policy_init="brax",
 )
 
 
@@ -201,7 +203,8 @@ def test_our_ppo_loop_is_braxs_ppo_train(native_env, monkeypatch):
         unroll_length=5,
         num_minibatches=2,
         num_updates_per_batch=2,
-        total_steps=4 * 5 * 2 * 3,
+        total_steps=4 * 5 * 2 * 3 * native_env.decision_steps,  # control steps
+        decision_steps=native_env.decision_steps,
         stagger=False,
         policy_init="brax",
     )
@@ -212,16 +215,16 @@ def test_our_ppo_loop_is_braxs_ppo_train(native_env, monkeypatch):
     ours = rl_ppo.params_of(carry)
     _, theirs, _ = brax_ppo.train(
         native_env,
-        num_timesteps=cfg.total_steps,
+        num_timesteps=4 * 5 * 2 * 3,  # brax's env steps: our decisions
         num_envs=4,
-        episode_length=native_env.n_steps,
+        episode_length=native_env.n_decisions,
         unroll_length=5,
         batch_size=4,
         num_minibatches=2,
         num_updates_per_batch=2,
         learning_rate=cfg.learning_rate,
         entropy_cost=cfg.entropy_cost,
-        discounting=cfg.discounting,
+        discounting=parts.discounting,
         gae_lambda=cfg.gae_lambda,
         clipping_epsilon=cfg.clipping_epsilon,
         max_grad_norm=cfg.max_grad_norm,
@@ -256,7 +259,8 @@ def test_a_tiny_run_raises_its_return_over_seeds(native_env):
     """16 envs, 0.8 s episodes, 25 iterations, 2 seeds as jit(vmap(train)): the mean step
     reward of the last 5 iterations is 15 % above that of the first ones for every seed
     (measured: +45 % and +30 %)."""
-    cfg = rl_ppo.RLConfig(**TINY).replace(total_steps=16 * 10 * 4 * 25)
+    cfg = rl_ppo.RLConfig(**TINY)
+    cfg = cfg.replace(total_steps=cfg.steps_per_iteration * 25)
     train = jax.jit(jax.vmap(rl_ppo.make_rl_train(cfg, native_env)))
     _, m = train(jnp.stack([jax.random.PRNGKey(s) for s in (0, 1)]))
     r = np.asarray(m["step_reward"])  # (seeds, iterations)
@@ -300,14 +304,16 @@ def test_contacts_without_feet_is_refused(tmp_path):
     spec = _robot_without_feet(tmp_path)
     out = tmp_path / "run"
     res = CliRunner().invoke(
-        app, ["rl", str(spec), "--contacts", "--envs", "2", "--steps", "200", "--out", str(out)]
+        app, ["rl", str(spec), "--contacts", "--envs", "2", "--steps", "800", "--out", str(out)]
     )
     assert res.exit_code == 2, res.output
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and "has none: add [[feet]]" in lines[0], lines
     assert not out.exists()
     env = CPGEnv(load_robot(spec), EnvConfig(seconds=0.1))  # without feet: no contacts asked
-    assert env.observation_size == 36 and not env.contacts
+    # 2 x 4 phases, 4 radii, 9 + 9 joints, gravity, angular velocity; previous action (8),
+    # DMP y and z (4 + 4), the hips' filter state (4)
+    assert env.observation_size == 36 + 8 + 8 + 4 and not env.contacts
     env.close()
 
 
@@ -315,7 +321,7 @@ RUN_ARGS = [
     "--envs",
     "4",
     "--steps",
-    "400",
+    "1600",
     "--seconds",
     "0.4",
     "--unroll-length",
@@ -344,11 +350,22 @@ def test_cli_run_resume_is_bit_identical_and_known_to_eval_and_runs(tmp_path):
     assert a["kind"] == "rl" and a["iterations"] == 10 and len(a["returns"][0]) == 10
     assert (straight / "report.html").is_file() and (straight / "returns.png").is_file()
     assert list((straight / "tb").glob("ppo-seed0/events.out.tfevents.*"))
+    # the policy kept is the best evaluated one: the start's or a checkpoint's
+    evaluated = [(0, a["distance_before"][0])] + [
+        (i + 1, d) for i, d in enumerate(a["eval_distances"][0]) if d is not None
+    ]
+    assert [i for i, _ in evaluated] == [0, 2, 4, 6, 8, 10]
+    fell = [a["fell_before"]] + [bool(f) for f in a["eval_fell"][0] if f is not None]
+    kept = dict(evaluated)[a["kept_iteration"][0]]
+    assert a["distance_after"][0] == pytest.approx(kept, abs=1e-6)
+    standing = [d for (_, d), f in zip(evaluated, fell, strict=True) if not f]
+    assert kept == max(standing or [d for _, d in evaluated])
+    assert a["distance_last"][0] == a["eval_distances"][0][-1]
 
     cfg = rl_ppo.RLConfig(
         task="gallop",
         n_envs=4,
-        total_steps=400,
+        total_steps=1600,
         seconds=0.4,
         unroll_length=5,
         num_minibatches=2,
@@ -403,14 +420,14 @@ def test_from_run_takes_the_best_seeds_weights(tmp_path):
 
 
 def test_the_policy_starts_at_the_zero_action(native_env):
-    """policy_init="zero": the untrained deterministic policy is the zero action (the
-    open-loop gait) for any observation, its exploration std init_std; brax's own start (the
-    default) is not."""
+    """policy_init="zero" (the default): the untrained deterministic policy is the zero action
+    (the open-loop gait) for any observation, its exploration std init_std; brax's own start
+    is not."""
     import numpy.testing as npt
 
     obs = jnp.asarray(np.random.default_rng(2).normal(size=(5, native_env.observation_size)))
     for init, zero in (("zero", True), ("brax", False)):
-        cfg = rl_ppo.RLConfig(**TINY, total_steps=16 * 40, policy_init=init, init_std=0.3)
+        cfg = rl_ppo.RLConfig(**dict(TINY, policy_init=init), total_steps=16 * 40, init_std=0.3)
         parts = rl_ppo.build(cfg, native_env)
         params = rl_ppo.params_of(parts.init(jax.random.PRNGKey(0)))
         policy = rl_ppo.policy_fn(parts, params)
@@ -422,3 +439,110 @@ def test_the_policy_starts_at_the_zero_action(native_env):
             npt.assert_allclose(np.asarray(dist.scale), 0.3, rtol=1e-5)
         else:
             assert float(jnp.abs(act).max()) > 0.01
+
+
+def test_a_decision_holds_its_action_and_sums_its_progress(ghostdog, theta, native_env):
+    """One decision of k = 4 control steps is four control steps of the k = 1 env under the
+    same action (the same physics state); its reward without shaping is its progress over its
+    duration (m/s); the evaluation rollout, deciding every 4 steps, travels what the decisions
+    summed."""
+    assert native_env.decision_steps == 4
+    cfg = EnvConfig(backend="native", seconds=SECONDS, shaping=rl_env.Shaping.none())
+    env4 = CPGEnv(ghostdog, cfg, theta)
+    env1 = CPGEnv(ghostdog, cfg._replace(decision_steps=1), theta)
+    a = jnp.asarray(np.random.default_rng(4).uniform(-1, 1, env4.action_size), jnp.float32)
+    s4 = jax.jit(env4.step)(env4.reset(jax.random.PRNGKey(0)), a)
+    s1 = env1.reset(jax.random.PRNGKey(0))
+    step1 = jax.jit(env1.step)
+    progress = 0.0
+    for _ in range(4):
+        s1 = step1(s1, a)
+        progress += float(s1.metrics["progress"])
+    q4, _ = env4.qpos_qvel(s4.pipeline_state["physics"])
+    q1, _ = env1.qpos_qvel(s1.pipeline_state["physics"])
+    np.testing.assert_array_equal(np.asarray(q4), np.asarray(q1))
+    assert abs(progress) > 1e-5  # the first 64 ms move the torso by about 0.1 mm
+    assert float(s4.metrics["progress"]) == pytest.approx(progress, rel=1e-4)
+    assert float(s4.reward) == pytest.approx(progress / (4 * env4.dt), rel=1e-5)
+
+    def policy(obs, key):  # a deterministic function of the observation
+        return jnp.tanh(0.3 * obs[: env4.action_size] - 0.2)
+
+    n = 4 * (env4.n_steps // 4)
+    dist, _, _ = jax.jit(lambda k: rollout(env4, policy, k, n))(jax.random.PRNGKey(0))
+    s, total = env4.reset(jax.random.PRNGKey(0)), 0.0
+    step4 = jax.jit(env4.step)
+    for _ in range(n // 4):
+        s = step4(s, policy(s.obs, None))
+        total += float(s.metrics["progress"])
+    assert abs(total) > 1e-3
+    assert float(dist) == pytest.approx(total, abs=1e-5)
+    env4.close()
+    env1.close()
+
+
+def test_the_observation_holds_the_controller_state(native_env):
+    """Markov observation: after a decision it holds the action held, the DMPs' y and z and
+    the hip actuators' filter state (GhostDog: 4 filtered actuators), then the contacts."""
+    env = native_env
+    a = jnp.linspace(-0.8, 0.8, env.action_size)
+    s = jax.jit(env.step)(env.reset(jax.random.PRNGKey(0)), a)
+    obs = np.asarray(s.obs)
+    ps = s.pipeline_state
+    m = env.robot.model
+    base = 3 * env.n_cells + (m.nq - 7) + (m.nv - 6) + 3 + 3  # oscillators, joints, body
+    n_act, n_dmp = env.action_size, ps["ctrl"].dmp.y.shape[0]
+    np.testing.assert_allclose(obs[base : base + n_act], np.asarray(a), atol=1e-7)
+    y = obs[base + n_act : base + n_act + n_dmp]
+    np.testing.assert_allclose(y, np.asarray(ps["ctrl"].dmp.y), atol=1e-7)
+    act = obs[base + n_act + 2 * n_dmp : base + n_act + 2 * n_dmp + 4]
+    np.testing.assert_allclose(act, np.asarray(ps["physics"]["act"]), atol=1e-7)
+    assert np.abs(act).max() > 1e-3  # the filters moved off zero
+    assert obs.shape == (base + n_act + 2 * n_dmp + 4 + 4,)
+
+
+def test_the_discount_spans_four_gait_cycles_and_the_lag(native_env):
+    """gamma = 1 - k dt / (4 T + L): the GhostDog's gait at 1.7 Hz (T = 0.588 s), its hips'
+    0.15 s filters plus the controller's 0.2 s; k = 4 at 16 ms: 0.976, k = 8: 0.953."""
+    parts = rl_ppo.build(rl_ppo.RLConfig(**dict(TINY, decision_steps=4)), native_env)
+    assert native_env.gait_period == pytest.approx(1 / 1.7, rel=1e-6)
+    assert native_env.actuation_lag == pytest.approx(0.35, rel=1e-6)
+    assert parts.discounting == pytest.approx(1 - 0.064 / (4 / 1.7 + 0.35), rel=1e-9)
+    from cpgjax.rl.config import derived_discount
+
+    assert derived_discount(0.128, 1 / 1.7, 0.35) == pytest.approx(0.9526, abs=1e-4)
+    fixed = rl_ppo.build(rl_ppo.RLConfig(**TINY, discounting=0.9), native_env)
+    assert fixed.discounting == 0.9
+
+
+def test_reset_noise_moves_the_start_and_not_the_evaluation(ghostdog, theta, native_env):
+    """--reset-noise: a training episode starts with the CPG's phases shifted together, the
+    joints and the heading moved within their bounds, the physics made consistent (the
+    contacts observed); the evaluation episode starts at the keyframe all the same."""
+    from cpgjax.rl.config import ResetNoise
+
+    noise = ResetNoise(phase=1.0, joints=0.05, heading=0.3)
+    env = CPGEnv(ghostdog, EnvConfig(seconds=SECONDS, reset_noise=noise), theta)
+    reset = jax.jit(env.reset)
+    a, b = reset(jax.random.PRNGKey(1)), reset(jax.random.PRNGKey(2))
+    q0 = np.asarray(ghostdog.qpos0, np.float32)
+    for s in (a, b):
+        ps = s.pipeline_state
+        qpos = np.asarray(ps["physics"]["qpos"])
+        dq = qpos[7:] - q0[7:]
+        assert 1e-3 < np.abs(dq).max() <= 0.05 + 1e-6
+        shift = np.asarray(ps["ctrl"].cpg.phase) - np.asarray(env.state0.cpg.phase)
+        assert 1e-3 < abs(shift[0]) <= 1.0 and np.ptp(shift) < 1e-6  # one shift, still locked
+        yaw = 2 * np.arctan2(qpos[6], qpos[3]) - 2 * np.arctan2(q0[6], q0[3])
+        assert 1e-3 < abs(yaw) <= 0.3 + 1e-5
+        np.testing.assert_allclose(qpos[:3], q0[:3], atol=1e-6)
+        assert np.all(np.isfinite(np.asarray(s.obs)))
+    qa = np.asarray(a.pipeline_state["physics"]["qpos"])
+    assert np.abs(qa - np.asarray(b.pipeline_state["physics"]["qpos"])).max() > 1e-3
+    # the evaluation starts at the keyframe: the zero action's episode is the noiseless one's
+    d_noisy = jax.jit(lambda k: rollout(env, zero_policy(env), k)[0])(jax.random.PRNGKey(3))
+    d_clean = jax.jit(lambda k: rollout(native_env, zero_policy(native_env), k)[0])(
+        jax.random.PRNGKey(3)
+    )
+    assert float(d_noisy) == float(d_clean)
+    env.close()

@@ -93,6 +93,13 @@ def rl(
         help="observe the previous action, the DMP state and the actuators' state besides "
         "the oscillators and the body (default on)",
     ),
+    reset_noise: str = typer.Option(
+        None,
+        metavar="SPEC",
+        help="noise on each training episode's start, e.g. 'phase=3.14,joints=0.05,"
+        "heading=0.3': one shift of the CPG's phase, each joint's angle and the torso's yaw, "
+        "uniform in +-X rad (the evaluation episode starts without)",
+    ),
     shaping: str = typer.Option(
         "default", help="reward shaping: default (tilt, action rate, fall) or none (progress only)"
     ),
@@ -157,6 +164,7 @@ def rl(
         "contacts": contacts,
         "decision_steps": decision_steps,
         "markov": markov,
+        "reset_noise": reset_noise,
         "amplitude_bound": amplitude_bound,
         "frequency_bound": frequency_bound,
         "learning_rate": learning_rate,

@@ -133,7 +133,8 @@ def ppo_arm(config, seeds, out: Path, *, eval_every: int, theta=None, log=print)
         jax.block_until_ready(carry)
         train_s += time.perf_counter() - t
         m = jax.tree_util.tree_map(np.asarray, m)
-        doc["returns"].extend((m["step_reward"] * env.n_steps).T.tolist())
+        # mean reward per decision (m/s) x the episode's seconds: the return in metres
+        doc["returns"].extend((m["step_reward"] * env.n_steps * env.dt).T.tolist())
         it = (k + 1) * eval_every
         d, f = evaluate(rl_ppo.params_of(carry))
         doc["points"].append(_point(it, it * per_it, train_s, d, f, env))

@@ -40,6 +40,46 @@ class Shaping(NamedTuple):
         return cls(0.0, 0.0, 0.0)
 
 
+class ResetNoise(NamedTuple):
+    """Uniform noise on an episode's start (``--reset-noise``), each in +-X; 0: none."""
+
+    phase: float = 0.0  # rad, one shift of every oscillator's phase (the gait stays locked)
+    joints: float = 0.0  # rad, each joint's angle below the free root
+    heading: float = 0.0  # rad, the torso's yaw about the vertical
+
+    def is_none(self) -> bool:
+        return not any(self)
+
+
+RESET_NOISE_EXAMPLE = "phase=3.14,joints=0.05,heading=0.3"
+
+
+def parse_reset_noise(text: str | None) -> ResetNoise:
+    """``KEY=X,...`` of :class:`ResetNoise` (keys phase, joints, heading; X >= 0)."""
+    if text is None or not text.strip() or text.strip() == "none":
+        return ResetNoise()
+    values = {}
+    for item in text.split(","):
+        key, eq, num = item.partition("=")
+        key = key.strip()
+        if key not in ResetNoise._fields:
+            raise ValueError(
+                f"--reset-noise: unknown key {key!r}; known keys: "
+                f"{', '.join(ResetNoise._fields)} (e.g. {RESET_NOISE_EXAMPLE!r})"
+            )
+        try:
+            v = float(num) if eq else float("nan")
+        except ValueError:
+            v = float("nan")
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(
+                f"--reset-noise: {item.strip()!r} needs a number >= 0 (rad), e.g. "
+                f"{RESET_NOISE_EXAMPLE!r}"
+            )
+        values[key] = v
+    return ResetNoise(**values)
+
+
 def _count(flag: str, v, low: int = 1) -> None:
     """``v`` an integer (Python's or NumPy's, not a bool) of at least ``low``."""
     if isinstance(v, bool) or not hasattr(v, "__index__") or operator.index(v) < low:
@@ -69,6 +109,8 @@ class EnvConfig(NamedTuple):
     #: Observe the previous action, the DMP state (y, z) and the actuators' internal state
     #: besides the oscillators and the body (a Markov state of the controller).
     markov: bool = True
+    #: Noise on each training episode's start (the evaluation episode starts without).
+    reset_noise: ResetNoise = ResetNoise()
 
     def check(self) -> EnvConfig:
         if self.backend not in ENV_BACKENDS:
@@ -89,6 +131,9 @@ class EnvConfig(NamedTuple):
         if not (0.0 <= self.fall_height < 1.0):
             raise ValueError(f"fall_height must be in [0, 1), got {self.fall_height!r}")
         _count("--decision-steps", self.decision_steps)
+        noise = ResetNoise(*self.reset_noise)
+        if any(not (v >= 0 and math.isfinite(v)) for v in noise):
+            raise ValueError(f"--reset-noise values must be finite and >= 0, got {noise}")
         return self
 
 
@@ -121,6 +166,8 @@ class RLConfig:
     #: Control steps each action is held (:attr:`EnvConfig.decision_steps`).
     decision_steps: int = 4
     markov: bool = True  # :attr:`EnvConfig.markov`
+    #: ``--reset-noise`` text (:func:`parse_reset_noise`); None: none.
+    reset_noise: str | None = None
     # PPO (brax's names)
     unroll_length: int = 20  # decisions
     num_minibatches: int = 4
@@ -240,4 +287,5 @@ class RLConfig:
             mjx_impl=self.mjx_impl,
             decision_steps=self.decision_steps,
             markov=self.markov,
+            reset_noise=parse_reset_noise(self.reset_noise),
         )

@@ -1,4 +1,4 @@
-"""Closed loop: a policy that modulates the CPG at every control step (CPG-RL).
+"""Closed loop: a policy that modulates the CPG once per decision (CPG-RL).
 
 Bellegarda & Ijspeert, "CPG-RL: Learning Central Pattern Generators for Quadruped
 Locomotion", RA-L 2022: a PPO policy sets, at each control step, every oscillator's intrinsic
@@ -7,7 +7,14 @@ CPG is this project's (Li, Lowe & Ziemke 2014, section 2.1: phase oscillators ->
 DMPs -> joint targets, :mod:`cpgjax.control.controller`) and the DMP weights are fixed: the
 unlearned gait (zeros) or an episodic run's learned theta. docs/design.md §10.
 
-**Action** (per control step, one pair per CPG cell, each in [-1, 1], clipped):
+**Decision** (``decision_steps`` k, default 4): the policy acts every k control steps and its
+action is held between, so that one decision lasts long enough for its effect to show: on the
+GhostDog an amplitude change reaches 63 % of its effect on the joint targets after 0.19 s, the
+hip servos' filters add 0.15 s, and forward progress follows 0.4-0.6 s later, while a control
+step is 16 ms. The discount per decision follows from k (:func:`cpgjax.rl.config.
+derived_discount`). An episode of ``n_steps`` control steps is ``ceil(n_steps / k)`` decisions.
+
+**Action** (per decision, one pair per CPG cell, each in [-1, 1], clipped):
 
 * amplitude scale ``s_i = 1 + amplitude_bound * a_i`` (default bound 0.5: s in [0.5, 1.5];
   CPG-RL's intrinsic amplitude mu lies in [1, 2], a range of a factor 2 as here). It sets the
@@ -26,17 +33,26 @@ so the same targets as ``cpgjax train``'s episode for the same weights (tests/te
 
 **Observation** (CPG-RL's proprioception): the cells' phases as (cos W, sin W) and their
 radii r; the joint positions ``qpos[7:]`` and velocities ``qvel[6:]``; gravity and the
-angular velocity in the torso frame; with ``contacts`` (needs the spec's ``[[feet]]``) each
-foot's floor contact (0/1).
+angular velocity in the torso frame; with ``markov`` (default) the action held (the
+previous decision's), every DMP's state (y, z) and the actuators' internal state ``act``
+(a filtered actuator's output; none on a model without), so that with the physics the
+controller's whole state is observed; with ``contacts`` (needs the spec's ``[[feet]]``) each
+foot's floor contact (0/1), last.
 
-**Reward** per control step: the torso's forward progress ``dx`` (m) along the spec's
-forward axis, so an episode's sum of progress is the distance D of ``cpgjax train``. Shaping
-terms (:class:`Shaping`, each off at weight 0; ``Shaping.none()`` turns them all off):
-``- dt * tilt * (1 - up_z)`` (up_z: the torso's vertical axis component; 0 upright),
-``- dt * action_rate * mean((a_t - a_{t-1})^2)`` (smooth modulation), ``- fall`` once at a
-fall. A fall (the torso tilted past ``fall_tilt`` or lower than ``fall_height`` x its
-keyframe height) or a diverged state ends the episode (``done``); episodes start at the
-keyframe with the CPG phase-locked, as the open-loop episode does (no reset noise).
+**Reward** per decision, in m/s: the torso's forward progress ``dx`` (m) along the spec's
+forward axis over the decision, divided by its duration ``tau = k dt``, so an episode's sum of
+rewards x tau is the distance D of ``cpgjax train``. Shaping terms (:class:`Shaping`, each off
+at weight 0; ``Shaping.none()`` turns them all off), each in m/s: ``- tilt * mean(1 - up_z)``
+over the decision's control steps (up_z: the torso's vertical axis component; 1 upright),
+``- action_rate * mean((a - a_prev)^2)`` (smooth modulation between decisions), ``- fall /
+tau`` once at a fall (``fall`` metres of progress). Progress and tilt stop counting at the
+control step that fell. A fall (the torso tilted past ``fall_tilt`` or lower than
+``fall_height`` x its keyframe height) or a diverged state ends the episode (``done``).
+Episodes start at the keyframe with the CPG phase-locked, as the open-loop episode does;
+``reset_noise`` (:class:`cpgjax.rl.config.ResetNoise`) shifts a training episode's start:
+every oscillator's phase by one uniform shift (the gait stays locked), each joint's angle,
+and the torso's heading (yaw), each uniform in +-X. The evaluation episode (:func:`rollout`)
+always starts at the keyframe.
 
 **Physics.** ``backend="mjx"``: ``mjx.step`` inside the jitted step (:func:`cpgjax.physics.
 episode.mjx_control_step`); everything is one JAX program that ``jit``/``vmap``/``scan`` take
@@ -119,6 +135,14 @@ def modulated_step(
 
     state = jax.lax.fori_loop(0, substeps, substep, state) if substeps > 1 else substep(0, state)
     return state, controller.targets(mparams, state)
+
+
+def turned(quat, yaw):
+    """The unit quaternion (w, x, y, z) ``quat`` turned by ``yaw`` (rad) about the world's
+    vertical: ``(cos yaw/2, 0, 0, sin yaw/2) * quat``."""
+    c, s = jnp.cos(yaw / 2), jnp.sin(yaw / 2)
+    w, x, y, z = quat[0], quat[1], quat[2], quat[3]
+    return jnp.stack([c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w])
 
 
 def up_z(quat):
@@ -287,6 +311,47 @@ class NativePhysics:
         return jax.pure_callback(
             self.host_step, shapes, bits, ctrl, step, vmap_method="broadcast_all"
         )
+
+    def host_start(self, qpos):
+        """Host side: start states at the keyframe with ``qpos`` (..., nq) float32 instead
+        of its own (velocities and actuator states the keyframe's), made consistent by
+        ``mj_forward`` (the contacts)."""
+        import mujoco
+
+        lead = qpos.shape[:-1]
+        flat = np.asarray(qpos, np.float64).reshape(-1, self.model.nq)
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        data = self.pool.datas[0]
+        states = np.empty((len(flat), self.nstate))
+        sens = np.empty((len(flat), self.model.nsensordata))
+        for i, q in enumerate(flat):
+            mujoco.mj_setState(self.model, data, self.state0, spec)
+            data.qpos[:] = q
+            mujoco.mj_forward(self.model, data)
+            mujoco.mj_getState(self.model, data, states[i], spec)
+            sens[i] = data.sensordata
+        qp, qv, act = self.split(states)
+        return (
+            states.view(np.uint32).reshape(lead + (2 * self.nstate,)),
+            qp.astype(np.float32).reshape(lead + (-1,)),
+            qv.astype(np.float32).reshape(lead + (-1,)),
+            act.astype(np.float32).reshape(lead + (-1,)),
+            self._contacts(sens).reshape(lead + (self.n_feet,)),
+        )
+
+    def start(self, qpos):
+        """The JAX side of :meth:`host_start`: the physics part of a start state."""
+        lead = qpos.shape[:-1]
+        m = self.model
+        shapes = (
+            jax.ShapeDtypeStruct(lead + (2 * self.nstate,), jnp.uint32),
+            jax.ShapeDtypeStruct(lead + (m.nq,), jnp.float32),
+            jax.ShapeDtypeStruct(lead + (m.nv,), jnp.float32),
+            jax.ShapeDtypeStruct(lead + (m.na,), jnp.float32),
+            jax.ShapeDtypeStruct(lead + (self.n_feet,), jnp.float32),
+        )
+        out = jax.pure_callback(self.host_start, shapes, qpos, vmap_method="broadcast_all")
+        return dict(zip(("bits", "qpos", "qvel", "act", "contact"), out, strict=True))
 
     def initial(self):
         qpos, qvel, act = self.split(self.state0)
@@ -487,11 +552,38 @@ class CPGEnv(Env):
         return self.data0
 
     def reset(self, rng) -> State:
-        """The keyframe with the CPG phase-locked (no noise: the open-loop episode's start)."""
-        del rng
+        """A training episode's start: the keyframe with the CPG phase-locked, with the
+        config's reset noise (none by default: the open-loop episode's start)."""
+        noise = self.config.reset_noise
+        if noise.is_none():
+            return self.reset_nominal()
+        k_phase, k_joints, k_heading = jax.random.split(rng, 3)
+        c = self.state0.cpg
+        shift = jax.random.uniform(k_phase, (), minval=-noise.phase, maxval=noise.phase)
+        ctrl = self.state0._replace(cpg=c._replace(phase=c.phase + shift))
+        qpos0 = jnp.asarray(self.robot.qpos0, jnp.float32)
+        nj = qpos0.shape[0] - 7
+        dq = jax.random.uniform(k_joints, (nj,), minval=-noise.joints, maxval=noise.joints)
+        yaw = jax.random.uniform(k_heading, (), minval=-noise.heading, maxval=noise.heading)
+        quat = turned(qpos0[3:7], yaw)
+        qpos = jnp.concatenate([qpos0[:3], quat, qpos0[7:] + dq])
+        return self._start(self._physics_at(qpos), ctrl)
+
+    def reset_nominal(self) -> State:
+        """The keyframe with the CPG phase-locked (the open-loop episode's start)."""
+        return self._start(self.physics0(), self.state0)
+
+    def _physics_at(self, qpos):
+        if self._native is not None:
+            return self._native.start(qpos)
+        mjx = ep.import_mjx()
+        d = self.data0
+        return mjx.forward(self.mjx_model, d.replace(qpos=qpos.astype(d.qpos.dtype)))
+
+    def _start(self, physics, ctrl) -> State:
         ps = {
-            "physics": self.physics0(),
-            "ctrl": self.state0,
+            "physics": physics,
+            "ctrl": ctrl,
             "weights": self.weights,  # in the state, so that a batch can vary them (vmap)
             "action": jnp.zeros((self.action_size,), jnp.float32),
             "t": jnp.zeros((), jnp.int32),
@@ -668,7 +760,7 @@ def rollout(
     ``record`` the qpos (T, nq) after each control step. ``theta`` (P,): other DMP weights
     than the env's. Pure; vmap it over keys, policies or thetas."""
     n = env.n_steps if n_steps is None else int(n_steps)
-    state = env.reset(key)
+    state = env.reset_nominal()
     ps0 = state.pipeline_state
     if theta is not None:
         w = jnp.asarray(theta, jnp.float32).reshape(env.weights.shape)
