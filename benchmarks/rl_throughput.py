@@ -52,13 +52,14 @@ def measure(
         num_minibatches=minibatches,
         num_updates_per_batch=epochs,
         mjx_impl=mjx_impl,
+        decision_steps=1,  # an env step is one control step, as these rows count them
     )
     cfg = cfg.replace(total_steps=cfg.steps_per_iteration)
     parts = rl_ppo.build(cfg)
     carry = jax.jit(parts.init)(jax.random.PRNGKey(0))
     from brax.envs.wrappers import training as wrappers
 
-    wrapped = wrappers.wrap(parts.env, episode_length=parts.env.n_steps, action_repeat=1)
+    wrapped = wrappers.wrap(parts.env, episode_length=parts.env.n_decisions, action_repeat=1)
     ppo_policy = parts.make_policy(rl_ppo.params_of(carry))
     action = parts.env.action_size
 

@@ -111,3 +111,18 @@ def test_json_keeps_stdout_to_the_document(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout) == {"kind": "rl", "seeds": [0]}
     assert "Warp 1.20.1 initialized" in proc.stderr and "a line from C" in proc.stderr
+
+
+def test_an_earlier_runs_config_reads_as_it_ran():
+    """A results.json written before decisions existed (docs/results/rl/cli-300k) reads back
+    as one decision per control step, the observation without the controller's state, the
+    last policy kept, brax's start: the networks its policy/ folder holds."""
+    from pathlib import Path
+
+    from cpgjax.rl.config import RLConfig
+
+    doc = Path(__file__).resolve().parents[1] / "docs/results/rl/cli-300k/results.json"
+    cfg = RLConfig.from_dict(json.loads(doc.read_text())["config"]).validate()
+    assert (cfg.decision_steps, cfg.markov, cfg.keep, cfg.policy_init) == (1, False, "last", "brax")
+    assert cfg.discounting == 0.97 and cfg.reward_scaling == 1.0
+    assert RLConfig.from_dict(RLConfig().to_dict()) == RLConfig()

@@ -146,6 +146,12 @@ def derived_discount(decision_s: float, period_s: float, lag_s: float = ACTUATIO
     return 1.0 - float(decision_s) / max(horizon, 2.0 * float(decision_s))
 
 
+#: What a run's config meant before it named these (its settings then): one decision per
+#: control step, the observation without the controller's state, the last policy kept,
+#: brax's start.
+EARLIER = {"decision_steps": 1, "markov": False, "keep": "last", "policy_init": "brax"}
+
+
 @dataclasses.dataclass(frozen=True)
 class RLConfig:
     """Every setting of a closed-loop PPO run; validated by :meth:`validate`."""
@@ -211,7 +217,12 @@ class RLConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> RLConfig:
+        """The config a results.json holds; one written before decisions existed (no
+        ``decision_steps``) gets the settings it ran with (:data:`EARLIER`)."""
         names = {f.name for f in dataclasses.fields(cls)}
+        d = {**EARLIER, **d} if "decision_steps" not in d else d
+        if d.get("reward_scaling") is None:  # then 1/dt on rewards in m per control step
+            d = {**d, "reward_scaling": 1.0}
         kw = {k: v for k, v in d.items() if k in names}
         for k in ("policy_hidden", "value_hidden"):
             if k in kw:
