@@ -465,9 +465,9 @@ class CPGEnv(Env):
         impl = check_mjx_impl(self.config.mjx_impl) or "jax"
         data = self.robot.make_data(model)
         if impl == "warp":
-            # the engine's sizing: C MuJoCo's own peak contacts and rows in the gait's
-            # episodes, with headroom (docs/design.md §5); its model carries the graph mode
-            # and warns only of real overflows
+            # the engine's sizing: the model's floor-contact bound, else C MuJoCo's own peak
+            # in the gait's episodes with headroom (docs/design.md §5); its model carries the
+            # graph mode and prints nothing per step
             sizing = Engine(self.robot, "mjx", mjx_impl="warp", model=model, seconds=4.0)
             self.mjx_model = sizing._put_model(mjx)
             worlds = max(1, int(self.config.warp_worlds))
