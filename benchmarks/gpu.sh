@@ -21,15 +21,17 @@
 #   wide     paper_<gpu>_wide30.json: `cpgjax paper --seeds-per-condition 30`
 #   rl       rl_<gpu>_throughput.json: closed-loop PPO env steps/s on MuJoCo Warp at
 #            $RL_ENVS envs (benchmarks/rl_throughput.py), then rl_<gpu>_gallop.json:
-#            `cpgjax rl gallop --backend mjx --mjx-impl warp --envs $RL_TRAIN_ENVS --steps
-#            $RL_STEPS --time-limit $RL_TRAIN_S` (the target: >= 4.42 m within 10 min); needs
-#            the brax, jaxopt
-#            and ml-collections wheels (py3-none-any) in .whl/ besides the others
+#            `cpgjax rl gallop --backend mjx --mjx-impl warp --envs $RL_TRAIN_ENVS` with the
+#            defaults, trained for $RL_TRAIN_S s (the target: >= 5.41 m within 120 s), then
+#            rl_<gpu>_seeds5.json: the same for 5 seeds as one batch, $RL5_TRAIN_S s (the
+#            target: mean >= 5.41 m within 5 min, compilation included); needs the brax,
+#            jaxopt and ml-collections wheels (py3-none-any, tools/gpu-kit.sh) in .whl/
 # Knobs: OUT (default ./gpu_out), PYTHON, SITE (/tmp/site), PARTS, STEPS (default
 # "warp bench paper arena"), ARENA_TRIALS (5), GAIT_TRIALS (40), T_* per-step limits (s),
 # BENCH_NAO=0 / BENCH_NATIVE=0 (skip those bench rows), PAPER_RUNS (default "first second"),
-# RL_ENVS (1024,4096,16384), RL_TRAIN_ENVS (4096), RL_STEPS (50000000), RL_TRAIN_S (420: the
-# run's training time, so that compilation, evaluation and writing fit T_RL).
+# RL_ENVS (1024,4096,16384), RL_TRAIN_ENVS (4096), RL_STEPS (400000000: the time limit ends
+# the run first), RL_TRAIN_S (120), RL5_TRAIN_S (200: the 5-seed run's training time, so that
+# compilation, evaluation and writing fit its 5 minutes).
 set -u
 PY=${PYTHON:-python3}
 OUT=${OUT:-./gpu_out}
@@ -151,11 +153,19 @@ if has rl; then  # closed-loop PPO (cpgjax rl) on MuJoCo Warp, each part bounded
   stamp "$OUT/rl_${tag}_throughput.json"
   rm -rf /tmp/rl_gallop
   t0=$(date +%s)
-  step rl_gallop "${T_RL:-600}" "$PY" -m cpgjax rl gallop --backend mjx --mjx-impl warp \
-    --envs "${RL_TRAIN_ENVS:-4096}" --steps "${RL_STEPS:-50000000}" --seeds 1 --no-video \
-    --time-limit "${RL_TRAIN_S:-420}" --json --out /tmp/rl_gallop
+  step rl_gallop "${T_RL:-300}" "$PY" -m cpgjax rl gallop --backend mjx --mjx-impl warp \
+    --envs "${RL_TRAIN_ENVS:-4096}" --steps "${RL_STEPS:-400000000}" --seeds 1 --no-video \
+    --time-limit "${RL_TRAIN_S:-120}" --json --out /tmp/rl_gallop
   cp /tmp/rl_gallop/results.json "$OUT/rl_${tag}_gallop.json" 2>/dev/null \
     && stamp "$OUT/rl_${tag}_gallop.json" "command_wall_s=$(($(date +%s) - t0))"
+  # five seeds as one jit(vmap) batch, compilation included in the command's wall time
+  rm -rf /tmp/rl_seeds5
+  t0=$(date +%s)
+  step rl_seeds5 "${T_RL5:-330}" "$PY" -m cpgjax rl gallop --backend mjx --mjx-impl warp \
+    --envs "${RL_TRAIN_ENVS:-4096}" --steps "${RL_STEPS:-400000000}" --seeds 5 --no-video \
+    --time-limit "${RL5_TRAIN_S:-200}" --json --out /tmp/rl_seeds5
+  cp /tmp/rl_seeds5/results.json "$OUT/rl_${tag}_seeds5.json" 2>/dev/null \
+    && stamp "$OUT/rl_${tag}_seeds5.json" "command_wall_s=$(($(date +%s) - t0))"
 fi
 cat "$LOG"
 exit 0
