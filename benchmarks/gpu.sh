@@ -19,13 +19,14 @@
 #   latency  latency_<gpu>_<mode>.json: engine-only µs per step at 10 and 1024 worlds, both
 #            robots, under each CUDA-graph capture mode (warp, warp_staged, warp_staged_ex, jax)
 #   wide     paper_<gpu>_wide30.json: `cpgjax paper --seeds-per-condition 30`
-#   rl       rl_<gpu>_throughput.json: closed-loop PPO env steps/s on MuJoCo Warp at
-#            $RL_ENVS envs (benchmarks/rl_throughput.py), then rl_<gpu>_gallop.json:
-#            `cpgjax rl gallop --backend mjx --mjx-impl warp --envs $RL_TRAIN_ENVS` with the
-#            defaults, trained for $RL_TRAIN_S s (the target: >= 5.41 m within 120 s), then
-#            rl_<gpu>_seeds5.json: the same for 5 seeds as one batch, $RL5_TRAIN_S s (the
-#            target: mean >= 5.41 m within 5 min, compilation included); needs the brax,
-#            jaxopt and ml-collections wheels (py3-none-any, tools/gpu-kit.sh) in .whl/
+#   rlbench  rl_<gpu>_throughput.json: closed-loop PPO env steps/s on MuJoCo Warp at
+#            $RL_ENVS envs (benchmarks/rl_throughput.py)
+#   rl       rl_<gpu>_gallop.json: `cpgjax rl gallop --backend mjx --mjx-impl warp --envs
+#            $RL_TRAIN_ENVS` with the defaults, trained for $RL_TRAIN_S s (the target:
+#            >= 5.41 m within 120 s)
+#   rl5      rl_<gpu>_seeds5.json: the same for 5 seeds as one batch, $RL5_TRAIN_S s (the
+#            target: mean >= 5.41 m within 5 min, compilation included); the rl steps need
+#            the brax, jaxopt and ml-collections wheels (tools/gpu-kit.sh) in .whl/
 # Knobs: OUT (default ./gpu_out), PYTHON, SITE (/tmp/site), PARTS, STEPS (default
 # "warp bench paper arena"), ARENA_TRIALS (5), GAIT_TRIALS (40), T_* per-step limits (s),
 # BENCH_NAO=0 / BENCH_NATIVE=0 (skip those bench rows), PAPER_RUNS (default "first second"),
@@ -146,11 +147,13 @@ if has wide; then
   cp /tmp/paper_wide/summary.json "$OUT/paper_${tag}_wide30.json" 2>/dev/null \
     && stamp "$OUT/paper_${tag}_wide30.json" backend=auto "command_wall_s=$(($(date +%s) - t0))"
 fi
-if has rl; then  # closed-loop PPO (cpgjax rl) on MuJoCo Warp, each part bounded
+if has rlbench; then  # closed-loop PPO (cpgjax rl) throughput on MuJoCo Warp
   step rl_throughput "${T_RL_BENCH:-300}" "$PY" benchmarks/rl_throughput.py --backends mjx \
     --mjx-impl warp --envs "${RL_ENVS:-1024,4096,16384}" --repeats 2 \
     --out "$OUT/rl_${tag}_throughput.json"
   stamp "$OUT/rl_${tag}_throughput.json"
+fi
+if has rl; then  # cpgjax rl's defaults on MuJoCo Warp, bounded by its training time
   rm -rf /tmp/rl_gallop
   t0=$(date +%s)
   step rl_gallop "${T_RL:-300}" "$PY" -m cpgjax rl gallop --backend mjx --mjx-impl warp \
@@ -158,7 +161,8 @@ if has rl; then  # closed-loop PPO (cpgjax rl) on MuJoCo Warp, each part bounded
     --time-limit "${RL_TRAIN_S:-120}" --json --out /tmp/rl_gallop
   cp /tmp/rl_gallop/results.json "$OUT/rl_${tag}_gallop.json" 2>/dev/null \
     && stamp "$OUT/rl_${tag}_gallop.json" "command_wall_s=$(($(date +%s) - t0))"
-  # five seeds as one jit(vmap) batch, compilation included in the command's wall time
+fi
+if has rl5; then  # five seeds as one jit(vmap) batch, compilation included in the wall time
   rm -rf /tmp/rl_seeds5
   t0=$(date +%s)
   step rl_seeds5 "${T_RL5:-330}" "$PY" -m cpgjax rl gallop --backend mjx --mjx-impl warp \
