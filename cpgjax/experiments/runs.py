@@ -187,6 +187,20 @@ def _spec_hint(robot) -> str:
     return str(robot.spec_path) if robot.spec_path is not None else robot.name
 
 
+def hold_engine(engine: Engine) -> Engine:
+    """A native engine on ``engine``'s model for holding the start posture: the hold plays
+    the held ctrl alone, so neither the controller's feedback nor a push takes part (an
+    engine with them has no native twin)."""
+    return Engine(
+        engine.robot,
+        "native",
+        seconds=engine.seconds,
+        nthread=1,
+        model=engine.model,
+        max_speed=engine.max_speed,
+    )
+
+
 def preflight(engine: Engine):
     """What training is about to start from: ``(before, warnings)`` with ``before`` the
     recorded rollout of the unlearned gait (theta = 0, :func:`evaluate`; write_results reuses
@@ -194,7 +208,7 @@ def preflight(engine: Engine):
     limit over :data:`PREFLIGHT_HOLD_SECONDS`, or when the unlearned gait falls."""
     robot = engine.robot
     warnings = []
-    hold = engine.twin("native") if engine.backend != "native" else engine
+    hold = engine if engine.backend == "native" else hold_engine(engine)
     n = robot.n_steps(min(PREFLIGHT_HOLD_SECONDS, max(engine.seconds, robot.control_dt)))
     try:
         hold_ctrl = np.broadcast_to(robot.ctrl0, (1, n, robot.model.nu))
