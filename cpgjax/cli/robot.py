@@ -194,7 +194,9 @@ def new(
     ),
     out: str = typer.Option(None, "--out", help="folder for robot.toml (default: the model's)"),
     keyframe: str = typer.Option(None, help="the keyframe to start from (default: the first)"),
-    name: str = typer.Option(None, help="the robot's name (default: the model file's stem)"),
+    name: str = typer.Option(
+        None, help="the robot's name (default: <mujoco model=...>, else the model's folder)"
+    ),
     frequency: float = typer.Option(1.0, help="CPG frequency, Hz (ascending = descending)"),
     force: bool = typer.Option(False, "--force", help="overwrite an existing robot.toml"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
@@ -207,6 +209,8 @@ def new(
 
 
 def _new(model, gait, out, keyframe, name, frequency, force, as_json):
+    import contextlib
+    import os
     from pathlib import Path
 
     from cpgjax.cli.common import UserError, emit_json
@@ -225,11 +229,26 @@ def _new(model, gait, out, keyframe, name, frequency, force, as_json):
     header = [f"written by `cpgjax robot new {mjcf.name} --gait {gait}`", *res.lines]
     header += [f"not inferred: {m}" for m in res.missing]
     text = new_spec_text(res.spec, header)
+    made = [p for p in (out_dir, *out_dir.parents) if not p.exists()]
     out_dir.mkdir(parents=True, exist_ok=True)
-    write_text(target, text)
-    from cpgjax.physics.robot import load_robot
+    # What is written must load; it is checked under another name first, so a spec that
+    # does not load leaves neither a robot.toml nor an overwritten one behind.
+    trial = out_dir / f".robot.toml.{os.getpid()}.new"
+    try:
+        write_text(trial, text)
+        from cpgjax.physics.robot import load_robot
 
-    load_robot(target)  # what was written loads
+        try:
+            load_robot(trial)
+        except ValueError as exc:
+            raise ValueError(str(exc).replace(str(trial), str(target))) from None
+        os.replace(trial, target)
+    finally:
+        trial.unlink(missing_ok=True)
+        if not target.exists():
+            for p in made:  # the folders made for it, deepest first
+                with contextlib.suppress(OSError):
+                    p.rmdir()
     if as_json:
         emit_json({"spec": str(target), "inferred": res.lines, "not_inferred": res.missing})
         return

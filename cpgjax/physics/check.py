@@ -41,6 +41,7 @@ from cpgjax.physics.engine import Engine, import_mjx  # noqa: F401  (import_mjx:
 from cpgjax.physics.episode import contacts_per_world, mjx_episode_from_controls
 from cpgjax.physics.geometry import forward_distance, spine_angle, tilt_angle, torso_pose
 from cpgjax.physics.robot import Robot, load_robot
+from cpgjax.physics.spec import obj_name
 
 #: A rollout "fell" if the torso dropped below this fraction of its keyframe height ...
 FALL_HEIGHT_FRACTION = 0.5
@@ -302,7 +303,7 @@ def check_robot(
         "robot": robot.name,
         "spec": str(robot.spec_path) if robot.spec_path else None,
         "mjcf": str(robot.mjcf_path) if robot.mjcf_path else None,
-        "keyframe": mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_KEY, robot.keyframe_id),
+        "keyframe": obj_name(m, mujoco.mjtObj.mjOBJ_KEY, robot.keyframe_id),
         "dof": int(m.nv),
         "nq": int(m.nq),
         "nu": int(m.nu),

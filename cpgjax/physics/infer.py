@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,8 +41,9 @@ import mujoco
 import numpy as np
 
 from cpgjax.control.gaits import LEG_GAITS, get_gait
+from cpgjax.physics.actuation import is_motor, is_position_servo
 from cpgjax.physics.contacts import contact_pairs, robot_geoms
-from cpgjax.physics.spec import load_model
+from cpgjax.physics.spec import load_model, obj_name
 
 #: Simulated seconds the robot settles from its keyframe before its floor contacts are read.
 SETTLE_SECONDS = 1.0
@@ -71,7 +73,8 @@ class Leg:
     joints: list[int] = field(default_factory=list)  # driven hinges, proximal to distal
     actuators: list[int] = field(default_factory=list)
     passive: list[int] = field(default_factory=list)  # hinges without an actuator
-    motors: list[int] = field(default_factory=list)  # hinges with only non-servo actuators
+    motors: list[int] = field(default_factory=list)  # hinges with actuators cpgjax cannot drive
+    torque: list[int] = field(default_factory=list)  # driven hinges of torque motors (PD law)
 
 
 @dataclass
@@ -86,7 +89,7 @@ class Inferred:
 
 
 def _name(m, obj, i) -> str:
-    return mujoco.mj_id2name(m, obj, int(i)) or f"#{int(i)}"
+    return obj_name(m, obj, i)
 
 
 def _fail(mjcf: Path, msg: str):
@@ -163,8 +166,10 @@ def _settle(m, key: int, seconds: float) -> mujoco.MjData:
 
 
 def _touching_bodies(m, d, robot: np.ndarray, floor: list[int], torso: int) -> dict[int, list]:
-    """Robot bodies (not the torso) with a geom within :data:`TOUCH_MARGIN` of a floor geom:
-    body -> its touching geoms."""
+    """Robot bodies (not the torso) with a geom within :data:`TOUCH_MARGIN` of a floor geom
+    beyond the pair's contact margin: body -> its touching geoms. MuJoCo makes a contact
+    active once the geoms are closer than the larger of their margins (less the larger
+    ``gap``), so a foot with ``margin="0.01"`` stands that far above the floor."""
     out: dict[int, list[int]] = {}
     fromto = np.zeros(6)
     for g in np.flatnonzero(robot):
@@ -174,8 +179,11 @@ def _touching_bodies(m, d, robot: np.ndarray, floor: list[int], torso: int) -> d
         if b == torso:
             continue
         for f in floor:
-            dist = mujoco.mj_geomDistance(m, d, int(g), int(f), 0.05, fromto)
-            if dist < TOUCH_MARGIN:
+            margin = max(float(m.geom_margin[g]), float(m.geom_margin[f]))
+            gap = max(float(m.geom_gap[g]), float(m.geom_gap[f]))
+            reach = TOUCH_MARGIN + max(margin - gap, 0.0)
+            dist = mujoco.mj_geomDistance(m, d, int(g), int(f), reach + 0.05, fromto)
+            if dist < reach:
                 out.setdefault(b, []).append(int(g))
                 break
     return out
@@ -230,24 +238,47 @@ def _body_axis(local: np.ndarray, up: np.ndarray) -> np.ndarray:
     shoulders, gives +z."""
     h = local - np.outer(local @ up, up)
     h = h - h.mean(axis=0)
-    _, vecs = np.linalg.eigh(h.T @ h)
+    vals, vecs = np.linalg.eigh(h.T @ h)
     spread = vecs[:, -1]  # principal direction of the roots, horizontal
     axes = np.eye(3)
+    if vals[-1] - vals[-2] < 0.05 * vals[-1]:  # roots on a square (an Ant): the torso's x
+        spread = axes[0] if abs(up[0]) < 0.9 else axes[1]
     k = int(np.argmax([abs(a @ spread) - abs(a @ up) for a in axes]))
     fwd = axes[k] - (axes[k] @ up) * up
     return fwd / np.linalg.norm(fwd)
+
+
+def _leg_root(m, d, leg: Leg) -> np.ndarray:
+    """Where a leg is attached (world frame): the anchor of the first joint of its chain; for
+    a chain without joints, the centre of its first body's geoms; else that body's origin.
+    Public models often put every leg body at the torso's origin and place the hip by the
+    joint's ``pos`` and the geoms' ``fromto``, so the body origin alone tells nothing."""
+    for b in leg.chain:
+        if m.body_jntnum[b]:
+            return np.array(d.xanchor[m.body_jntadr[b]])
+    geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == leg.chain[0]]
+    if geoms:
+        return np.mean([d.geom_xpos[g] for g in geoms], axis=0)
+    return np.array(d.xpos[leg.chain[0]])
 
 
 def _place_legs(m, d, legs: list[Leg], torso: int, gait_name: str, mjcf: Path) -> str:
     """Cells by place (front to rear, left before right); returns the world forward direction."""
     n = len(legs)
     if n not in LEG_GAITS:
+        which = (
+            " ("
+            + ", ".join(_name(m, mujoco.mjtObj.mjOBJ_BODY, leg.foot_body) for leg in legs)
+            + ")"
+            if legs
+            else ""
+        )
         _fail(
             mjcf,
-            f"{n} bodies reach the floor once the robot has settled ("
-            + ", ".join(_name(m, mujoco.mjtObj.mjOBJ_BODY, leg.foot_body) for leg in legs)
-            + "); cpgjax's gaits drive 4 or 6 legs: check that the keyframe stands the robot "
-            "on its feet",
+            f"{'no' if n == 0 else n} {'body reaches' if n == 1 else 'bodies reach'} the floor "
+            f"once the robot has settled from its keyframe for {SETTLE_SECONDS:g} s{which}; "
+            "cpgjax's gaits drive 4 or 6 legs: check that the keyframe stands the robot on its "
+            "feet",
         )
     gait = get_gait(gait_name)
     if gait_name not in LEG_GAITS[n]:
@@ -258,7 +289,7 @@ def _place_legs(m, d, legs: list[Leg], torso: int, gait_name: str, mjcf: Path) -
         )
     pos = d.xpos[torso]
     rot = d.xmat[torso].reshape(3, 3)
-    local = np.array([rot.T @ (d.xpos[leg.chain[0]] - pos) for leg in legs])
+    local = np.array([rot.T @ (_leg_root(m, d, leg) - pos) for leg in legs])
     fwd_local = _body_axis(local, rot.T @ np.array([0.0, 0.0, 1.0]))
     up = rot.T @ np.array([0.0, 0.0, 1.0])
     left_local = np.cross(up, fwd_local)
@@ -277,17 +308,6 @@ def _place_legs(m, d, legs: list[Leg], torso: int, gait_name: str, mjcf: Path) -
     return world_fwd
 
 
-def _is_position_servo(m, a: int) -> bool:
-    """A position actuator: ctrl is a joint target (gain kp, bias -kp q, as ``<position>``)."""
-    return (
-        m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
-        and m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_AFFINE
-        and m.actuator_gainprm[a, 0] > 0
-        and abs(m.actuator_biasprm[a, 1] + m.actuator_gainprm[a, 0])
-        < 1e-9 * m.actuator_gainprm[a, 0]
-    )
-
-
 def _joints(m, legs: list[Leg], mjcf: Path) -> None:
     hinge = int(mujoco.mjtJoint.mjJNT_HINGE)
     on_joint = {}
@@ -301,10 +321,15 @@ def _joints(m, legs: list[Leg], mjcf: Path) -> None:
                 if m.jnt_type[j] != hinge:
                     continue
                 acts = on_joint.get(j, [])
-                servo = [a for a in acts if _is_position_servo(m, a)]
+                servo = [a for a in acts if is_position_servo(m, a)]
+                motor = [a for a in acts if is_motor(m, a)]
                 if servo:
                     leg.joints.append(j)
                     leg.actuators.append(servo[0])
+                elif motor:  # driven through a PD law (:func:`pd_gains`)
+                    leg.joints.append(j)
+                    leg.actuators.append(motor[0])
+                    leg.torque.append(j)
                 elif acts:
                     motors.append(_name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, acts[0]))
                     leg.motors.append(j)
@@ -314,14 +339,53 @@ def _joints(m, legs: list[Leg], mjcf: Path) -> None:
         _fail(
             mjcf,
             f"the legs' actuators ({', '.join(motors[:4])}{', ...' if len(motors) > 4 else ''})"
-            " are motors (torque), not position servos: cpgjax sends joint targets; use "
-            '<position joint="..." kp="..."/> actuators (kp of the order of the robot\'s '
-            "weight times its leg length per radian)",
+            " are neither position servos nor plain torque motors (they have activation "
+            'dynamics or a bias): cpgjax sends joint targets; use <position joint="..." '
+            'kp="..."/> or <motor joint="..."/> actuators',
         )
     empty = [leg for leg in legs if not leg.joints]
     if empty:
         names = ", ".join(_name(m, mujoco.mjtObj.mjOBJ_BODY, leg.foot_body) for leg in empty)
-        _fail(mjcf, f"legs ending in {names} have no hinge with a position actuator to drive")
+        _fail(
+            mjcf,
+            f"legs ending in {names} have no hinge with a position servo or a torque motor "
+            "to drive",
+        )
+
+
+#: The PD law of a torque motor (:func:`pd_gains`): the static deflection the stiffness
+#: allows under the robot's weight shared by its legs, at the leg's length (rad) ...
+PD_DEFLECTION_RAD = 0.05
+#: ... and the largest stiffness the timestep integrates well (the spring is explicit):
+#: omega * timestep <= this.
+PD_OMEGA_DT = 0.5
+
+
+def pd_gains(m, d0, legs: list[Leg], leg: Leg, j: int) -> tuple[float, float]:
+    """``(kp, kd)`` for the torque motor of joint ``j`` of ``leg``:
+
+    * kp holds the robot's weight shared by its legs at the leg's length with a deflection of
+      :data:`PD_DEFLECTION_RAD`: kp = M g L / (n_legs x 0.05 rad), M the robot's mass, L the
+      distance from the leg's first joint to its foot; at most the stiffness the timestep
+      integrates well, kp <= I (0.5 / dt)^2, I the joint's inertia at the keyframe (its
+      diagonal of the joint-space mass matrix, with armature);
+    * kd damps that spring critically for the same inertia: kd = 2 sqrt(kp I).
+
+    The motor's torque range still bounds the torque."""
+    mass = float(m.body_subtreemass[m.body_rootid[leg.foot_body]])
+    g = float(np.linalg.norm(m.opt.gravity)) or 9.81
+    root = _leg_root(m, d0, leg)
+    length = max(float(np.linalg.norm(d0.xipos[leg.foot_body] - root)), 0.02)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d0, M)
+    dof = int(m.jnt_dofadr[j])
+    inertia = float(M[dof, dof])
+    kp = min(
+        mass * g * length / (len(legs) * PD_DEFLECTION_RAD),
+        inertia * (PD_OMEGA_DT / m.opt.timestep) ** 2,
+    )
+    kd = 2.0 * math.sqrt(kp * inertia)
+    return float(kp), float(kd)
 
 
 def _mirror_sign(m, d, torso: int, j_left: int, j_right: int, fwd, left) -> float:
@@ -338,6 +402,29 @@ def _mirror_sign(m, d, torso: int, j_left: int, j_right: int, fwd, left) -> floa
 def _axis_kind(m, d, torso: int, j: int, fwd, left, up) -> str:
     a = d.xmat[torso].reshape(3, 3).T @ d.xaxis[j]
     return _AXIS_KINDS[int(np.argmax(np.abs([a @ fwd, a @ left, a @ up])))]
+
+
+#: The name MuJoCo gives a model whose ``<mujoco>`` has no ``model`` attribute.
+_UNNAMED_MODEL = "MuJoCo Model"
+
+
+def model_name(mjcf: Path) -> str:
+    """A robot's name from its MJCF: ``<mujoco model="...">``, else the model's folder (a
+    model is often loaded as ``scene.xml``, which names nothing), in the characters a file
+    name takes (letters, digits, ``-``, ``_``, ``.``)."""
+    try:
+        name = mujoco.MjSpec.from_file(str(mjcf)).modelname
+    except Exception:  # a model MuJoCo cannot parse fails with MuJoCo's message later
+        name = ""
+    if not name or name == _UNNAMED_MODEL:
+        name = mjcf.resolve().parent.name or mjcf.stem
+    clean = re.sub(r"[^A-Za-z0-9_.-]+", "-", name).strip("-.")
+    return clean or mjcf.stem
+
+
+def _round(x: float, digits: int = 4) -> float:
+    """``x`` to ``digits`` significant digits (gains span orders of magnitude)."""
+    return float(f"{x:.{digits}g}")
 
 
 def infer_spec(
@@ -380,7 +467,7 @@ def infer_spec(
     fwd, left, up = _frame(m, d0, torso, fwd_world)
 
     out_dir = Path(out_dir).expanduser().resolve() if out_dir is not None else mjcf.parent
-    robot_name = name or mjcf.stem
+    robot_name = name or model_name(mjcf)
     ts = float(m.opt.timestep)
     n_sub = max(1, int(round(CONTROL_DT / ts)))
     legs.sort(key=lambda leg: leg.cell)
@@ -401,29 +488,34 @@ def infer_spec(
             sign = 1.0
             if leg is not ref and k < len(ref.joints):
                 sign = _mirror_sign(m, d0, torso, ref.joints[k], j, fwd, left)
-            offset = float(ctrl0[a])
-            if m.actuator_ctrllimited[a]:
-                lo, hi = m.actuator_ctrlrange[a]
-                offset = float(np.clip(offset, lo, hi))
+            entry = {
+                "joint": _name(m, mujoco.mjtObj.mjOBJ_JOINT, j),
+                "actuator": _name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a),
+                "cell": leg.cell,
+                "weights": row,
+            }
+            if j in leg.torque:  # a motor: the target is the keyframe's joint angle
+                offset = float(m.key_qpos[key, m.jnt_qposadr[j]])
+                lo, hi = m.jnt_range[j] if m.jnt_limited[j] else (-np.inf, np.inf)
+                kp, kd = pd_gains(m, d0, legs, leg, j)
+                entry["kp"], entry["kd"] = _round(kp), _round(kd)
+            else:
+                offset = float(ctrl0[a])
+                lo, hi = m.actuator_ctrlrange[a] if m.actuator_ctrllimited[a] else (-np.inf, np.inf)
             if row not in rows:
                 rows.append(row)
-            joints.append(
-                {
-                    "joint": _name(m, mujoco.mjtObj.mjOBJ_JOINT, j),
-                    "actuator": _name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a),
-                    "cell": leg.cell,
-                    "weights": row,
-                    "offset": round(offset, 6),
-                    "scale": round(sign * PLACEHOLDER_SCALE, 6),
-                    "phase": 0.0,
-                }
-            )
+            entry |= {
+                "offset": round(float(np.clip(offset, lo, hi)), 6),
+                "scale": round(sign * PLACEHOLDER_SCALE, 6),
+                "phase": 0.0,
+            }
+            joints.append(entry)
     feet = []
     for leg in legs:
         geoms = leg.foot_geoms
-        if len(geoms) == 1 and mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, geoms[0]):
+        if len(geoms) == 1:
             feet.append({"geom": _name(m, mujoco.mjtObj.mjOBJ_GEOM, geoms[0]), "cells": [leg.cell]})
-        elif mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, leg.foot_body):
+        else:
             feet.append(
                 {"body": _name(m, mujoco.mjtObj.mjOBJ_BODY, leg.foot_body), "cells": [leg.cell]}
             )

@@ -40,6 +40,7 @@ from cpgjax.physics.spec import (  # noqa: F401  (re-exported: the spec's public
     list_robots,
     load_model,
     load_spec,
+    obj_name,
     read_robot,
     resolve_spec,
 )
@@ -112,10 +113,7 @@ class Robot:
     @property
     def target_names(self) -> tuple[str, ...]:
         """Actuator names of the controller targets, in ``ctrl_index`` order."""
-        return tuple(
-            mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, int(i))
-            for i in self.ctrl_index
-        )
+        return tuple(obj_name(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) for i in self.ctrl_index)
 
     def n_params(self, n_basis: int = dmp.N_BASIS) -> int:
         """Policy size P = learned rows x basis functions (crawl: 4 x 50 = 200)."""

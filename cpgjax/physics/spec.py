@@ -18,6 +18,7 @@ line.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -27,6 +28,7 @@ import numpy as np
 
 from cpgjax.control import controller
 from cpgjax.control.gaits import GAITS, Gait, get_gait
+from cpgjax.physics.actuation import is_motor, motor_to_pd
 from cpgjax.physics.bundled import (  # noqa: F401 (re-exported)
     ROBOTS_DIR,
     SPEC_FILE,
@@ -57,7 +59,7 @@ _TOP_KEYS = {
 }
 _GAIT_KEYS = {"name", "ascending_freq", "descending_freq"}
 _REWARD_KEYS = {"kind", "target_spine_angle"}
-_JOINT_KEYS = {"joint", "actuator", "cell", "weights", "offset", "scale", "phase"}
+_JOINT_KEYS = {"joint", "actuator", "cell", "weights", "offset", "scale", "phase", "kp", "kd"}
 _START_KEYS = {"qpos", "act", "from_keyframe", "seconds"}
 #: ``contacts``: "model" keeps the MJCF's collision filter as written; "floor" keeps only the
 #: robot's contacts with the world (:func:`cpgjax.physics.contacts.floor_only`), so that MJX
@@ -85,8 +87,42 @@ class Foot(NamedTuple):
     phase_reset: float | None  # rad, the reference cell's set phase; None = measured
 
 
+def obj_name(model: mujoco.MjModel, obj: mujoco.mjtObj, i: int) -> str:
+    """The MJCF name of object ``i``, or ``#i`` (its index) where the model leaves it unnamed:
+    the one form robot.toml, messages and listings use for a part, read back by
+    :func:`obj_id`."""
+    return mujoco.mj_id2name(model, obj, int(i)) or f"#{int(i)}"
+
+
+def _count(model: mujoco.MjModel, obj: mujoco.mjtObj) -> int:
+    O = mujoco.mjtObj
+    counts = {
+        O.mjOBJ_BODY: model.nbody,
+        O.mjOBJ_JOINT: model.njnt,
+        O.mjOBJ_GEOM: model.ngeom,
+        O.mjOBJ_ACTUATOR: model.nu,
+        O.mjOBJ_KEY: model.nkey,
+        O.mjOBJ_CAMERA: model.ncam,
+    }
+    return int(counts[obj])
+
+
+def obj_id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
+    """The id of the object called ``name``: its MJCF name, or ``#i`` for the unnamed object
+    of index ``i`` (as :func:`obj_name` writes it); -1 if there is none."""
+    i = mujoco.mj_name2id(model, obj, name)
+    if i >= 0:
+        return int(i)
+    match = re.fullmatch(r"#(\d+)", name)
+    if match and int(match[1]) < _count(model, obj):
+        k = int(match[1])
+        if not mujoco.mj_id2name(model, obj, k):
+            return k
+    return -1
+
+
 def _names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
-    return [mujoco.mj_id2name(model, obj, i) or f"#{i}" for i in range(count)]
+    return [obj_name(model, obj, i) for i in range(count)]
 
 
 def _one_line(text: str) -> str:
@@ -204,6 +240,7 @@ class _Joints(NamedTuple):
     phase: list[float]  # rad, each joint's phase lead over its cell
     rows: list[str]  # learned-row names in order of first use
     used_act: dict[int, str]  # actuator id -> the entry using it
+    pd: dict[int, tuple[float, float]]  # motor actuator id -> (kp, kd) of its PD law
 
 
 class _Followers(NamedTuple):
@@ -216,7 +253,7 @@ class _Followers(NamedTuple):
 
 def _parse_keyframe(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path) -> int:
     key_name = ck.get(spec, "keyframe", str, "robot")
-    key_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, key_name)
+    key_id = obj_id(m, mujoco.mjtObj.mjOBJ_KEY, key_name)
     if key_id < 0:
         ck.fail(
             f"keyframe {key_name!r} is not in {mjcf.name}; keyframes: "
@@ -228,7 +265,7 @@ def _parse_keyframe(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path) -> 
 def _parse_torso(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path) -> int:
     """The torso: the free-joint root body, qpos[0:7]."""
     torso_name = ck.get(spec, "torso_body", str, "robot")
-    torso_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, torso_name)
+    torso_id = obj_id(m, mujoco.mjtObj.mjOBJ_BODY, torso_name)
     if torso_id < 0:
         ck.fail(
             f"torso_body {torso_name!r} is not a body of {mjcf.name}; bodies: "
@@ -245,9 +282,7 @@ def _parse_torso(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path) -> int
         and len(free) == 1
     )
     if not is_root:
-        free_bodies = [
-            mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.jnt_bodyid[j]) for j in free
-        ]
+        free_bodies = [obj_name(m, mujoco.mjtObj.mjOBJ_BODY, m.jnt_bodyid[j]) for j in free]
         ck.fail(
             f"torso_body {torso_name!r} is not the free-joint root body (it must be a child of "
             f"the world whose only joint is the model's single freejoint, first in qpos); "
@@ -307,7 +342,7 @@ def _parse_reward(ck: _Checker, spec: dict, spine_axis) -> _RewardSpec:
 
 def _parse_actuator(ck: _Checker, m: mujoco.MjModel, mjcf: Path, entry: dict, where: str) -> int:
     a = ck.get(entry, "actuator", str, where)
-    aid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
+    aid = obj_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
     if aid < 0:
         act_names = _names(m, mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu)
         ck.fail(
@@ -326,12 +361,12 @@ def _parse_joints(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path, gait:
     joints = ck.get(spec, "joints", list, "robot")
     if not joints:
         ck.fail("[[joints]] is empty; a controller needs at least one joint")
-    out = _Joints([], [], [], [], [], [], [], [], {})
+    out = _Joints([], [], [], [], [], [], [], [], {}, {})
     for k, entry in enumerate(joints):
         where = f"[[joints]] #{k + 1}"
         ck.unknown_keys(entry, _JOINT_KEYS, where)
         jn = ck.get(entry, "joint", str, where)
-        jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, jn)
+        jid = obj_id(m, mujoco.mjtObj.mjOBJ_JOINT, jn)
         if jid < 0 or jn not in hinge_like:
             ck.fail(
                 f"{where} joint {jn!r} is not a hinge/slide joint of {mjcf.name}; joints: "
@@ -360,7 +395,15 @@ def _parse_joints(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path, gait:
         offset = ck.get(entry, "offset", float, where)
         scale = ck.get(entry, "scale", float, where)
         phase = ck.get(entry, "phase", float, where, 0.0)
-        if m.actuator_ctrllimited[aid]:
+        if _parse_pd(ck, m, entry, aid, act_names[aid], where, out.pd):
+            if m.jnt_limited[jid]:
+                lo, hi = m.jnt_range[jid]
+                if not lo - 1e-9 <= offset <= hi + 1e-9:
+                    ck.fail(
+                        f"{where} offset {offset:g} is outside joint {jn!r}'s range "
+                        f"[{lo:.4g}, {hi:.4g}]"
+                    )
+        elif m.actuator_ctrllimited[aid]:
             lo, hi = m.actuator_ctrlrange[aid]
             if not lo - 1e-9 <= offset <= hi + 1e-9:
                 ck.fail(
@@ -377,6 +420,31 @@ def _parse_joints(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path, gait:
     return out
 
 
+def _parse_pd(ck: _Checker, m, entry: dict, aid: int, act: str, where: str, pd: dict) -> bool:
+    """``kp`` and ``kd`` of a joint driven by a torque motor (its PD law,
+    :func:`cpgjax.physics.actuation.motor_to_pd`), recorded in ``pd``; False for a position
+    servo, which takes neither."""
+    motor = is_motor(m, aid)
+    if not motor:
+        if "kp" in entry or "kd" in entry:
+            ck.fail(
+                f"{where} kp and kd apply to a torque motor; actuator {act!r} is not one (a "
+                "position servo's gains are the MJCF's): remove kp and kd"
+            )
+        return False
+    if "kp" not in entry:
+        ck.fail(
+            f"{where} actuator {act!r} is a torque motor: give kp (N m/rad) and kd (N m s/rad) "
+            "so that cpgjax drives it through a PD law (cpgjax robot new infers them)"
+        )
+    kp = ck.get(entry, "kp", float, where)
+    kd = ck.get(entry, "kd", float, where, 0.0)
+    if not kp > 0 or kd < 0:
+        ck.fail(f"{where} needs kp > 0 and kd >= 0, got kp {kp:g}, kd {kd:g}")
+    pd[aid] = (kp, kd)
+    return True
+
+
 def _parse_followers(
     ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path, joints: _Joints
 ) -> _Followers:
@@ -390,6 +458,11 @@ def _parse_followers(
         ck.unknown_keys(entry, _FOLLOWER_KEYS, where)
         aid = _parse_actuator(ck, m, mjcf, entry, where)
         where = f"[[followers]] {act_names[aid]!r}"
+        if is_motor(m, aid):
+            ck.fail(
+                f"{where}: actuator {act_names[aid]!r} is a torque motor; a follower needs a "
+                "position servo (or make the joint a [[joints]] entry with kp and kd)"
+            )
         if aid in used_act:
             ck.fail(f"{where}: actuator {act_names[aid]!r} is already used by {used_act[aid]}")
         used_act[aid] = where
@@ -434,14 +507,14 @@ def _parse_feet(ck: _Checker, spec: dict, m: mujoco.MjModel, mjcf: Path, gait: G
             ck.fail(f"{where} needs exactly one of 'geom' or 'body' (the foot's MJCF name)")
         if "geom" in entry:
             name = ck.get(entry, "geom", str, where)
-            gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+            gid = obj_id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
             if gid < 0:
                 named = [n for n in geom_names if not n.startswith("#")]
                 ck.fail(f"{where} geom {name!r} is not in {mjcf.name}; geoms: {', '.join(named)}")
             geoms = (int(gid),) if collides[gid] else ()
         else:
             name = ck.get(entry, "body", str, where)
-            bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+            bid = obj_id(m, mujoco.mjtObj.mjOBJ_BODY, name)
             if bid <= 0:
                 ck.fail(
                     f"{where} body {name!r} is not a body of {mjcf.name}; bodies: "
@@ -590,6 +663,8 @@ def read_robot(name_or_path: str | Path) -> dict:
     j = _parse_joints(ck, spec, m, mjcf, g.gait)
     f = _parse_followers(ck, spec, m, mjcf, j)
     _check_controller_map(ck, g, j, f)
+    for aid, (kp, kd) in j.pd.items():  # the loaded model's motors become PD servos
+        motor_to_pd(m, aid, kp, kd)
     feet, min_air = _parse_feet(ck, spec, m, mjcf, g.gait)
     # The hold: every actuator at its keyframe ctrl, the driven ones at their offsets (y = 0).
     ctrl0 = np.array(m.key_ctrl[key_id], np.float64)

@@ -669,7 +669,9 @@ def fit_robot(
 def _keyframe_name(robot: Robot) -> str:
     import mujoco
 
-    return mujoco.mj_id2name(robot.model, mujoco.mjtObj.mjOBJ_KEY, robot.keyframe_id) or "0"
+    from cpgjax.physics.spec import obj_name
+
+    return obj_name(robot.model, mujoco.mjtObj.mjOBJ_KEY, robot.keyframe_id)
 
 
 def _robust(robot: Robot, settings: FitSettings) -> dict:

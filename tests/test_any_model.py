@@ -1,0 +1,169 @@
+"""`robot new` on what public models do: torque motors (driven through a PD law), geoms only in
+a collision group, contact margins, unnamed parts, legs rooted at the torso's origin, a model
+file called scene.xml. The model is tests/robots/antlike/scene.xml (after Gymnasium's Ant)."""
+
+import re
+import tomllib
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cpgjax.cli import app
+from cpgjax.physics import check
+from cpgjax.physics.engine import import_mjx
+from cpgjax.physics.infer import infer_spec
+from cpgjax.physics.robot import load_robot
+from cpgjax.physics.specfile import new_spec_text
+
+ANT = Path(__file__).parent / "robots" / "antlike" / "scene.xml"
+
+
+@pytest.fixture(scope="module")
+def ant(tmp_path_factory):
+    """robot new's spec of the Ant-like model, written beside a copy of it: (path, spec)."""
+    tmp = tmp_path_factory.mktemp("antlike")
+    (tmp / "scene.xml").write_text(ANT.read_text())
+    res = infer_spec(tmp / "scene.xml", "trot")
+    path = tmp / "robot.toml"
+    path.write_text(new_spec_text(res.spec, res.lines))
+    return path, tomllib.loads(path.read_text())
+
+
+def test_the_ant_is_inferred_with_its_legs_in_place(ant):
+    path, spec = ant
+    assert spec["name"] == "antlike"  # <mujoco model=...>, not the file's stem "scene"
+    assert spec["forward_axis"] == [1.0, 0.0, 0.0]
+    # legs rooted at the torso origin are placed by their hips: hip_1 front left ... hip_4
+    cells = {j["joint"]: j["cell"] for j in spec["joints"]}
+    assert cells == {f"{k}_{n}": n for n in range(1, 5) for k in ("hip", "ankle")}
+    # unnamed actuators and feet in the one index form, which loads
+    assert [j["actuator"] for j in spec["joints"]] == [f"#{a}" for a in range(8)]
+    assert all(re.fullmatch(r"#\d+", f["geom"]) for f in spec["feet"])
+    r = load_robot(path)
+    assert r.target_names == tuple(f"#{a}" for a in range(8))
+    assert [len(f.geoms) for f in r.feet] == [1, 1, 1, 1]
+
+
+def test_motors_get_pd_gains_by_the_documented_rule(ant):
+    from cpgjax.physics.infer import PD_DEFLECTION_RAD
+
+    _, spec = ant
+    m = mujoco.MjModel.from_xml_path(str(ANT))
+    weight = m.body_subtreemass[1] * 9.81
+    for j in spec["joints"]:
+        assert j["kp"] > 0 and j["kd"] > 0
+        # kp of the weight shared by 4 legs at a leg's length (0.25-0.35 m) per 0.05 rad
+        assert weight * 0.2 / (4 * PD_DEFLECTION_RAD) < j["kp"] <= weight * 0.4 / (4 * 0.05)
+        assert j["offset"] == 0.0  # the keyframe's joint angle, not its ctrl (a torque)
+
+
+def _servo_twin(tmp: Path, spec: dict) -> Path:
+    """The Ant-like model with each motor written as the position servo of its PD law, and
+    its spec without kp and kd."""
+    xml = ANT.read_text()
+    gains = {j["joint"]: (j["kp"], j["kd"]) for j in spec["joints"]}
+
+    def servo(match):
+        kp, kd = gains[match[1]]
+        return f'<position joint="{match[1]}" kp="{kp}" kv="{kd}" forcerange="-8 8"/>'
+
+    xml = re.sub(r'<motor joint="(\w+)" gear="8" ctrlrange="-1 1"/>', servo, xml)
+    assert xml.count("<position") == 8
+    (tmp / "twin.xml").write_text(xml)
+    text = (tmp / "robot.toml").read_text().replace('mjcf = "scene.xml"', 'mjcf = "twin.xml"')
+    text = re.sub(r"^k[pd] = .*\n", "", text, flags=re.M)
+    (tmp / "twin.toml").write_text(text)
+    return tmp / "twin.toml"
+
+
+def test_a_motor_driven_model_walks_as_its_position_servo_twin(ant):
+    path, spec = ant
+    motor, twin = load_robot(path), load_robot(_servo_twin(path.parent, spec))
+    a = check.baseline_rollout(motor, seconds=2.0)
+    b = check.baseline_rollout(twin, seconds=2.0)
+    assert np.abs(a.qpos - b.qpos).max() < 1e-12
+    assert abs(a.distance_m) > 1e-3  # the gait moves the robot: a real comparison
+    # the torque stays within the motor's: gear 8 x ctrlrange 1
+    assert np.allclose(motor.model.actuator_forcerange, [[-8.0, 8.0]] * 8)
+
+
+def test_mjx_steps_the_motors_pd_law_as_c_does(ant):
+    path, _ = ant
+    r = load_robot(path)
+    mjx = import_mjx()
+    mx = mjx.put_model(r.model)
+    dx = mjx.put_data(r.model, r.make_data())
+    base = check.baseline_rollout(r, seconds=0.4)
+    rows = np.repeat(base.ctrl, r.n_substeps, axis=0)[:60]
+
+    def run(dx, ctrl):
+        return jax.lax.scan(lambda d, u: (mjx.step(mx, d.replace(ctrl=u)),) * 2, dx, ctrl)
+
+    _, traj = jax.jit(run)(dx, jnp.asarray(rows, dx.qpos.dtype))
+    d = r.make_data()
+    q_c, ncon = [], []
+    for u in rows:
+        d.ctrl[:] = u
+        mujoco.mj_step(r.model, d)
+        q_c.append(d.qpos.copy())
+        ncon.append(d.ncon)
+    # up to C's first change of contact set (where float32 decides the step a foot lifts)
+    changed = np.flatnonzero(np.asarray(ncon) != ncon[0])
+    k = int(changed[0]) if changed.size else len(rows)
+    assert k >= 8
+    assert np.abs(np.asarray(traj.qpos, np.float64)[:k] - np.asarray(q_c)[:k]).max() < 1e-5
+    # the PD law acts: the joints follow their targets
+    assert np.abs(d.actuator_force).max() > 0.01
+
+
+def test_gains_on_a_servo_or_none_on_a_motor_are_refused(ant, tmp_path):
+    path, _ = ant
+    (tmp_path / "scene.xml").write_text(ANT.read_text())
+    text = path.read_text()
+    (tmp_path / "robot.toml").write_text(re.sub(r"^kp = .*\n", "", text, count=1, flags=re.M))
+    with pytest.raises(ValueError, match="is a torque motor: give kp"):
+        load_robot(tmp_path / "robot.toml")
+    twin = _servo_twin(path.parent, tomllib.loads(text))
+    (twin.parent / "bad.toml").write_text(
+        twin.read_text().replace("offset =", "kp = 5.0\noffset =", 1)
+    )
+    with pytest.raises(ValueError, match="kp and kd apply to a torque motor"):
+        load_robot(twin.parent / "bad.toml")
+
+
+def test_no_body_on_the_floor_lists_no_empty_names(tmp_path):
+    xml = ANT.read_text().replace("<option timestep", '<option gravity="0 0 0" timestep')
+    xml = xml.replace('qpos="0 0 0.29 1', 'qpos="0 0 1.0 1')
+    (tmp_path / "scene.xml").write_text(xml)
+    with pytest.raises(ValueError) as exc:
+        infer_spec(tmp_path / "scene.xml", "trot")
+    msg = str(exc.value)
+    assert "no bodies reach the floor" in msg and "()" not in msg
+
+
+def test_a_failing_robot_new_leaves_no_robot_toml(tmp_path, monkeypatch):
+    (tmp_path / "scene.xml").write_text(ANT.read_text())
+    out = tmp_path / "new" / "folder"
+    runner = CliRunner()
+
+    def broken(path):
+        raise ValueError(f"{path}: broken on purpose")
+
+    import cpgjax.physics.robot as robot_module
+
+    monkeypatch.setattr(robot_module, "load_robot", broken)
+    res = runner.invoke(app, ["robot", "new", str(tmp_path / "scene.xml"), "--out", str(out)])
+    assert res.exit_code == 2
+    assert "broken on purpose" in res.output and str(out / "robot.toml") in res.output
+    assert not (tmp_path / "new").exists()  # the folders it made are gone too
+    # over an existing spec with --force: the old one stays as it was
+    (tmp_path / "robot.toml").write_text("old")
+    res = runner.invoke(app, ["robot", "new", str(tmp_path / "scene.xml"), "--force"])
+    assert res.exit_code == 2
+    assert (tmp_path / "robot.toml").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["robot.toml", "scene.xml"]
