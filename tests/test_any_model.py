@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from cpgjax import progress
 from cpgjax.cli import app
 from cpgjax.physics import check
 from cpgjax.physics.engine import import_mjx
@@ -95,9 +96,12 @@ def test_a_motor_driven_model_walks_as_its_position_servo_twin(ant):
 def test_mjx_steps_the_motors_pd_law_as_c_does(ant):
     path, _ = ant
     r = load_robot(path)
+    d = r.make_data()
+    for _ in range(200):  # settle on all four feet under the held targets (1 s)
+        mujoco.mj_step(r.model, d)
     mjx = import_mjx()
     mx = mjx.put_model(r.model)
-    dx = mjx.put_data(r.model, r.make_data())
+    dx = mjx.put_data(r.model, d)
     base = check.baseline_rollout(r, seconds=0.4)
     rows = np.repeat(base.ctrl, r.n_substeps, axis=0)[:60]
 
@@ -105,7 +109,6 @@ def test_mjx_steps_the_motors_pd_law_as_c_does(ant):
         return jax.lax.scan(lambda d, u: (mjx.step(mx, d.replace(ctrl=u)),) * 2, dx, ctrl)
 
     _, traj = jax.jit(run)(dx, jnp.asarray(rows, dx.qpos.dtype))
-    d = r.make_data()
     q_c, ncon = [], []
     for u in rows:
         d.ctrl[:] = u
@@ -115,7 +118,7 @@ def test_mjx_steps_the_motors_pd_law_as_c_does(ant):
     # up to C's first change of contact set (where float32 decides the step a foot lifts)
     changed = np.flatnonzero(np.asarray(ncon) != ncon[0])
     k = int(changed[0]) if changed.size else len(rows)
-    assert k >= 8
+    assert k >= 20
     assert np.abs(np.asarray(traj.qpos, np.float64)[:k] - np.asarray(q_c)[:k]).max() < 1e-5
     # the PD law acts: the joints follow their targets
     assert np.abs(d.actuator_force).max() > 0.01
@@ -167,3 +170,127 @@ def test_a_failing_robot_new_leaves_no_robot_toml(tmp_path, monkeypatch):
     assert res.exit_code == 2
     assert (tmp_path / "robot.toml").read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["robot.toml", "scene.xml"]
+
+
+# --- pictures -------------------------------------------------------------------------------
+
+
+def _robot_pixels(img) -> float:
+    """Share of pixels of the robot's colour (rgba 0.8 0.6 0.4) against the grey floor."""
+    img = img.astype(int)
+    return float(((img[..., 0] > img[..., 2] + 40) & (img[..., 1] > img[..., 2] + 15)).mean())
+
+
+def test_pictures_show_a_robot_made_of_collision_geoms_in_group_3(ant):
+    from cpgjax.physics import render
+
+    path, _ = ant
+    r = load_robot(path)
+    assert not mujoco.MjvOption().geomgroup[3]  # MuJoCo's default hides group 3
+    assert render.scene_option(r.model, r).geomgroup[3]
+    img = render.frames(r, np.asarray(r.qpos0)[None], height=96, width=128)[0]
+    assert _robot_pixels(img) > 0.03
+    # snapshots are framed on the robot's path and size, not the scene's
+    base = check.baseline_rollout(r, seconds=1.0)
+    reach = render.robot_reach(r.model, r)
+    assert 0.3 < reach < 0.8  # the torso's half-length and a leg, not the floor's size
+    imgs, (lo, hi) = render.strobe(r, [base.qpos], n_poses=3, height=80, width=320)
+    assert hi - lo == pytest.approx(4 * reach, rel=0.05)  # a short path: 4 robot sizes
+    assert _robot_pixels(imgs[0]) > 0.01
+
+
+def test_a_picture_without_the_robot_says_so(ant, capsys):
+    from cpgjax.physics import render
+
+    path, _ = ant
+    r = load_robot(path)
+    r.model.geom_rgba[render._robot_geoms(r.model, r), 3] = 0.0  # every robot geom invisible
+    progress.enable()
+    try:
+        render.frames(r, np.asarray(r.qpos0)[None], height=48, width=64)
+    finally:
+        progress.disable()
+    lines = [x for x in capsys.readouterr().err.splitlines() if "warning" in x]
+    assert lines == [
+        "warning: rendering: none of robot antlike's geoms is drawn (all transparent or in no "
+        "geom group); the picture shows the floor only"
+    ]
+
+
+# --- names ----------------------------------------------------------------------------------
+
+
+def test_a_run_is_named_after_its_robot_and_a_collision_names_the_remedy(ant, tmp_path):
+    from types import SimpleNamespace
+
+    from cpgjax.cli.train import run_name
+    from cpgjax.experiments.runs import check_run_dir
+
+    path, _ = ant
+    assert run_name(str(path)) == run_name(str(path.parent)) == "antlike"
+    assert run_name("gallop") == "gallop"
+    (tmp_path / "results.json").write_text('{"task": "other/robot.toml", "learner": "power"}')
+    cfg = SimpleNamespace(task=str(path), learner="power")
+    with pytest.raises(ValueError, match="pass --out another folder") as exc:
+        check_run_dir(tmp_path, cfg, [0], resume=False)
+    assert "--resume continues only the run it holds" in str(exc.value)
+    cfg = SimpleNamespace(task="other/robot.toml", learner="power")
+    with pytest.raises(ValueError, match="pass --resume to continue it, or --out"):
+        check_run_dir(tmp_path, cfg, [0], resume=False)
+
+
+# --- MJX against C --------------------------------------------------------------------------
+
+
+def test_mjx_drifting_from_c_is_a_warning_naming_rk4(tmp_path):
+    from cpgjax.physics.check import MJX_C_TOLERANCE, warnings_of
+
+    xml = ANT.read_text().replace('integrator="implicitfast"', 'integrator="RK4"')
+    (tmp_path / "scene.xml").write_text(xml)
+    res = infer_spec(tmp_path / "scene.xml", "trot")
+    assert len(res.warnings) == 1 and 'integrator="implicitfast"' in res.warnings[0]
+    out = CliRunner().invoke(app, ["robot", "new", str(tmp_path / "scene.xml"), "--strict"])
+    assert out.exit_code == 2 and "--strict: MJX and C MuJoCo are likely to drift" in out.output
+    assert not (tmp_path / "robot.toml").exists()
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "scene.xml"))
+    result = {"mjx_vs_c_max_qpos_err": 1e-7, "mjx_vs_c_gait_max_qpos_err": 0.01}
+    result["mjx_vs_c_steps"] = 200
+    (line,) = warnings_of(result, m)
+    assert "drift 0.01 apart" in line and "RK4" in line and f"{MJX_C_TOLERANCE:g}" in line
+    result["mjx_vs_c_gait_max_qpos_err"] = 1e-6
+    assert warnings_of(result, m) == []
+
+
+# --- the whole way in -------------------------------------------------------------------------
+
+
+def test_the_ant_goes_new_fit_check_train_with_no_edits(tmp_path, monkeypatch):
+    """new -> fit -> check -> train on the unedited model and the files robot new wrote, at a
+    small budget (the full-size run is in robots/README.md)."""
+    import json
+
+    import imageio.v3 as iio
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "antlike").mkdir()
+    (tmp_path / "antlike" / "scene.xml").write_text(ANT.read_text())
+    runner = CliRunner()
+    steps = [
+        ["robot", "new", "antlike/scene.xml"],
+        ["robot", "fit", "antlike/robot.toml", "--generations", "6", "--population", "8"],
+        ["robot", "check", "antlike/robot.toml", "--gait", "--no-mjx", "--seconds", "1"],
+        [
+            *("train", "antlike/robot.toml", "--learner", "power", "--trials", "3"),
+            *("--rollouts", "4", "--seconds", "3", "--no-video"),
+        ],
+    ]
+    steps[1] += ["--seconds", "2", "--robust", "2"]
+    for argv in steps:
+        res = runner.invoke(app, argv)
+        assert res.exit_code == 0, f"{argv}: {res.output[-2000:]}"
+    out = tmp_path / "runs" / "antlike-power"  # named after the robot, not "scene"
+    results = json.loads((out / "results.json").read_text())
+    assert results["robot"] == "antlike"
+    assert results["fell_before"] == [False] and results["fell_after"] == [False]
+    assert results["distance_before"][0] > 0.3
+    assert _robot_pixels(iio.imread(out / "snapshots.png")[..., :3]) > 0.005

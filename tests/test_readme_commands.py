@@ -95,6 +95,8 @@ def workdir(tmp_path_factory):
 LINES = command_lines()
 
 
+# The feedback line compiles MJX episodes for minutes on a loaded 2-core CPU.
+@pytest.mark.timeout(1800)
 @pytest.mark.parametrize("words", LINES, ids=[" ".join(w[1:4]) for w in LINES])
 def test_readme_command_line_runs(words, workdir, monkeypatch):
     """One line, in the README's order (a later line may use an earlier one's run)."""

@@ -67,15 +67,18 @@ def check(
     mjx_budget: float = typer.Option(
         60.0, help="wall-clock seconds MJX may spend on the hold (CPU MJX is ~2 k steps/s)"
     ),
+    strict: bool = typer.Option(
+        False, "--strict", help="fail (exit 1) on a warning too, e.g. MJX drifting from C"
+    ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """Load a robot in MuJoCo and MJX, hold its keyframe ctrl, compare MJX with C."""
     from cpgjax.cli.common import user_errors
 
-    user_errors(_check)(robot, seconds, gait, compare_steps, mjx, mjx_budget, as_json)
+    user_errors(_check)(robot, seconds, gait, compare_steps, mjx, mjx_budget, strict, as_json)
 
 
-def _check(robot, seconds, gait, compare_steps, mjx, mjx_budget, as_json):
+def _check(robot, seconds, gait, compare_steps, mjx, mjx_budget, strict, as_json):
     from cpgjax import progress
     from cpgjax.cli.common import emit_json
     from cpgjax.physics.bundled import resolve_spec
@@ -83,9 +86,11 @@ def _check(robot, seconds, gait, compare_steps, mjx, mjx_budget, as_json):
     resolve_spec(robot)  # a wrong name or path: one line, before anything is loaded
     progress.note(f"robot check: loading MuJoCo, JAX and robot {robot}")
     from cpgjax.physics.check import check_robot
+    from cpgjax.physics.robot import load_robot
 
+    r = load_robot(robot)
     result = check_robot(
-        robot,
+        r,
         seconds=seconds,
         compare_steps=compare_steps,
         mjx=mjx,
@@ -95,9 +100,11 @@ def _check(robot, seconds, gait, compare_steps, mjx, mjx_budget, as_json):
     ok, reasons = verdict(result)
     from cpgjax.physics.check import warnings_of
 
+    result["warnings"] = warnings_of(result, r.model)
+    if strict and result["warnings"]:
+        ok, reasons = False, [*reasons, *(f"--strict: {w}" for w in result["warnings"])]
     result["ok"] = ok
     result["problems"] = reasons
-    result["warnings"] = warnings_of(result)
     if as_json:
         emit_json(result)
     else:
@@ -199,16 +206,19 @@ def new(
     ),
     frequency: float = typer.Option(1.0, help="CPG frequency, Hz (ascending = descending)"),
     force: bool = typer.Option(False, "--force", help="overwrite an existing robot.toml"),
+    strict: bool = typer.Option(
+        False, "--strict", help="refuse the model on a warning (e.g. MJX likely to drift from C)"
+    ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """Write robot.toml for an MJCF model: torso, keyframe, legs and their cells, driven
     joints, feet and floor-only contacts, inferred from the model; then run `robot fit`."""
     from cpgjax.cli.common import user_errors
 
-    user_errors(_new)(model, gait, out, keyframe, name, frequency, force, as_json)
+    user_errors(_new)(model, gait, out, keyframe, name, frequency, force, strict, as_json)
 
 
-def _new(model, gait, out, keyframe, name, frequency, force, as_json):
+def _new(model, gait, out, keyframe, name, frequency, force, strict, as_json):
     import contextlib
     import os
     from pathlib import Path
@@ -226,7 +236,10 @@ def _new(model, gait, out, keyframe, name, frequency, force, as_json):
     from cpgjax.physics.specfile import new_spec_text, write_text
 
     res = infer_spec(mjcf, gait, out_dir=out_dir, keyframe=keyframe, name=name, frequency=frequency)
+    if strict and res.warnings:
+        raise UserError(f"--strict: {res.warnings[0]}")
     header = [f"written by `cpgjax robot new {mjcf.name} --gait {gait}`", *res.lines]
+    header += [f"warning: {w}" for w in res.warnings]
     header += [f"not inferred: {m}" for m in res.missing]
     text = new_spec_text(res.spec, header)
     made = [p for p in (out_dir, *out_dir.parents) if not p.exists()]
@@ -250,13 +263,22 @@ def _new(model, gait, out, keyframe, name, frequency, force, as_json):
                 with contextlib.suppress(OSError):
                     p.rmdir()
     if as_json:
-        emit_json({"spec": str(target), "inferred": res.lines, "not_inferred": res.missing})
+        emit_json(
+            {
+                "spec": str(target),
+                "inferred": res.lines,
+                "not_inferred": res.missing,
+                "warnings": res.warnings,
+            }
+        )
         return
     typer.echo(f"wrote {target}")
     for line in res.lines:
         typer.echo(f"  {line}")
     for line in res.missing:
         typer.echo(f"  not inferred: {line}")
+    for line in res.warnings:
+        typer.echo(f"warning: {line}", err=True)
     typer.echo(f"next: cpgjax robot fit {target}")
 
 

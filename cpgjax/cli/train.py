@@ -22,6 +22,25 @@ from cpgjax.cli.common import (
 # --help` and the light commands must start without them (tests/test_cli_startup.py).
 
 
+def run_name(task: str) -> str:
+    """The name a run folder takes from its task: a task or bundled robot name as it is; for
+    a robot.toml (or its folder) the robot's ``name`` (its folder's where the spec cannot
+    be read; the spec's own error comes later, from loading it)."""
+    p = Path(task).expanduser()
+    if not (p.suffix == ".toml" or len(p.parts) > 1 or p.is_dir()):
+        return task
+    spec = p / "robot.toml" if p.is_dir() else p
+    try:
+        import tomllib
+
+        name = tomllib.loads(spec.read_text()).get("name")
+    except (OSError, ValueError):
+        name = None
+    if isinstance(name, str) and name and "/" not in name:
+        return name
+    return spec.resolve().parent.name or p.stem
+
+
 def _parse_seeds(seeds: int, seed: int) -> list[int]:
     if seeds < 1:
         raise UserError(f"--seeds must be >= 1, got {seeds}")
@@ -181,7 +200,9 @@ def train(
     ),
     backend: str = typer.Option("auto", help="auto, mjx or native"),
     mjx_impl: str = _MJX_IMPL_OPT,
-    out: Path = typer.Option(None, help="output directory (default runs/<task>-<learner>)"),
+    out: Path = typer.Option(
+        None, help="output directory (default runs/<task or robot name>-<learner>)"
+    ),
     resume: bool = typer.Option(False, help="continue the run in --out from its checkpoint"),
     seconds: float = typer.Option(None, help="episode length (s); default from the spec"),
     lr: float = typer.Option(None, help="learning rate: eNAC alpha (0.1), ES mean rate"),
@@ -235,7 +256,7 @@ def train(
     if not checkpoints and (resume or checkpoint_every is not None):
         flag = "--resume" if resume else "--checkpoint-every"
         raise UserError(f"{flag} needs checkpoints; drop --no-checkpoints or {flag}")
-    out = out or Path("runs") / f"{Path(task).stem}-{learner.lower()}"
+    out = out or Path("runs") / f"{run_name(task)}-{learner.lower()}"
     created = not out.exists()
     try:  # a Ctrl-C while JAX and MuJoCo are still loading gets its message too
         cfg = _config(  # before the library's import: a bad value is refused at once

@@ -95,15 +95,37 @@ def check_run_dir(out: Path, config: TrainConfig, seeds, resume: bool) -> None:
             "(cpgjax never writes into a directory holding other files)"
         )
     if not resume:
+        held = _held_run(out)
+        same = held.get("task") == config.task and held.get("learner") == config.learner
+        what = f" ({held['task']}, {held['learner']})" if held.get("task") else ""
         raise ValueError(
-            f"output directory {out} already holds a run; pass --resume to continue it or "
-            "choose a new --out"
+            f"output directory {out} already holds a run{what}; "
+            + (
+                "pass --resume to continue it, or --out another folder for a new run"
+                if same
+                else f"pass --out another folder for this {config.task} run (--resume "
+                "continues only the run it holds)"
+            )
         )
     if not meta.exists():
         raise ValueError(
             f"output directory {out} is not empty and holds no cpgjax checkpoint; choose a "
             "new --out"
         )
+
+
+def _held_run(out: Path) -> dict:
+    """The task and learner of the run ``out`` holds (from its results.json or checkpoint
+    metadata); empty where neither says."""
+    for path, key in ((out / RESULTS, None), (out / "checkpoints" / "run.json", "config")):
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        doc = doc.get(key, {}) if key else doc
+        if isinstance(doc, dict) and doc.get("task"):
+            return {"task": str(doc["task"]), "learner": str(doc.get("learner", "?"))}
+    return {}
 
 
 class SignalFlag:

@@ -93,10 +93,58 @@ def verdict(result: dict) -> tuple[bool, list[str]]:
     return not bad, bad
 
 
-def warnings_of(result: dict) -> list[str]:
+#: MJX and C MuJoCo agree to this (max |qpos| difference, m or rad) over robot check's
+#: comparison steps; the bundled robots and the test models agree to 1e-7 - 5e-6 (MJX in
+#: float32), a model past it gets a warning naming the likely cause.
+MJX_C_TOLERANCE = 1e-3
+
+
+def drift_cause(m) -> str:
+    """The likely cause, and fix, of MJX and C MuJoCo drifting apart on model ``m``."""
+    import mujoco
+
+    if m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
+        return (
+            'the model integrates with RK4 (<option integrator="RK4">), on which MJX and C '
+            'part further at contact changes: use integrator="implicitfast" (and a smaller '
+            "timestep if the model needs it)"
+        )
+    if m.opt.iterations < 4 or m.opt.ls_iterations < 4:
+        return (
+            f"the constraint solver stops early (iterations {m.opt.iterations}, ls_iterations "
+            f"{m.opt.ls_iterations}): raise them in <option>"
+        )
+    return (
+        "feet that make and break contact at different steps in MJX's float32 and C's float64 "
+        "(a grazing contact), or the solver settings (<option> solver, tolerance, cone): "
+        "train and evaluate on one backend, and compare backends on return distributions "
+        "(robots/README.md)"
+    )
+
+
+def drift_warning(result: dict, m) -> str | None:
+    """One line when MJX and C drift apart beyond :data:`MJX_C_TOLERANCE` in a check."""
+    errs = {
+        "the hold": result.get("mjx_vs_c_max_qpos_err"),
+        "the unlearned gait": result.get("mjx_vs_c_gait_max_qpos_err"),
+    }
+    worst = max(((v, k) for k, v in errs.items() if v is not None), default=None)
+    if worst is None or not worst[0] > MJX_C_TOLERANCE:
+        return None
+    return (
+        f"MJX and C MuJoCo drift {worst[0]:.2g} apart in qpos over {result['mjx_vs_c_steps']} "
+        f"steps of {worst[1]} (tolerance {MJX_C_TOLERANCE:g}), so episodes on MJX and on "
+        f"native MuJoCo differ; likely cause: {drift_cause(m)}"
+    )
+
+
+def warnings_of(result: dict, m=None) -> list[str]:
     """Lines a check prints without failing: robot-robot collision pairs left for MJX (each
-    one costs MJX contacts in every step, touching or not)."""
+    one costs MJX contacts in every step, touching or not), and MJX drifting from C beyond
+    :data:`MJX_C_TOLERANCE` (with model ``m``, to name the likely cause)."""
     out = []
+    if m is not None and (line := drift_warning(result, m)):
+        out.append(line)
     c = result.get("contacts") or {}
     if c.get("robot_robot_pairs"):
         ex = c.get("robot_robot_example") or ["?", "?"]

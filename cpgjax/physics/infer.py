@@ -86,6 +86,7 @@ class Inferred:
     lines: list[str]
     missing: list[str]
     legs: list[Leg]
+    warnings: list[str] = field(default_factory=list)
 
 
 def _name(m, obj, i) -> str:
@@ -540,7 +541,20 @@ def infer_spec(
         "feet": feet,
     }
     lines, missing = _report(m, d0, d, mjcf, torso, key, floor, legs, rows, spec, robot)
-    return Inferred(spec, lines, missing, legs)
+    return Inferred(spec, lines, missing, legs, _warnings(m))
+
+
+def _warnings(m) -> list[str]:
+    """What the model's settings make likely without running it: MJX drifting from C
+    (``robot check`` measures it)."""
+    if m.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4:
+        return []
+    from cpgjax.physics.check import drift_cause
+
+    return [
+        f"MJX and C MuJoCo are likely to drift apart on this model (robot check measures it): "
+        f"{drift_cause(m)}"
+    ]
 
 
 def _report(m, d0, d, mjcf, torso, key, floor, legs, rows, spec, robot) -> tuple[list, list]:

@@ -58,6 +58,56 @@ def _renderer(model, height: int, width: int):
         ) from None
 
 
+def _robot_geoms(model, robot) -> np.ndarray:
+    """Ids of the robot's geoms (the free-joint root's subtree)."""
+    root = np.asarray(model.body_rootid)[np.asarray(model.geom_bodyid)]
+    return np.flatnonzero(root == robot.torso_body_id)
+
+
+def scene_option(model, robot) -> mujoco.MjvOption:
+    """What to draw: MuJoCo's default geom groups (0-2) where a robot geom is drawn in them;
+    else, as for models whose geoms are all collision geoms in a hidden group (3-5, often
+    after their visual meshes are removed), every group that holds a visible geom."""
+    opt = mujoco.MjvOption()
+    mine = _robot_geoms(model, robot)
+    shown = [g for g in mine if opt.geomgroup[model.geom_group[g]] and model.geom_rgba[g, 3] > 0]
+    if not shown:
+        groups = {int(model.geom_group[g]) for g in range(model.ngeom) if model.geom_rgba[g, 3] > 0}
+        for k in groups:
+            if 0 <= k < len(opt.geomgroup):
+                opt.geomgroup[k] = 1
+    return opt
+
+
+def robot_reach(model, robot, qpos=None) -> float:
+    """The robot's size (m): the largest distance of a point of its geoms from the torso at
+    ``qpos`` (default the start state). ``model.stat.extent`` is the whole scene's, floor
+    planes included, so a small robot on a large floor would be framed as a speck."""
+    data = mujoco.MjData(model)
+    data.qpos[:] = robot.qpos0 if qpos is None else qpos
+    mujoco.mj_kinematics(model, data)
+    mine = _robot_geoms(model, robot)
+    if not len(mine):
+        return float(model.stat.extent)
+    centre = data.xpos[robot.torso_body_id]
+    dist = np.linalg.norm(data.geom_xpos[mine] - centre, axis=1) + model.geom_rbound[mine]
+    return float(max(dist.max(), 0.05))
+
+
+def _check_drawn(scn, model, robot, what: str) -> None:
+    """One warning line when the scene holds none of the robot's geoms."""
+    mine = set(_robot_geoms(model, robot).tolist())
+    drawn = any(
+        scn.geoms[i].objtype == mujoco.mjtObj.mjOBJ_GEOM and scn.geoms[i].objid in mine
+        for i in range(scn.ngeom)
+    )
+    if not drawn:
+        progress.warn(
+            f"{what}: none of robot {robot.name}'s geoms is drawn (all transparent or in no "
+            "geom group); the picture shows the floor only"
+        )
+
+
 def _camera(model, robot):
     cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track")
     if cam_id >= 0:
@@ -65,7 +115,7 @@ def _camera(model, robot):
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
     cam.trackbodyid = robot.torso_body_id
-    cam.distance = 1.2
+    cam.distance = 3.5 * robot_reach(model, robot)  # the robot fills about half the frame
     cam.elevation = -15
     cam.azimuth = 120
     return cam
@@ -77,14 +127,17 @@ def frames(robot, qpos: np.ndarray, *, every: int = 1, height=360, width=480) ->
     data = mujoco.MjData(model)
     renderer = _renderer(model, height, width)
     cam = _camera(model, robot)
+    opt = scene_option(model, robot)
     out = []
     rows = np.asarray(qpos)[::every]
     counter = progress.Counter("rendering frames", len(rows))
     try:
-        for q in rows:
+        for k, q in enumerate(rows):
             data.qpos[:] = q
             mujoco.mj_forward(model, data)
-            renderer.update_scene(data, camera=cam)
+            renderer.update_scene(data, camera=cam, scene_option=opt)
+            if k == 0:
+                _check_drawn(renderer.scene, model, robot, "rendering")
             out.append(renderer.render().copy())
             counter.tick()
     finally:
@@ -158,7 +211,7 @@ def strobe(robot, qpos_rows, *, n_poses=6, height=320, width=1280, span=None) ->
     fwd = fwd / np.linalg.norm(fwd)
     x0 = float(np.asarray(robot.qpos0[:3]) @ fwd)
     xs = np.concatenate([np.asarray(q)[:, :3] @ fwd for q in qpos_rows])
-    reach = float(model.stat.extent)  # the robot's size: keep it whole at both ends
+    reach = robot_reach(model, robot)  # the robot's size: keep it whole at both ends
     if span is None:
         span = (min(xs.min(), x0) - 0.8 * reach, max(xs.max(), x0) + 0.8 * reach)
     x_lo, x_hi = span
@@ -170,7 +223,7 @@ def strobe(robot, qpos_rows, *, n_poses=6, height=320, width=1280, span=None) ->
     step = _mark_step(x_hi - x_lo)
     data = mujoco.MjData(model)
     renderer = _renderer(model, height, width)
-    opt = mujoco.MjvOption()
+    opt = scene_option(model, robot)
     pert = mujoco.MjvPerturb()
     out = []
     try:
@@ -182,7 +235,9 @@ def strobe(robot, qpos_rows, *, n_poses=6, height=320, width=1280, span=None) ->
                 data.qpos[:] = qpos[i]
                 mujoco.mj_forward(model, data)
                 if n == 0:
-                    renderer.update_scene(data, camera=cam)
+                    renderer.update_scene(data, camera=cam, scene_option=opt)
+                    if not out:
+                        _check_drawn(scn, model, robot, "snapshots")
                     first = 0
                 else:
                     first = scn.ngeom
