@@ -94,34 +94,34 @@ def test_a_motor_driven_model_walks_as_its_position_servo_twin(ant):
 
 
 def test_mjx_steps_the_motors_pd_law_as_c_does(ant):
+    """In the air (no gravity, no contact: the PD law and the legs' dynamics alone), MJX and
+    C MuJoCo follow the same gait targets through the motors' PD law."""
     path, _ = ant
     r = load_robot(path)
+    r.model.opt.gravity[:] = 0.0  # this test's own copy of the loaded model
     d = r.make_data()
-    for _ in range(200):  # settle on all four feet under the held targets (1 s)
-        mujoco.mj_step(r.model, d)
+    d.qpos[2] = 1.0
+    mujoco.mj_forward(r.model, d)
     mjx = import_mjx()
     mx = mjx.put_model(r.model)
     dx = mjx.put_data(r.model, d)
-    base = check.baseline_rollout(r, seconds=0.4)
-    rows = np.repeat(base.ctrl, r.n_substeps, axis=0)[:60]
+    base = check.baseline_rollout(r, seconds=0.8)
+    rows = np.repeat(base.ctrl, r.n_substeps, axis=0)[:120]
 
     def run(dx, ctrl):
         return jax.lax.scan(lambda d, u: (mjx.step(mx, d.replace(ctrl=u)),) * 2, dx, ctrl)
 
     _, traj = jax.jit(run)(dx, jnp.asarray(rows, dx.qpos.dtype))
-    q_c, ncon = [], []
+    q_c = []
     for u in rows:
         d.ctrl[:] = u
         mujoco.mj_step(r.model, d)
         q_c.append(d.qpos.copy())
-        ncon.append(d.ncon)
-    # up to C's first change of contact set (where float32 decides the step a foot lifts)
-    changed = np.flatnonzero(np.asarray(ncon) != ncon[0])
-    k = int(changed[0]) if changed.size else len(rows)
-    assert k >= 20
-    assert np.abs(np.asarray(traj.qpos, np.float64)[:k] - np.asarray(q_c)[:k]).max() < 1e-5
-    # the PD law acts: the joints follow their targets
-    assert np.abs(d.actuator_force).max() > 0.01
+        assert d.ncon == 0
+    q_c = np.asarray(q_c)
+    assert np.abs(np.asarray(traj.qpos, np.float64) - q_c).max() < 1e-5
+    # the PD law acts: the joints follow their targets, which swing by 0.1 rad
+    assert np.ptp(q_c[:, 7:], axis=0).min() > 0.02
 
 
 def test_gains_on_a_servo_or_none_on_a_motor_are_refused(ant, tmp_path):
