@@ -195,7 +195,9 @@ def test_pictures_show_a_robot_made_of_collision_geoms_in_group_3(ant):
     reach = render.robot_reach(r.model, r)
     assert 0.3 < reach < 0.8  # the torso's half-length and a leg, not the floor's size
     imgs, (lo, hi) = render.strobe(r, [base.qpos], n_poses=3, height=80, width=320)
-    assert hi - lo == pytest.approx(4 * reach, rel=0.05)  # a short path: 4 robot sizes
+    x = base.qpos[:, 0]
+    assert lo <= x.min() - reach and hi >= x.max() + reach  # the robot whole at both ends
+    assert hi - lo <= max(4 * reach, np.ptp(x) + 3 * reach) + 1e-9  # not the floor's size
     assert _robot_pixels(imgs[0]) > 0.01
 
 
@@ -294,3 +296,20 @@ def test_the_ant_goes_new_fit_check_train_with_no_edits(tmp_path, monkeypatch):
     assert results["fell_before"] == [False] and results["fell_after"] == [False]
     assert results["distance_before"][0] > 0.3
     assert _robot_pixels(iio.imread(out / "snapshots.png")[..., :3]) > 0.005
+
+
+def test_robot_check_strict_fails_on_the_drift_warning(ant, monkeypatch):
+    """The drift warning of a check (its figures faked here: the MJX run is tested above)
+    fails `robot check --strict` and passes without it."""
+    import cpgjax.physics.check as check_module
+
+    path, _ = ant
+    fake = {"robot": "antlike", "nan_free": True, "torso_height_m": 0.29, "seconds": 1.0}
+    fake |= {"mjx_vs_c_max_qpos_err": 1e-7, "mjx_vs_c_gait_max_qpos_err": 0.02}
+    fake |= {"mjx_vs_c_steps": 200, "contacts": {}}
+    monkeypatch.setattr(check_module, "check_robot", lambda *a, **k: dict(fake))
+    runner = CliRunner()
+    res = runner.invoke(app, ["robot", "check", str(path), "--json"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["robot", "check", str(path), "--json", "--strict"])
+    assert res.exit_code == 1 and "--strict: MJX and C MuJoCo drift 0.02 apart" in res.output

@@ -132,15 +132,15 @@ def _variant(tmp_path: Path, edit) -> Path:
     return path
 
 
-def _as_motors(spec):
+def _as_velocity_servos(spec):
     for a in spec.actuators:
-        a.set_to_motor()
+        a.set_to_velocity(kv=1.0)
 
 
 @pytest.mark.parametrize(
     "edit, match",
     [
-        (_as_motors, "are motors \\(torque\\), not position servos"),
+        (_as_velocity_servos, "are neither position servos nor plain torque motors"),
         (lambda s: s.delete(s.geom("ground")), "has no floor the robot can touch"),
         (lambda s: s.delete(s.keys[0]), "has no keyframe: add one"),
     ],

@@ -211,15 +211,20 @@ def strobe(robot, qpos_rows, *, n_poses=6, height=320, width=1280, span=None) ->
     fwd = fwd / np.linalg.norm(fwd)
     x0 = float(np.asarray(robot.qpos0[:3]) @ fwd)
     xs = np.concatenate([np.asarray(q)[:, :3] @ fwd for q in qpos_rows])
+    side = np.array([-fwd[1], fwd[0], 0.0])
+    ys = np.concatenate([np.asarray(q)[:, :3] @ side for q in qpos_rows])
     reach = robot_reach(model, robot)  # the robot's size: keep it whole at both ends
     if span is None:
-        span = (min(xs.min(), x0) - 0.8 * reach, max(xs.max(), x0) + 0.8 * reach)
+        # a robot that drifts sideways comes nearer the camera and looks larger: pad by that
+        pad = 1.5 * reach + float(np.ptp(ys))
+        span = (min(xs.min(), x0) - pad, max(xs.max(), x0) + pad)
     x_lo, x_hi = span
     if x_hi - x_lo < 4 * reach:  # short trips: keep the robot small enough to see it whole
         pad = 0.5 * (4 * reach - (x_hi - x_lo))
         x_lo, x_hi = x_lo - pad, x_hi + pad
     z = float(np.asarray(robot.qpos0)[2]) * 0.8
     cam = _side_camera(model, fwd, x_lo, x_hi, width / height, z)
+    cam.lookat[:] += side * 0.5 * (ys.min() + ys.max())  # the middle of the path's width
     step = _mark_step(x_hi - x_lo)
     data = mujoco.MjData(model)
     renderer = _renderer(model, height, width)
