@@ -10,12 +10,16 @@ What a spec needs (robots/README.md) is read off the model's structure:
   floor ends a leg. A leg is the kinematic chain from the last body it shares with another
   leg (the torso, or a pelvis behind a spine joint) down to that foot; joints of the shared
   part (a spine) are held at their keyframe ctrl.
-* **cells**: legs are placed by where their first body sits in the torso frame, along
+* **cells**: legs are placed by where they are attached in the torso frame (the anchor of
+  their first joint: public models often root every leg body at the torso's origin), along
   ``forward_axis`` (front to rear) and across it (left before right), and numbered as the
   gaits number their cells (:mod:`cpgjax.control.gaits`: four legs 1 LF, 2 RF, 3 LR, 4 RR;
   six legs 1 LF, 2 RF, 3 LM, 4 RM, 5 LR, 6 RR).
 * **joints**: each leg's hinges with a position actuator (joint transmission), proximal to
-  distal, clocked by the leg's cell; offsets from the keyframe ctrl. Legs at the same place
+  distal, clocked by the leg's cell; offsets from the keyframe ctrl. A hinge driven by a
+  torque motor is driven through a PD law whose ``kp`` and ``kd`` are written into its
+  entry (:func:`pd_gains`; :func:`cpgjax.physics.actuation.motor_to_pd`), its offset the
+  keyframe's joint angle. Legs at the same place
   along the body (a left and a right one) share one learned row per joint role, as the
   bundled robots' mirrored joints do; the right joint's scale sign mirrors the left one's
   motion about the body's sagittal plane (a hinge axis along the body, an abduction, flips;
@@ -25,8 +29,9 @@ What a spec needs (robots/README.md) is read off the model's structure:
 * ``contacts = "floor"``: only robot-floor pairs remain for MJX (:mod:`cpgjax.physics.contacts`).
 
 A model cpgjax cannot drive raises one ``ValueError`` line saying why and what to change: no
-free joint, no floor, no keyframe, legs whose actuators are motors rather than position
-servos, a leg count no gait has.
+free joint, no floor, no keyframe, legs whose actuators are neither position servos nor
+plain torque motors, a leg count no gait has. Unnamed parts are written ``#<index>``
+(:func:`cpgjax.physics.spec.obj_name`), the form the spec reader takes.
 """
 
 from __future__ import annotations

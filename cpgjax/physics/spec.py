@@ -1,7 +1,8 @@
 """Robot specs on disk: find, parse and check ``robots/<name>/robot.toml`` and its MJCF file.
 
 The spec format (field reference: ``robots/README.md``): which MJCF joints the controller of
-:mod:`cpgjax.control.controller` drives, through which position actuators, clocked by which
+:mod:`cpgjax.control.controller` drives, through which position actuators (or torque motors
+with the ``kp``, ``kd`` of a PD law, made servos of that law on the loaded model), clocked by which
 CPG cell of which gait, with which learned-weight row, offset and scale; which joints follow
 another joint's DMP output (paper section 3.1: the NAO's elbows follow the shoulder pitch);
 the posture keyframe an episode starts from; the torso body whose pose the rewards read
