@@ -106,8 +106,8 @@ def motor_to_pd(m, a: int, kp: float, kd: float) -> None:
     torque = kp (ctrl - q) - kd q_dot, clipped to the motor's torque range
     (:func:`motor_torque_range`); ctrl is then the joint target (rad), limited to the joint's
     range where the joint has one. This is MuJoCo's ``<position kp kv forcerange>`` (gear 1,
-    gain kp, bias -kp q - kd q_dot), so native MuJoCo, MJX and MuJoCo Warp step the same
-    law, whose damping the implicit integrators treat implicitly as they do a servo's ``kv``."""
+    gain kp, bias -kp q - kd q_dot), so every backend steps the same law from the same model
+    arrays, and the implicit integrators treat its damping as they do a servo's ``kv``."""
     lo, hi = motor_torque_range(m, a)
     j = int(m.actuator_trnid[a, 0])
     m.actuator_gear[a] = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
