@@ -95,15 +95,37 @@ def check_run_dir(out: Path, config: TrainConfig, seeds, resume: bool) -> None:
             "(cpgjax never writes into a directory holding other files)"
         )
     if not resume:
+        held = _held_run(out)
+        same = held.get("task") == config.task and held.get("learner") == config.learner
+        what = f" ({held['task']}, {held['learner']})" if held.get("task") else ""
         raise ValueError(
-            f"output directory {out} already holds a run; pass --resume to continue it or "
-            "choose a new --out"
+            f"output directory {out} already holds a run{what}; "
+            + (
+                "pass --resume to continue it, or --out another folder for a new run"
+                if same
+                else f"pass --out another folder for this {config.task} run (--resume "
+                "continues only the run it holds)"
+            )
         )
     if not meta.exists():
         raise ValueError(
             f"output directory {out} is not empty and holds no cpgjax checkpoint; choose a "
             "new --out"
         )
+
+
+def _held_run(out: Path) -> dict:
+    """The task and learner of the run ``out`` holds (from its results.json or checkpoint
+    metadata); empty where neither says."""
+    for path, key in ((out / RESULTS, None), (out / "checkpoints" / "run.json", "config")):
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        doc = doc.get(key, {}) if key else doc
+        if isinstance(doc, dict) and doc.get("task"):
+            return {"task": str(doc["task"]), "learner": str(doc.get("learner", "?"))}
+    return {}
 
 
 class SignalFlag:
@@ -187,6 +209,20 @@ def _spec_hint(robot) -> str:
     return str(robot.spec_path) if robot.spec_path is not None else robot.name
 
 
+def hold_engine(engine: Engine) -> Engine:
+    """A native engine on ``engine``'s model for holding the start posture: the hold plays
+    the held ctrl alone, so neither the controller's feedback nor a push takes part (an
+    engine with them has no native twin)."""
+    return Engine(
+        engine.robot,
+        "native",
+        seconds=engine.seconds,
+        nthread=1,
+        model=engine.model,
+        max_speed=engine.max_speed,
+    )
+
+
 def preflight(engine: Engine):
     """What training is about to start from: ``(before, warnings)`` with ``before`` the
     recorded rollout of the unlearned gait (theta = 0, :func:`evaluate`; write_results reuses
@@ -194,7 +230,7 @@ def preflight(engine: Engine):
     limit over :data:`PREFLIGHT_HOLD_SECONDS`, or when the unlearned gait falls."""
     robot = engine.robot
     warnings = []
-    hold = engine.twin("native") if engine.backend != "native" else engine
+    hold = engine if engine.backend == "native" else hold_engine(engine)
     n = robot.n_steps(min(PREFLIGHT_HOLD_SECONDS, max(engine.seconds, robot.control_dt)))
     try:
         hold_ctrl = np.broadcast_to(robot.ctrl0, (1, n, robot.model.nu))
