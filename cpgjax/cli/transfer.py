@@ -51,13 +51,22 @@ def transfer(
     out: Path = typer.Option(
         None, help="where transfer.json and transfer.png go (default RUN_DIR)"
     ),
+    terrain: str = typer.Option(
+        None,
+        metavar="TERRAIN",
+        help="the variants' ground: flat or rough:HEIGHT[:SEED] (HEIGHT in metres, "
+        "rough:0.03 = 3 cm bumps; default the run's own ground)",
+    ),
     as_json: bool = typer.Option(False, "--json", help="print transfer.json to stdout"),
 ):
     """Evaluate a run's learned policies on a grid of physics variants; write transfer.json
     (distances, success flags, the success definition) and transfer.png (heatmaps)."""
+    from cpgjax.training.config import check_terrain
+
+    check_terrain(terrain)  # before the library's import: a bad value is refused at once
     from cpgjax.experiments.transfer import run_transfer
 
-    doc = run_transfer(run_dir, grid or None, out)
+    doc = run_transfer(run_dir, grid or None, out, terrain=terrain)
     if as_json:
         emit_json(doc)
     else:

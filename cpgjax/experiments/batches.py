@@ -162,6 +162,7 @@ def engine_for(cfg: TrainConfig, batch: int | None = None, nthread: int | None =
         else None,
         cfg.feedback,
         cfg.feedback_gain,
+        cfg.terrain,
         nthread,
     )
     if key not in _ENGINES:

@@ -373,6 +373,7 @@ def write_results(
         "warnings": list(warnings),
         "frequency": frequency_report(engine, result.thetas),
         "randomize": randomize_record(cfg.randomize),
+        "terrain": cfg.terrain or "flat",
         "wall_s": float(result.wall_s),
         "physics_steps": int(result.physics_steps),
         "physics_steps_per_episode": steps_per_episode,
@@ -638,13 +639,19 @@ def load_run(out: str | Path) -> tuple[dict, dict]:
     return results, params
 
 
-def eval_run(out: str | Path, *, video: bool = False, backend: str | None = None) -> dict:
-    """Replay a finished run's learned parameters, print metrics, redo the figures."""
+def eval_run(
+    out: str | Path, *, video: bool = False, backend: str | None = None, terrain: str | None = None
+) -> dict:
+    """Replay a finished run's learned parameters, print metrics, redo the figures; on the
+    run's own ground, or on ``terrain`` (:mod:`cpgjax.physics.terrain`; recorded as the
+    replay's ``eval.terrain``)."""
     out = Path(out)
     results, params = load_run(out)
     cfg = TrainConfig.from_dict(json.loads(str(params["config"])))
     if backend:
         cfg = cfg.replace(backend=backend)
+    if terrain is not None:
+        cfg = cfg.replace(terrain=terrain).resolved()
     engine = make_engine(cfg)
     thetas = params["thetas"]
     if thetas.shape[-1] != engine.n_params:
@@ -678,6 +685,7 @@ def eval_run(out: str | Path, *, video: bool = False, backend: str | None = None
             "wall_s": replay_s,
             "steps_per_s": steps / max(replay_s, 1e-9),
             "backend": "native" if engine.open_loop else engine.backend,
+            "terrain": cfg.terrain or "flat",
         },
     )
     figures = write_figures(engine, results, before, after, out, video=video)

@@ -105,11 +105,13 @@ def transfer_backend(cfg) -> str:
     return "native" if cfg.feedback is None else "mjx"
 
 
-def run_transfer(run_dir, grid=None, out=None, *, engine=None) -> dict:
+def run_transfer(run_dir, grid=None, out=None, *, engine=None, terrain=None) -> dict:
     """Evaluate a finished run's learned thetas on a grid of variants; write
     ``transfer.json`` and ``transfer.png`` to ``out`` (default: ``run_dir``); return the
     JSON document. ``engine``: an engine of the run's robot, episode and controller to reuse
-    (default: built from the run's settings; native, or MJX for a feedback run)."""
+    (default: built from the run's settings; native, or MJX for a feedback run).
+    ``terrain``: the ground of every variant (:mod:`cpgjax.physics.terrain`; default the
+    run's own)."""
     axes = randomize.parse_grid(grid if grid else DEFAULT_GRID)  # before anything is loaded
     run_dir = Path(run_dir)
     out = run_dir if out is None else Path(out)
@@ -122,6 +124,10 @@ def run_transfer(run_dir, grid=None, out=None, *, engine=None) -> dict:
         raise ValueError(
             f"cannot read the run's settings in {run_dir / 'params.npz'}: {exc}"
         ) from None
+    if terrain is not None:
+        if engine is not None:
+            raise ValueError("give either an engine or a terrain: the engine holds its ground")
+        cfg = cfg.replace(terrain=terrain).resolved()
     backend = transfer_backend(cfg)
     own = engine is None
     if own:
@@ -178,6 +184,7 @@ def run_transfer(run_dir, grid=None, out=None, *, engine=None) -> dict:
         "task": cfg.task,
         "learner": cfg.learner,
         "trained_with_randomize": cfg.randomize,
+        "terrain": cfg.terrain or "flat",
         "feedback": cfg.feedback,
         "feedback_gain": cfg.feedback_gain,
         "episode_seconds": engine.seconds,

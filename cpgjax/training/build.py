@@ -19,6 +19,7 @@ from cpgjax import learners as L
 from cpgjax.physics import rewards
 from cpgjax.physics.engine import Engine
 from cpgjax.physics.robot import load_robot
+from cpgjax.physics.terrain import terrain_model
 from cpgjax.training.config import TrainConfig, frequency_learning, learner_kwargs, traced_keys
 
 #: Task names that are aliases of a robot.
@@ -47,8 +48,9 @@ def make_engine(
     """The engine of a config; ``batch_hint`` (rollouts per engine call over all runs, default
     H) lets ``backend="auto"`` pick the backend measured faster for that batch (the engine
     resolves it, once). With ``learn_frequency`` the engine's theta ends with the two
-    frequency coordinates (:func:`cpgjax.training.config.frequency_learning`). ``nthread``:
-    native threads (default all cores)."""
+    frequency coordinates (:func:`cpgjax.training.config.frequency_learning`); with a
+    ``terrain`` it runs on that ground's model (:func:`cpgjax.physics.terrain.terrain_model`).
+    ``nthread``: native threads (default all cores)."""
     robot = robot if robot is not None else robot_for_task(config.task)
     reward = None
     if config.target_spine_angle is not None:
@@ -73,6 +75,7 @@ def make_engine(
         feedback_gain=config.feedback_gain,
         mjx_impl=config.mjx_impl,
         nthread=nthread,
+        model=None if config.terrain is None else terrain_model(robot, config.terrain),
     )
 
 

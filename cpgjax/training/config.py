@@ -30,6 +30,8 @@ refused without ``learn_frequency``, like a learner setting given to a learner w
 ``randomize`` (``--randomize SPEC``) randomises every rollout's physics for any learner
 (:mod:`cpgjax.physics.randomize`); it is validated here with the rest and stored in canonical
 form by :meth:`TrainConfig.resolved`, so a resume compares ranges, not spellings.
+``terrain`` (``--terrain rough:H[:SEED]``, :mod:`cpgjax.physics.terrain`) is the ground of
+every rollout, likewise checked and stored canonically (flat is ``None``).
 
 A setting given (not ``None``) to a learner that does not have it is refused, never dropped:
 ``TrainConfig(learner="power", lr=0.3).validate()`` raises. :meth:`TrainConfig.resolved`
@@ -46,9 +48,9 @@ each setting's range is stated once. Every refusal is a :class:`ConfigError` who
 names the offending setting; the CLI renders the same message with the flag instead of the
 field (``n_trials`` -> ``--trials``, :data:`FLAGS`). Validation imports neither JAX nor MuJoCo
 (the ranges, choices and spec parsers it uses are :mod:`cpgjax.learner_settings`,
-:mod:`cpgjax.control.options`, :mod:`cpgjax.physics.options` and
-:mod:`cpgjax.physics.randomize_spec`), so a bad value on the command line is refused in a
-fraction of a second.
+:mod:`cpgjax.control.options`, :mod:`cpgjax.physics.options`,
+:mod:`cpgjax.physics.randomize_spec` and :func:`cpgjax.physics.terrain.parse_terrain`), so a
+bad value on the command line is refused in a fraction of a second.
 """
 
 from __future__ import annotations
@@ -65,6 +67,7 @@ import numpy as np
 from cpgjax import learner_settings as LS
 from cpgjax.control import options as control_options
 from cpgjax.physics import options as physics_options
+from cpgjax.physics import terrain as terrain_spec
 from cpgjax.physics.randomize_spec import canonical, parse_spec
 
 #: Config fields that are counts: Python ints once resolved (:meth:`TrainConfig.resolved`).
@@ -193,6 +196,9 @@ class TrainConfig:
     randomize: str | None = None
     feedback: str | None = None  # contact feedback: phase-reset (MJX only; docs/design.md §9)
     feedback_gain: float | None = None  # its gain K in (0, 1] (default 1, a hard reset)
+    # The ground (cpgjax.physics.terrain): None = flat (the robot's own floor), or
+    # "rough:H[:SEED]", bumps of up to H metres; resolved to its canonical text.
+    terrain: str | None = None
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -224,6 +230,9 @@ class TrainConfig:
                     fill[k] = v
         if self.randomize is not None:  # equal ranges, equal text: resume compares the text
             fill["randomize"] = canonical(self.randomize)
+        if self.terrain is not None:  # flat is None, the robot's own model
+            text = terrain_spec.canonical(self.terrain)
+            fill["terrain"] = None if text == "flat" else text
         if self.feedback is not None and self.feedback_gain is None:
             fill["feedback_gain"] = physics_options.DEFAULT_GAIN
         counts = {k: int(v) for k in COUNTS if isinstance(v := getattr(self, k), np.integer)}
@@ -265,6 +274,7 @@ class TrainConfig:
                 raise _err("{0} must be a finite number > 0 ({u}), got {v!r}", name, u=unit, v=v)
         check_frequency(self)
         check_randomize(self.randomize)
+        check_terrain(self.terrain)
         check_feedback(self.feedback, self.feedback_gain, self.backend)
         check_mjx_impl(self.mjx_impl, self.backend)
         has = config_keys(self.learner)
@@ -366,6 +376,18 @@ def check_randomize(spec) -> None:
     except ValueError as exc:
         reason = str(exc)
         raise ConfigError(lambda name: f"{name('randomize')}: {reason}") from None
+
+
+def check_terrain(text) -> None:
+    """``terrain`` is None or a spec :func:`cpgjax.physics.terrain.parse_terrain` accepts;
+    refused with its one-line reason, naming the setting (``--terrain``)."""
+    if text is None:
+        return
+    try:
+        terrain_spec.parse_terrain(text)
+    except ValueError as exc:
+        reason = str(exc).removeprefix("terrain ")  # "'rough:x': the height ..."
+        raise ConfigError(lambda name: f"{name('terrain')} {reason}") from None
 
 
 def is_int(v) -> bool:
