@@ -128,6 +128,12 @@ _RANDOMIZE_OPT = typer.Option(
     "'mass=0.2,friction=0.5:1.2,gain=0.7:1.0,delay=0:0.04': mass +-20 % per body, "
     "friction and servo-kp scale ranges LO:HI, servo delay in s (docs/design.md §8)",
 )
+_TERRAIN_OPT = typer.Option(
+    None,
+    metavar="TERRAIN",
+    help="the ground: flat (default) or rough:HEIGHT[:SEED], random bumps of up to HEIGHT "
+    "metres (rough:0.03 = 3 cm; SEED draws the heights, default 0; docs/design.md §9)",
+)
 _FEEDBACK_OPT = typer.Option(
     None,
     help="contact feedback: phase-reset (touchdown resets each leg's CPG phase; MJX only, "
@@ -150,6 +156,7 @@ _BEYOND_PAPER = (
     "frequency_min",
     "frequency_max",
     "randomize",
+    "terrain",
     "feedback",
     "feedback_gain",
     "mjx_impl",
@@ -211,6 +218,7 @@ def train(
         True, help="orbax checkpoints (needed for --resume); off for machines without orbax"
     ),
     randomize: str = _RANDOMIZE_OPT,
+    terrain: str = _TERRAIN_OPT,
     feedback: str = _FEEDBACK_OPT,
     feedback_gain: float = _FEEDBACK_GAIN_OPT,
     video: bool = typer.Option(True, help="render video.mp4"),
@@ -295,25 +303,84 @@ def eval_cmd(
         False, help="render video.mp4 again (without it, an existing video is kept)"
     ),
     backend: str = typer.Option(None, help="replay on another backend"),
+    terrain: str = typer.Option(
+        None,
+        metavar="TERRAIN",
+        help="replay on other ground: flat or rough:HEIGHT[:SEED] (HEIGHT in metres; "
+        "default the run's own ground)",
+    ),
+    suite: str = typer.Option(
+        None,
+        metavar="SUITE",
+        help="instead of the replay, run a suite of cases on the learned gaits: hard (pushes "
+        "of 6 N s, 10 deg slopes, 3 cm bumps, physics variants; native MuJoCo, 10 s "
+        "episodes); writes hard_suite.json into the run",
+    ),
     as_json: bool = typer.Option(
         False, "--json", help="print the updated results.json (with the replay's `eval` entry)"
     ),
 ):
     """Replay a run's learned parameters, print the gait's metrics, redo the figures and
     report.html. The timing printed is the replay's own (its physics steps over its wall
-    time)."""
+    time). With --suite hard: the hard suite's table instead (docs/design.md §9)."""
     from cpgjax.cli import rl
+    from cpgjax.training.config import check_terrain
 
+    check_terrain(terrain)  # before the library's import: a bad value is refused at once
+    if suite is not None:
+        return _suite(out, suite, terrain, backend, as_json)
     if rl.is_rl_run(out):  # a closed-loop PPO run (`cpgjax rl`)
+        if terrain is not None:
+            raise UserError(
+                "eval --terrain replays an episodic run (cpgjax train); this is a cpgjax rl run"
+            )
         return rl.eval_rl(out, video=video, backend=backend, as_json=as_json)
     from cpgjax.experiments.runs import eval_line, eval_run
 
-    results = eval_run(out, video=video, backend=backend)
+    results = eval_run(out, video=video, backend=backend, terrain=terrain)
     if as_json:
         emit_json(results)
     else:
         _summary_table(results, timing=eval_line(results))
         typer.echo(f"report: {out / 'report.html'}")
+
+
+def _suite(out: Path, suite: str, terrain, backend, as_json: bool) -> None:
+    from cpgjax.cli import rl
+
+    if suite != "hard":
+        raise UserError(f"unknown --suite {suite!r}; use hard")
+    if terrain is not None:
+        raise UserError("--suite hard brings its own grounds, slopes and physics; drop --terrain")
+    if backend not in (None, "native"):
+        raise UserError("--suite hard replays the open-loop gaits on native MuJoCo; drop --backend")
+    if rl.is_rl_run(out):
+        raise UserError("--suite hard evaluates an episodic run (cpgjax train); this is a rl run")
+    from rich.console import Console
+    from rich.table import Table
+
+    from cpgjax.experiments.hard_suite import SUITE_FILE, run_suite
+
+    doc = run_suite(out)
+    if as_json:
+        emit_json(doc)
+        return
+    seeds = doc["seeds"]
+    t = Table(title=f"{doc['robot']} / {doc['learner']}: the hard suite, 10 s per case")
+    t.add_column("case")
+    for s in seeds:
+        t.add_column(f"seed {s}", justify="right")
+    t.add_row("nominal", *(f"{d:.2f} m" for d in doc["nominal_distance"]))
+    for row in doc["table"]:
+        cells = [
+            f"{d:.2f} m" + ("" if ok else " fell")
+            for d, ok in zip(row["distance"], row["survived"], strict=True)
+        ]
+        t.add_row(row["case"], *cells)
+    c = Console()
+    c.print(t)
+    c.print(f"survived {doc['hard_survived']} of {doc['hard_cases']}; {doc['survival_rule']}")
+    typer.echo(f"written: {out / SUITE_FILE}")
 
 
 @user_errors
@@ -338,6 +405,7 @@ def sweep(
     frequency_min: float = _FREQUENCY_MIN_OPT,
     frequency_max: float = _FREQUENCY_MAX_OPT,
     randomize: str = _RANDOMIZE_OPT,
+    terrain: str = _TERRAIN_OPT,
     feedback: str = _FEEDBACK_OPT,
     feedback_gain: float = _FEEDBACK_GAIN_OPT,
     out: Path = typer.Option(Path("runs/sweep")),
