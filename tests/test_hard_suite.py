@@ -66,6 +66,20 @@ def test_case_models(dog, cases):
     assert H.case_model(dog, by["push left 6 N s at 3.00 s"]) is dog.model
 
 
+def test_push_xfrc_delivers_the_impulse_on_the_root_body(dog, cases):
+    """What a closed-loop evaluator adds to ``xfrc_applied``: 6 N s on the torso, over the
+    0.1 s window (here not aligned with the 16 ms control steps), nothing elsewhere."""
+    dt, nbody = dog.control_dt, dog.model.nbody
+    for case in (c for c in cases if c.kind == "push"):
+        frc = H.push_xfrc(case.push, 500, dt, nbody, dog.torso_body_id)
+        np.testing.assert_allclose(frc.sum(axis=(0, 1))[:3] * dt, case.push.impulse, atol=1e-9)
+        on = np.flatnonzero(np.abs(frc).sum(axis=(1, 2)) > 0)
+        assert on[0] == int(case.push.time // dt) and len(on) in (7, 8)
+        others = np.delete(frc, dog.torso_body_id, axis=1)
+        assert not others.any() and not frc[..., 3:].any()
+    assert not H.push_xfrc(None, 5, dt, nbody, 1).any()
+
+
 def test_the_native_push_is_mjxs_push(dog):
     """A 6 N s push at 0.3 s of a 1 s episode: the torso lands where MJX's episode, which
     pushes inside its fused step, puts it (the two backends agree to 1e-5 m on flat
