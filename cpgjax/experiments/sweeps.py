@@ -160,6 +160,7 @@ def write_sweep(
         # the run settings every grid point shares beyond the paper's (docs/design.md §7-9)
         "learn_frequency": bool(config.learn_frequency),
         "randomize": config.randomize,
+        "terrain": config.terrain or "flat",
         "feedback": config.feedback,
         "feedback_gain": config.feedback_gain,
         "trials": trials,
