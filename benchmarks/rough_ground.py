@@ -6,7 +6,9 @@
 Per robot, ground and backend (MJX in JAX): the unlearned gait's episodes of ``--seconds`` s
 for ``--batch`` worlds, one call to warm up (compile, start the threads), then the best of two
 timed calls; physics steps/s = worlds x control steps x substeps / wall time. The load
-average is printed with each line. docs/design.md §9 holds a run of it.
+average is printed with each line. ``--round-only`` adds a variant of the rough ground in which
+only the robot's spheres and capsules meet the heightfield (its boxes meet the floor plane
+only): what the box-prism pairs cost MJX. docs/design.md §9 holds a run of it.
 """
 
 from __future__ import annotations
@@ -18,12 +20,29 @@ import time
 import numpy as np
 
 
+def round_only(model):
+    """``model`` (its heightfield geom last) with the heightfield meeting only the geoms of
+    sphere and capsule type: it takes a bitmask bit of its own, which only they accept."""
+    import mujoco
+
+    bit = 1 << 29
+    hf = model.ngeom - 1
+    model.geom_contype[hf] = bit
+    model.geom_conaffinity[hf] = 0
+    round_types = {int(mujoco.mjtGeom.mjGEOM_SPHERE), int(mujoco.mjtGeom.mjGEOM_CAPSULE)}
+    for g in range(hf):
+        if model.geom_conaffinity[g] and int(model.geom_type[g]) in round_types:
+            model.geom_conaffinity[g] |= bit
+    return model
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--seconds", type=float, default=1.0)
     ap.add_argument("--backends", nargs="+", default=["native", "mjx"])
     ap.add_argument("--robots", nargs="+", default=["ghostdog", "nao"])
+    ap.add_argument("--round-only", action="store_true")
     args = ap.parse_args()
 
     from cpgjax.physics import terrain as T
@@ -33,8 +52,11 @@ def main() -> None:
 
     for name in args.robots:
         robot = load_robot(name)
-        for ground in ("flat", "rough:0.03"):
-            model = T.terrain_model(robot, ground)
+        grounds = ["flat", "rough:0.03"] + (["rough:0.03 round-only"] if args.round_only else [])
+        for ground in grounds:
+            model = T.terrain_model(robot, ground.split()[0])
+            if ground.endswith("round-only"):
+                model = round_only(model)
             for backend in args.backends:
                 impl = "jax" if backend == "mjx" else None
                 eng = Engine(robot, backend, seconds=args.seconds, model=model, mjx_impl=impl)
