@@ -102,9 +102,9 @@ def test_the_native_push_is_mjxs_push(dog):
     )
     res = mjx.rollout(thetas, record=True)
     final = np.asarray(res.trajectories["qpos"])[:, -1, :3]
-    np.testing.assert_allclose(pushed.final, final, atol=2e-4)
-    np.testing.assert_allclose(pushed.distance, res.distance, atol=2e-4)
-    # 6 N s on 11.3 kg: 0.53 m/s sideways, left (+y), for a few tenths of a second
+    np.testing.assert_allclose(pushed.final, final, atol=1e-5)  # measured 8e-8 m
+    np.testing.assert_allclose(pushed.distance, res.distance, atol=1e-5)
+    # 6 N s on 11.3 kg: 0.53 m/s sideways, left (+y); measured 0.08-0.13 m by the end
     assert np.all(pushed.final[:, 1] - calm.final[:, 1] > 0.05)
 
 
