@@ -64,7 +64,9 @@ def rl(
     task: str = typer.Argument(..., help="gallop, crawl, a robot name, or a robot.toml path"),
     envs: int = typer.Option(64, help="parallel environments per seed"),
     steps: int = typer.Option(
-        1_000_000, help="environment (control) steps per seed, whatever --decision-steps"
+        1_000_000,
+        help="environment (control) steps per seed, whatever --decision-steps; rounded "
+        "down to whole PPO iterations (results.json's env_steps)",
     ),
     seeds: int = typer.Option(1, help="number of seeds, trained as one batch"),
     seed: int = typer.Option(0, help="first seed"),
