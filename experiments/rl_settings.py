@@ -64,7 +64,8 @@ def row(entry: dict, doc: dict) -> str:
     cfg = doc["config"]
     return (
         f"| {entry['name']} | {cfg['decision_steps']} | {doc['discounting']:.3f} | "
-        f"{cfg['markov']} | {cfg['shaping']} | {doc['env_steps'] / 1e6:.2f} M | "
+        f"{cfg['markov']} | {cfg['shaping']} | {cfg['entropy_cost']:g} | "
+        f"{doc['env_steps'] / 1e6:.2f} M | "
         f"{len(doc['seeds'])} | {doc['distance_before'][0]:.2f} | {after} | {last} | "
         f"{fell}/{len(doc['seeds'])} | {doc['kept_iteration']} | {doc['wall_s'] / 60:.1f} | "
         f"{entry['load_before'][0]:.1f}-{entry['load_after'][0]:.1f} |"
@@ -74,10 +75,11 @@ def row(entry: dict, doc: dict) -> str:
 def table() -> str:
     runs = json.loads((OUT / "runs.json").read_text())
     lines = [
-        "| name | k | gamma | markov | shaping | control steps / seed | seeds | zero action (m) "
+        "| name | k | gamma | markov | shaping | entropy | control steps / seed | seeds "
+        "| zero action (m) "
         "| kept policy (m) | last policy (m) | fell | kept after iteration | wall (min) "
         "| load (1 min) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for entry in runs:
         doc = json.loads((OUT / f"{entry['name']}.json").read_text())
