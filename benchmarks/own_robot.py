@@ -100,7 +100,7 @@ def learn(folder: Path, trials: int) -> dict:
 
 def mjx_contacts(spec: Path, mode: str, budget_s: float) -> dict:
     """robot check's MJX figures with ``contacts = mode``."""
-    from cpgjax.physics.check import check_robot
+    from cpgjax.bringup.check import check_robot
     from cpgjax.physics.robot import load_robot
 
     text = spec.read_text().replace('contacts = "floor"', f'contacts = "{mode}"')

@@ -14,12 +14,12 @@ import pytest
 from typer.testing import CliRunner
 
 from cpgjax import progress
+from cpgjax.bringup import check
+from cpgjax.bringup.infer import infer_spec
+from cpgjax.bringup.specfile import new_spec_text
 from cpgjax.cli import app
-from cpgjax.physics import check
 from cpgjax.physics.engine import import_mjx
-from cpgjax.physics.infer import infer_spec
 from cpgjax.physics.robot import load_robot
-from cpgjax.physics.specfile import new_spec_text
 
 ANT = Path(__file__).parent / "robots" / "antlike" / "scene.xml"
 
@@ -51,7 +51,7 @@ def test_the_ant_is_inferred_with_its_legs_in_place(ant):
 
 
 def test_motors_get_pd_gains_by_the_documented_rule(ant):
-    from cpgjax.physics.infer import PD_DEFLECTION_RAD
+    from cpgjax.bringup.infer import PD_DEFLECTION_RAD
 
     _, spec = ant
     m = mujoco.MjModel.from_xml_path(str(ANT))
@@ -245,7 +245,7 @@ def test_a_run_is_named_after_its_robot_and_a_collision_names_the_remedy(ant, tm
 
 
 def test_mjx_drifting_from_c_is_a_warning_naming_rk4(tmp_path):
-    from cpgjax.physics.check import MJX_C_TOLERANCE, warnings_of
+    from cpgjax.bringup.check import MJX_C_TOLERANCE, warnings_of
 
     xml = ANT.read_text().replace('integrator="implicitfast"', 'integrator="RK4"')
     (tmp_path / "scene.xml").write_text(xml)
@@ -301,7 +301,7 @@ def test_the_ant_goes_new_fit_check_train_with_no_edits(tmp_path, monkeypatch):
 def test_robot_check_strict_fails_on_the_drift_warning(ant, monkeypatch):
     """The drift warning of a check (its figures faked here: the MJX run is tested above)
     fails `robot check --strict` and passes without it."""
-    import cpgjax.physics.check as check_module
+    import cpgjax.bringup.check as check_module
 
     path, _ = ant
     fake = {"robot": "antlike", "nan_free": True, "torso_height_m": 0.29, "seconds": 1.0}

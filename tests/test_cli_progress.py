@@ -68,7 +68,7 @@ def test_the_command_line_enables_progress(monkeypatch):
 
 
 def test_robot_check_says_each_step(lines):
-    from cpgjax.physics.check import check_robot
+    from cpgjax.bringup.check import check_robot
 
     result = check_robot("ghostdog", seconds=0.2, compare_steps=10, mjx=False)
     assert result["nan_free"]

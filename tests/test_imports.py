@@ -1,6 +1,6 @@
 """The import graph of cpgjax (tools/import_graph.py, read from the source, imports inside
 functions included) has no cycles and no import up the layers: ground (control, learners,
-io, machine) < physics < training < experiments (and rl, bench) < cli."""
+io, machine) < physics < training < experiments (and rl, bringup, bench) < cli."""
 
 from __future__ import annotations
 
@@ -23,7 +23,8 @@ def graph():
 def test_every_module_has_a_layer(graph):
     assert {G.layer(m) for m in graph} <= set(range(len(G.LAYERS)))
     assert G.layer("cpgjax.physics.spec") == 1 and G.layer("cpgjax.io") == 0
-    assert G.layer("cpgjax.bench") == 3 and G.layer("cpgjax.__main__") == 4
+    assert G.layer("cpgjax.bench") == 3 and G.layer("cpgjax.bringup.check") == 3
+    assert G.layer("cpgjax.__main__") == 4
 
 
 def test_no_import_goes_up_a_layer(graph):

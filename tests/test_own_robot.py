@@ -20,14 +20,15 @@ import mujoco
 import numpy as np
 import pytest
 
+from cpgjax.bringup import check
+from cpgjax.bringup import fit as F
+from cpgjax.bringup.infer import infer_spec
+from cpgjax.bringup.specfile import fitted_spec_text, new_spec_text
 from cpgjax.control.gaits import get_gait
-from cpgjax.physics import check, contacts
+from cpgjax.physics import contacts
 from cpgjax.physics.engine import Engine, import_mjx
 from cpgjax.physics.episode import contacts_per_world
-from cpgjax.physics.infer import infer_spec
 from cpgjax.physics.robot import load_robot
-from cpgjax.physics.specfile import fitted_spec_text, new_spec_text
-from cpgjax.training import fit as F
 
 MODELS = Path(__file__).parent / "robots"
 #: The fits' budget here (the CLI default is 16 x 25 episodes of 4 s).

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from cpgjax.physics import check
+from cpgjax.bringup import check
 
 
 def _result(torso_height, drift, **kw):

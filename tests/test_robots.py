@@ -18,8 +18,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from cpgjax.bringup.check import baseline_rollout, import_mjx
 from cpgjax.physics import robot as robot_mod
-from cpgjax.physics.check import baseline_rollout, import_mjx
 from cpgjax.physics.robot import ROBOTS_DIR, list_robots, load_robot, spine_angle, torso_pose
 
 ROBOTS = list_robots()

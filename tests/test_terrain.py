@@ -115,7 +115,7 @@ def _distances(robot, spec, seconds=None):
         res = eng.rollout(np.zeros((1, eng.n_params), np.float32), record=True)
     finally:
         eng.close()
-    from cpgjax.physics.check import fallen
+    from cpgjax.physics.falls import fallen
 
     return float(res.distance[0]), bool(fallen(robot, res.trajectories["qpos"])[0])
 

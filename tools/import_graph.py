@@ -9,7 +9,8 @@ one. ``from cpgjax.a import b`` is an edge to ``cpgjax.a.b`` when that is a modu
    ``cpgjax.learners.*``, ``cpgjax.learner_settings``
 1. ``cpgjax.physics.*``
 2. ``cpgjax.training.*``
-3. ``cpgjax.experiments.*``, ``cpgjax.rl.*`` (the closed loop) and ``cpgjax.bench``
+3. ``cpgjax.experiments.*``, ``cpgjax.rl.*`` (the closed loop), ``cpgjax.bringup.*`` (bringing
+   a robot in) and ``cpgjax.bench``
 4. ``cpgjax.cli.*`` and ``cpgjax.__main__``
 
 A module may import its own layer and the ones below. ``python tools/import_graph.py``
@@ -41,6 +42,7 @@ _LAYER_OF_PREFIX = (
     ("cpgjax.experiments", 3),
     ("cpgjax.rl", 3),
     ("cpgjax.bench", 3),
+    ("cpgjax.bringup", 3),
     ("cpgjax.cli", 4),
     ("cpgjax.__main__", 4),
 )

@@ -3,7 +3,7 @@
 Registered by :mod:`cpgjax.cli` as the sub-app ``robot``. Nothing heavy is imported at module
 import time: ``cpgjax.cli`` imports this module while it is itself being imported, and MuJoCo
 must not be imported before the GL backend is settled (``MUJOCO_GL``: the user's value, else
-the package default of :mod:`cpgjax`; :func:`cpgjax.physics.check.gl_fallback`).
+the package default of :mod:`cpgjax`; :func:`cpgjax.bringup.check.gl_fallback`).
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ app = typer.Typer(
 
 
 def verdict(result: dict) -> tuple[bool, list[str]]:
-    """(ok, reasons) for a check result: :func:`cpgjax.physics.check.verdict` (imported here,
+    """(ok, reasons) for a check result: :func:`cpgjax.bringup.check.verdict` (imported here,
     not at module import, see the module docstring)."""
-    from cpgjax.physics.check import verdict as check_verdict
+    from cpgjax.bringup.check import verdict as check_verdict
 
     return check_verdict(result)
 
@@ -85,7 +85,7 @@ def _check(robot, seconds, gait, compare_steps, mjx, mjx_budget, strict, as_json
 
     resolve_spec(robot)  # a wrong name or path: one line, before anything is loaded
     progress.note(f"robot check: loading MuJoCo, JAX and robot {robot}")
-    from cpgjax.physics.check import check_robot
+    from cpgjax.bringup.check import check_robot
     from cpgjax.physics.robot import load_robot
 
     r = load_robot(robot)
@@ -98,7 +98,7 @@ def _check(robot, seconds, gait, compare_steps, mjx, mjx_budget, strict, as_json
         gait=gait,
     )
     ok, reasons = verdict(result)
-    from cpgjax.physics.check import warnings_of
+    from cpgjax.bringup.check import warnings_of
 
     result["warnings"] = warnings_of(result, r.model)
     if strict and result["warnings"]:
@@ -157,11 +157,11 @@ def render(
 
 
 def _render(robot, out, width, height, seconds, as_json):
+    from cpgjax.bringup.check import gl_fallback
     from cpgjax.cli.common import UserError, emit_json
-    from cpgjax.physics.check import gl_fallback
 
     gl_fallback()  # before anything imports mujoco
-    from cpgjax.physics.check import render_robot
+    from cpgjax.bringup.check import render_robot
     from cpgjax.physics.render import RenderUnavailable
 
     try:
@@ -232,8 +232,8 @@ def _new(model, gait, out, keyframe, name, frequency, force, strict, as_json):
     target = out_dir / "robot.toml"
     if target.exists() and not force:
         raise UserError(f"{target} exists; pass --force to overwrite it, or choose another --out")
-    from cpgjax.physics.infer import infer_spec
-    from cpgjax.physics.specfile import new_spec_text, write_text
+    from cpgjax.bringup.infer import infer_spec
+    from cpgjax.bringup.specfile import new_spec_text, write_text
 
     res = infer_spec(mjcf, gait, out_dir=out_dir, keyframe=keyframe, name=name, frequency=frequency)
     if strict and res.warnings:
@@ -337,14 +337,14 @@ def _fit(robot, search: dict, friction, report, dry_run, as_json):
         raise UserError(
             f"{robot} is a bundled robot: copy its folder and fit the copy, or pass --dry-run"
         )
-    from cpgjax.training.fit import FitSettings
+    from cpgjax.bringup.fit import FitSettings
 
     settings = FitSettings(**search, frictions=_floats("--friction", friction))
     settings.check()
     progress.note(f"robot fit: loading {spec_path}")
+    from cpgjax.bringup.fit import fit_robot, values_table
+    from cpgjax.bringup.specfile import fitted_spec_text, write_text
     from cpgjax.physics.robot import load_robot
-    from cpgjax.physics.specfile import fitted_spec_text, write_text
-    from cpgjax.training.fit import fit_robot, values_table
 
     r = load_robot(spec_path)
     text = spec_path.read_text()  # read before the search: what is edited is what was loaded
@@ -357,7 +357,7 @@ def _fit(robot, search: dict, friction, report, dry_run, as_json):
         )
 
     res = fit_robot(r, settings, notify)
-    from cpgjax.experiments.fitreport import fit_summary_line, write_fit_report
+    from cpgjax.bringup.fitreport import fit_summary_line, write_fit_report
 
     report_dir = Path(report).expanduser() if report else spec_path.parent / "fit"
     doc = write_fit_report(res, settings, report_dir, spec_path)

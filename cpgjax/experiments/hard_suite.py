@@ -21,7 +21,7 @@ any evaluator applies the same cases: :func:`evaluate_open_loop` here for the ep
 learners' gaits, on native MuJoCo; a closed-loop policy's evaluator takes the model and
 applies the push through ``xfrc_applied`` (:func:`push_xfrc`) as it steps.
 
-*Survived*: the rollout did not fall by the project's rule (:func:`cpgjax.physics.check.
+*Survived*: the rollout did not fall by the project's rule (:func:`cpgjax.physics.falls.
 fallen`: a non-finite state, the torso below half its keyframe height or its keyframe "up"
 tilted by more than 1 rad, at any control step) and did not diverge.
 
@@ -185,7 +185,7 @@ def rollout_case(engine, thetas, case: Case) -> CaseResult:
 
     from cpgjax.physics import native
     from cpgjax.physics.actuation import safe_ctrl, unstable
-    from cpgjax.physics.check import fallen
+    from cpgjax.physics.falls import fallen
     from cpgjax.physics.geometry import forward_distance
 
     robot = engine.robot

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from cpgjax import progress as notes
+from cpgjax.bringup import check
 from cpgjax.control import frequency as F
 from cpgjax.experiments import plots, tblog
 from cpgjax.experiments.interrupts import (  # noqa: F401 (re-exported)
@@ -51,7 +52,7 @@ from cpgjax.experiments.interrupts import (  # noqa: F401 (re-exported)
 )
 from cpgjax.experiments.report import timing_line, write_run_html  # noqa: F401 (re-exported)
 from cpgjax.io import atomic_path, atomic_write_text, dumps_json
-from cpgjax.physics import check, render
+from cpgjax.physics import falls, render
 from cpgjax.physics.engine import Engine
 from cpgjax.physics.randomize import parse_spec
 from cpgjax.training.build import cross_runs, make_engine
@@ -59,8 +60,8 @@ from cpgjax.training.trainer import TrainConfig, Trainer, TrainResult
 
 #: What results.json's ``fell_before`` / ``fell_after`` mean.
 FALL_RULE = (
-    f"the torso below {check.FALL_HEIGHT_FRACTION:g} x its start height, or tilted past "
-    f"{check.FALL_TILT_RAD:g} rad from its start orientation, at any control step"
+    f"the torso below {falls.FALL_HEIGHT_FRACTION:g} x its start height, or tilted past "
+    f"{falls.FALL_TILT_RAD:g} rad from its start orientation, at any control step"
 )
 
 #: How the figures name the learners.
@@ -250,7 +251,7 @@ def preflight(engine: Engine):
         )
     before = evaluate(engine, np.zeros((1, engine.n_params), np.float32))
     q = np.concatenate([np.asarray(robot.qpos0)[None], np.asarray(before.trajectories["qpos"][0])])
-    if bool(check.fallen(robot, q)):
+    if bool(falls.fallen(robot, q)):
         summary = check.summarize(robot, q, np.zeros((len(q) - 1, 0)), None)
         warnings.append(
             f"robot {robot.name}: the unlearned gait falls (torso down to "
@@ -262,11 +263,11 @@ def preflight(engine: Engine):
 
 
 def fell(robot, rollout) -> list[bool]:
-    """Whether each recorded rollout fell (:func:`cpgjax.physics.check.fallen`: the torso
+    """Whether each recorded rollout fell (:func:`cpgjax.physics.falls.fallen`: the torso
     below half its start height or tilted past 1 rad)."""
     q = np.asarray(rollout.trajectories["qpos"], np.float64)
     q = np.concatenate([np.broadcast_to(robot.qpos0, (q.shape[0], 1, q.shape[2])), q], axis=1)
-    return [bool(f) for f in check.fallen(robot, q)]
+    return [bool(f) for f in falls.fallen(robot, q)]
 
 
 def train_batch(

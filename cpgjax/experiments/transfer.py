@@ -20,7 +20,7 @@ training ranges.
     the nominal distance > 0, and neither rollout diverged nor fell
 
 (fell: torso below half its keyframe height or tilted more than 1 rad from its keyframe
-attitude at any control step, :func:`cpgjax.physics.check.fallen`). Relative to the same
+attitude at any control step, :func:`cpgjax.physics.falls.fallen`). Relative to the same
 policy's own nominal distance, so a slow but robust gait and a fast fragile one are judged
 by what each loses, not by their speed; a policy that does not move forward nominally
 succeeds nowhere.
@@ -51,8 +51,8 @@ from cpgjax.experiments.report import contrast_text
 from cpgjax.experiments.runs import load_run
 from cpgjax.io import atomic_path, dumps_json
 from cpgjax.physics import randomize
-from cpgjax.physics.check import FALL_HEIGHT_FRACTION, FALL_TILT_RAD, fallen
 from cpgjax.physics.engine import Engine
+from cpgjax.physics.falls import FALL_HEIGHT_FRACTION, FALL_TILT_RAD, fallen
 from cpgjax.physics.robot import load_robot
 from cpgjax.training.build import make_engine
 from cpgjax.training.config import TrainConfig

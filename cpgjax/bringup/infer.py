@@ -554,7 +554,7 @@ def _warnings(m) -> list[str]:
     (``robot check`` measures it)."""
     if m.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4:
         return []
-    from cpgjax.physics.check import drift_cause
+    from cpgjax.bringup.check import drift_cause
 
     return [
         f"MJX and C MuJoCo are likely to drift apart on this model (robot check measures it): "

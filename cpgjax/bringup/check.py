@@ -39,14 +39,10 @@ from cpgjax import progress
 from cpgjax.physics import render
 from cpgjax.physics.engine import Engine, import_mjx  # noqa: F401  (import_mjx: re-exported)
 from cpgjax.physics.episode import contacts_per_world, mjx_episode_from_controls
+from cpgjax.physics.falls import fallen
 from cpgjax.physics.geometry import forward_distance, spine_angle, tilt_angle, torso_pose
 from cpgjax.physics.robot import Robot, load_robot
 from cpgjax.physics.spec import obj_name
-
-#: A rollout "fell" if the torso dropped below this fraction of its keyframe height ...
-FALL_HEIGHT_FRACTION = 0.5
-#: ... or its keyframe "up" direction tilted by more than this (rad; pi = upside down).
-FALL_TILT_RAD = 1.0
 
 #: Hold-check pass marks of :func:`verdict`: the torso may settle by this fraction of its
 #: standing (keyframe) height while the keyframe ctrl is held -- passive joints and contact
@@ -215,20 +211,6 @@ def controller_targets(
     theta = np.zeros((1, engine.n_params)) if weights is None else np.reshape(weights, (1, -1))
     _, out = engine.controls(np.asarray(theta, np.float32))
     return np.asarray(out.targets[0], np.float64)
-
-
-def fallen(robot: Robot, qpos: np.ndarray) -> np.ndarray:
-    """Whether each state trajectory ``qpos`` (..., T, nq) fell: a non-finite state, the torso
-    below :data:`FALL_HEIGHT_FRACTION` of its keyframe height, or its keyframe "up" direction
-    tilted by more than :data:`FALL_TILT_RAD`, at any step. Bool of shape (...)."""
-    qpos = np.asarray(qpos, np.float64)
-    pos, quat = torso_pose(qpos)
-    with np.errstate(invalid="ignore"):
-        tilt = tilt_angle(quat, robot.qpos0[3:7])
-        low = pos[..., 2] < FALL_HEIGHT_FRACTION * float(robot.qpos0[2])
-        tipped = tilt > FALL_TILT_RAD
-    finite = np.isfinite(qpos).all(axis=(-2, -1))
-    return ~finite | low.any(axis=-1) | tipped.any(axis=-1)
 
 
 def summarize(robot: Robot, qpos: np.ndarray, targets: np.ndarray, ctrl: np.ndarray) -> Rollout:

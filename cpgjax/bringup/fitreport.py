@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
+from cpgjax.bringup.fit import FitResult, FitSettings, roles_of
 from cpgjax.experiments.plots import pyplot, save_png
 from cpgjax.io import atomic_write_text, dumps_json
-from cpgjax.training.fit import FitResult, FitSettings, roles_of
 
 
 def fit_summary_line(res: FitResult) -> str:

@@ -32,7 +32,7 @@ its spec scale has relative to the role's first joint (its mirror sign). Stages:
    :attr:`FitSettings.robust` episodes with random DMP weights of the learners' exploration
    size show how much room learning has before the gait falls.
 
-The objective of a candidate (:func:`objective`): if it falls (:func:`cpgjax.physics.check.fallen`:
+The objective of a candidate (:func:`objective`): if it falls (:func:`cpgjax.physics.falls.fallen`:
 the torso below half its start height or tilted past 1 rad), ``-1 - (1 - t_fall / T)`` (a later
 fall is better); else the forward distance D plus the task reward's non-distance part (the
 crawl's posture term), less :attr:`FitSettings.drift_weight` times the lateral drift (m), 0.2
@@ -52,14 +52,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cpgjax.bringup import check
+from cpgjax.bringup.specfile import JOINT_DECIMALS, STATE_DECIMALS
 from cpgjax.control import controller
 from cpgjax.learners.es import cmaes
-from cpgjax.physics import check
+from cpgjax.physics import falls
 from cpgjax.physics.engine import Engine
 from cpgjax.physics.geometry import quat_rotate, tilt_angle, torso_pose
 from cpgjax.physics.robot import Robot
 from cpgjax.physics.spec import normalised_start
-from cpgjax.physics.specfile import JOINT_DECIMALS, STATE_DECIMALS
 
 #: Stage 1: the held posture stands if the torso stays above this fraction of its keyframe
 #: height (and does not fall).
@@ -250,8 +251,8 @@ def score(robot: Robot, res, settings: FitSettings) -> Scores:
     heading = np.abs(np.angle(np.exp(1j * (yaw[:, -1] - yaw[:, 0]))))
     with np.errstate(invalid="ignore"):
         tilt = tilt_angle(quat, robot.qpos0[3:7])
-        low = pos[..., 2] < check.FALL_HEIGHT_FRACTION * float(robot.qpos0[2])
-    bad = low | (tilt > check.FALL_TILT_RAD) | ~np.isfinite(q).all(axis=-1)
+        low = pos[..., 2] < falls.FALL_HEIGHT_FRACTION * float(robot.qpos0[2])
+    bad = low | (tilt > falls.FALL_TILT_RAD) | ~np.isfinite(q).all(axis=-1)
     fell = bad.any(axis=1)
     first = np.where(fell, bad.argmax(axis=1), q.shape[1] - 1)
     fall_time = first * robot.control_dt
@@ -303,7 +304,7 @@ def settle(robot: Robot, seconds: float) -> dict:
     traj = {k: np.asarray(v[0], np.float64) for k, v in res.trajectories.items()}
     q = traj["qpos"]
     q0 = np.asarray(key.qpos0, np.float64)
-    fell = bool(check.fallen(key, np.concatenate([q0[None], q])))
+    fell = bool(falls.fallen(key, np.concatenate([q0[None], q])))
     final = q[-1].copy()
     final[:2] = q0[:2]
     tail = max(1, int(round(0.25 / robot.control_dt)))
@@ -705,7 +706,7 @@ def _robust(robot: Robot, settings: FitSettings) -> dict:
         eng.close()
     q = np.asarray(res.trajectories["qpos"], np.float64)
     q = np.concatenate([np.broadcast_to(robot.qpos0, (q.shape[0], 1, q.shape[2])), q], axis=1)
-    fell = np.asarray(check.fallen(robot, q)).reshape(len(frictions), settings.robust)
+    fell = np.asarray(falls.fallen(robot, q)).reshape(len(frictions), settings.robust)
     out.update(
         episodes=int(fell.size),
         fell=int(fell.sum()),
@@ -716,7 +717,7 @@ def _robust(robot: Robot, settings: FitSettings) -> dict:
 
 
 def values_table(robot: Robot, values: Values) -> dict[str, dict[str, float]]:
-    """``{joint: {offset, scale, phase}}`` for :func:`cpgjax.physics.specfile.fitted_spec_text`."""
+    """``{joint: {offset, scale, phase}}`` for :func:`cpgjax.bringup.specfile.fitted_spec_text`."""
     return {
         name: {
             "offset": float(values.offset[j]),

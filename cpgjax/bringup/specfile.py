@@ -32,7 +32,7 @@ def _array(values, digits: int):
 
 
 def new_spec_text(spec: dict, header: list[str]) -> str:
-    """robot.toml text of an inferred spec (:func:`cpgjax.physics.infer.infer_spec`), with
+    """robot.toml text of an inferred spec (:func:`cpgjax.bringup.infer.infer_spec`), with
     ``header`` as comment lines on top and a comment on each field that needs one."""
     doc = tomlkit.document()
     for line in header:
