@@ -57,11 +57,15 @@ _TOP_KEYS = {
     "touchdown_min_air",
     "contacts",
     "start",
+    "learner",
 }
 _GAIT_KEYS = {"name", "ascending_freq", "descending_freq"}
 _REWARD_KEYS = {"kind", "target_spine_angle"}
 _JOINT_KEYS = {"joint", "actuator", "cell", "weights", "offset", "scale", "phase", "kp", "kd"}
 _START_KEYS = {"qpos", "act", "from_keyframe", "seconds"}
+#: ``[learner]``: this robot's defaults for the learners' settings, used where the command
+#: line leaves them unset (``robot fit`` writes ``sigma``, see docs/design.md).
+LEARNER_DEFAULT_KEYS = ("sigma",)
 #: ``contacts``: "model" keeps the MJCF's collision filter as written; "floor" keeps only the
 #: robot's contacts with the world (:func:`cpgjax.physics.contacts.floor_only`), so that MJX
 #: never allocates robot-robot pairs.
@@ -630,6 +634,22 @@ def _check_controller_map(ck: _Checker, g: _GaitSpec, j: _Joints, f: _Followers)
         ck.fail(f"invalid controller map: {exc}")
 
 
+def _parse_learner(ck: _Checker, spec: dict) -> dict:
+    """``[learner]``: the robot's learner defaults (each a positive number)."""
+    table = spec.get("learner", {})
+    if not isinstance(table, dict):
+        ck.fail("learner must be a table ([learner] with sigma = ...)")
+    ck.unknown_keys(table, set(LEARNER_DEFAULT_KEYS), "[learner]")
+    out = {}
+    for key in LEARNER_DEFAULT_KEYS:
+        value = ck.get(table, key, float, "[learner]", None)
+        if value is not None and value <= 0:
+            ck.fail(f"[learner].{key} must be positive, got {value}")
+        if value is not None:
+            out[key] = value
+    return out
+
+
 def read_robot(name_or_path: str | Path) -> dict:
     """Read and validate a robot spec by bundled name (``"nao"``, ``"ghostdog"``) or spec
     path: the keyword arguments of :class:`cpgjax.physics.robot.Robot` (its compiled model,
@@ -667,6 +687,7 @@ def read_robot(name_or_path: str | Path) -> dict:
     for aid, (kp, kd) in j.pd.items():  # the loaded model's motors become PD servos
         motor_to_pd(m, aid, kp, kd)
     feet, min_air = _parse_feet(ck, spec, m, mjcf, g.gait)
+    _parse_learner(ck, spec)
     # The hold: every actuator at its keyframe ctrl, the driven ones at their offsets (y = 0).
     ctrl0 = np.array(m.key_ctrl[key_id], np.float64)
     ctrl0[j.act + f.act] = j.offset + f.offset

@@ -60,7 +60,9 @@ import inspect
 import itertools
 import math
 import re
+import tomllib
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -152,6 +154,23 @@ def traced_keys(learner: str) -> tuple[str, ...]:
     return tuple(k for k in TRACED_KEYS if k in config_keys(learner))
 
 
+def robot_learner_defaults(task: str) -> dict:
+    """The ``[learner]`` table of a robot.toml task (``sigma = ...``, written by ``robot fit``):
+    the robot's own defaults, below the command line's and above the learner's. Empty for a
+    bundled robot; the spec reader (:mod:`cpgjax.physics.spec`) validates the table."""
+    path = Path(str(task))
+    if path.suffix != ".toml" or not path.is_file():
+        return {}
+    try:
+        with open(path, "rb") as f:
+            table = tomllib.load(f).get("learner", {})
+    except tomllib.TOMLDecodeError:
+        return {}  # the spec reader names the line
+    if not isinstance(table, dict):
+        return {}
+    return {k: v for k, v in table.items() if k in LEARNER_FIELDS}
+
+
 def _factory_defaults(learner: str) -> dict:
     """The learner factory's defaults, read off its check (which has the factory's keywords
     and defaults, :data:`cpgjax.learner_settings.CHECKS`)."""
@@ -215,10 +234,15 @@ class TrainConfig:
         return dataclasses.replace(self, **kw)
 
     def resolved(self) -> TrainConfig:
-        """This config with the learner's ``None`` hyperparameters set to the training
-        defaults (:data:`TRAIN_DEFAULTS`, then the factory's); validates first."""
+        """This config with the learner's ``None`` hyperparameters set to the robot's
+        ``[learner]`` defaults, then the training defaults (:data:`TRAIN_DEFAULTS`), then the
+        factory's; validates first."""
         self.validate()
-        defaults = {**_factory_defaults(self.learner), **TRAIN_DEFAULTS.get(self.learner, {})}
+        defaults = {
+            **_factory_defaults(self.learner),
+            **TRAIN_DEFAULTS.get(self.learner, {}),
+            **robot_learner_defaults(self.task),
+        }
         fill = {
             k: defaults[k]
             for k in config_keys(self.learner)
