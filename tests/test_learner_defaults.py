@@ -5,6 +5,7 @@ local average of them (paper Eq. 3), so only about sigma sqrt(4/N) of that noise
 gait's fundamental, the one harmonic the DMP passes at unit gain (docs/design.md).
 """
 
+import tomllib
 from pathlib import Path
 
 import jax
@@ -14,6 +15,8 @@ import pytest
 
 from cpgjax.control import dmp
 from cpgjax.physics.robot import load_robot
+from cpgjax.physics.specfile import fitted_spec_text
+from cpgjax.training import fit as F
 from cpgjax.training.config import TrainConfig, robot_learner_defaults
 
 SPRAWLER = Path(__file__).parent / "robots" / "sprawler" / "sprawler.xml"
@@ -46,6 +49,30 @@ def test_the_robots_sigma_sits_between_the_command_line_and_the_learner(tmp_path
 def test_a_bad_learner_table_is_refused(tmp_path, table, message):
     with pytest.raises(ValueError, match=message):
         load_robot(_spec(tmp_path, f"\n[learner]\n{table}\n"))
+
+
+def _fundamental_rms(sigma: float, params) -> float:
+    """rms amplitude of the first harmonic of the forcing (per unit p_i) under weight noise."""
+    n = int(params.centers.shape[0])
+    phase = jnp.linspace(0.0, 2 * jnp.pi, 1000, endpoint=False)
+    v = sigma * jax.random.normal(jax.random.key(0), (4000, n))
+    f = v @ dmp.basis(phase, params).T
+    a = 2 * jnp.mean(f * jnp.sin(phase), axis=1)
+    b = 2 * jnp.mean(f * jnp.cos(phase), axis=1)
+    return float(jnp.sqrt(jnp.mean(a**2 + b**2)))
+
+
+def test_robot_fits_sigma_moves_the_fundamental_by_the_stated_fraction(tmp_path):
+    sigma = F.learner_sigma()
+    assert sigma == pytest.approx(F.FUNDAMENTAL_EXPLORATION * np.sqrt(50 / 4), abs=0.005)
+    rms = _fundamental_rms(sigma, dmp.make_params())
+    np.testing.assert_allclose(rms, F.FUNDAMENTAL_EXPLORATION, rtol=0.05)
+    # what robot fit writes is what train then uses
+    path = _spec(tmp_path, "")
+    text = path.read_text()
+    start = tomllib.loads(text)["start"]
+    path.write_text(fitted_spec_text(text, {}, start=start, learner={"sigma": sigma}))
+    assert TrainConfig(task=str(path), learner="power").resolved().sigma == sigma
 
 
 def test_weight_noise_reaches_the_fundamental_at_sigma_sqrt_4_over_n():

@@ -344,7 +344,7 @@ def _fit(robot, search: dict, friction, report, dry_run, as_json):
     progress.note(f"robot fit: loading {spec_path}")
     from cpgjax.physics.robot import load_robot
     from cpgjax.physics.specfile import fitted_spec_text, write_text
-    from cpgjax.training.fit import fit_robot, values_table
+    from cpgjax.training.fit import fit_robot, learner_sigma, values_table
 
     r = load_robot(spec_path)
     text = spec_path.read_text()  # read before the search: what is edited is what was loaded
@@ -368,6 +368,7 @@ def _fit(robot, search: dict, friction, report, dry_run, as_json):
             values_table(res.robot, res.values),
             start=res.start,
             comment=[fit_summary_line(res), f"report: {_relative(report_dir, spec_path.parent)}"],
+            learner={"sigma": learner_sigma()},
         )
         write_text(spec_path, new_text)
         load_robot(spec_path)  # what was written loads

@@ -86,13 +86,14 @@ def fitted_spec_text(
     *,
     start: dict | None = None,
     comment: list[str] = (),
+    learner: dict | None = None,
 ) -> str:
     """``text`` (a robot.toml) with each ``[[joints]]`` entry named in ``joints`` given the
     values there (``offset``, ``scale``, ``phase``), the ``[start]`` table replaced by
     ``start`` (``qpos``, ``act``, ``from_keyframe``, ``seconds``), and
     ``comment`` lines added at the top (earlier fit lines are replaced); ``start=None``
-    removes a ``[start]`` (the keyframe is the start). Everything else, comments included,
-    is kept."""
+    removes a ``[start]`` (the keyframe is the start); ``learner`` (``{"sigma": ...}``) sets
+    those keys of ``[learner]``. Everything else, comments included, is kept."""
     doc = tomlkit.parse(text)
     seen = set()
     for entry in doc.get("joints", []):
@@ -116,6 +117,13 @@ def fitted_spec_text(
         if len(start.get("act", ())):
             table.add("act", _array(start["act"], STATE_DECIMALS))
         doc.add("start", table)
+    if learner:
+        if "learner" not in doc:
+            table = tomlkit.table()
+            table.add(tomlkit.comment("the learners' defaults for this robot (robot fit)"))
+            doc.add("learner", table)
+        for key, v in learner.items():
+            doc["learner"][key] = float(v)
     out = tomlkit.dumps(doc)
     lines = out.splitlines()
     # drop earlier fit comments at the top, then put the new ones there

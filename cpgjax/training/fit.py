@@ -72,6 +72,18 @@ REST_JOINT_RAD = 1e-2
 MIN_FORWARD_M = 0.05
 #: The search's best candidates that run the spec's whole episode before one is chosen.
 FINALISTS = 6
+#: The learners' exploration written to ``[learner] sigma``: the rms change it makes to the
+#: fitted gait's fundamental, as a fraction of the gait's amplitude (see :func:`learner_sigma`).
+FUNDAMENTAL_EXPLORATION = 0.15
+
+
+def learner_sigma(n_basis: int = 50, fundamental: float = FUNDAMENTAL_EXPLORATION) -> float:
+    """The DMP-weight sigma that moves the gait's fundamental by ``fundamental`` (rms) of its
+    amplitude. The forcing (paper Eq. 3) is a local average of the N weights, so independent
+    weight noise of std sigma reaches the first harmonic, the one the DMP passes at unit gain,
+    with rms amplitude sigma sqrt(4 / N) (0.28 sigma for N = 50); the faster harmonics are
+    filtered out. Hence sigma = fundamental sqrt(N / 4)."""
+    return round(fundamental * math.sqrt(n_basis / 4.0), 2)
 
 
 @dataclasses.dataclass(frozen=True)
