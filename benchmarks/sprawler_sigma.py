@@ -55,8 +55,10 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--tag", default="sigma_sweep", help="file stem of the JSON and the figure")
     ap.add_argument("--extra", default="", help="more train flags, space separated")
+    ap.add_argument("--append", action="store_true", help="add to the rows already in the JSON")
     a = ap.parse_args()
-    rows = []
+    old = a.out / f"{a.tag}.json"
+    rows = json.loads(old.read_text())["rows"] if a.append and old.is_file() else []
     for s in (float(x) for x in a.sigmas.split(",")):
         rows.append(_train(a.spec, s, a.trials, a.seeds, a.extra.split()))
         r = rows[-1]
@@ -72,6 +74,7 @@ def main() -> None:
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / f"{a.tag}.json").write_text(json.dumps(doc, indent=1))
     fig, ax = plt.subplots(figsize=(5, 3.2))
+    rows.sort(key=lambda r: r["sigma"])
     base = rows[0]["before"][0]
     for r in rows:
         ax.scatter([r["sigma"]] * len(r["after"]), r["after"], color="C0", s=18)

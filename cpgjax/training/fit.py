@@ -74,7 +74,7 @@ MIN_FORWARD_M = 0.05
 FINALISTS = 6
 #: The learners' exploration written to ``[learner] sigma``: the rms change it makes to the
 #: fitted gait's fundamental, as a fraction of the gait's amplitude (see :func:`learner_sigma`).
-FUNDAMENTAL_EXPLORATION = 0.15
+FUNDAMENTAL_EXPLORATION = 0.25
 
 
 def learner_sigma(n_basis: int = 50, fundamental: float = FUNDAMENTAL_EXPLORATION) -> float:
