@@ -31,7 +31,9 @@ def test_default_setup_and_demo_install_no_warp():
     for target in ("setup", "demo"):
         plan = _plan(target)
         assert "pip install -e '.[dev]'" in plan, plan  # no -q: pip's progress shows
-        assert "warp" not in plan, plan
+        # nothing installs warp-lang (the only mention is the removal of a MuJoCo 3.x set)
+        installs = [line for line in plan.splitlines() if "pip install" in line]
+        assert installs and not any("warp" in line for line in installs), plan
 
 
 def test_make_test_installs_the_warp_cluster_and_rl_extras():
