@@ -86,3 +86,23 @@ def check_out_dir(out: str | Path, files, owner: str) -> None:
             f"output directory {out} holds other files ({', '.join(foreign[:3])}); choose a new "
             f"--out ({owner})"
         )
+
+
+def out_entries(out, resume: bool) -> list[str]:
+    """The visible entries of an output folder, sorted; ``[]`` where a run may start there
+    (no folder, or an empty one, without ``--resume``). Refuses ``--resume`` into nothing
+    (a missing or empty folder) and an ``--out`` that is a file: the checks every kind of
+    run makes before its own."""
+    from pathlib import Path
+
+    out = Path(out)
+    if not out.exists():
+        if resume:
+            raise ValueError(f"--resume: {out} does not exist, so there is nothing to resume")
+        return []
+    if not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a directory")
+    entries = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
+    if not entries and resume:
+        raise ValueError(f"--resume: {out} is empty, so there is nothing to resume")
+    return entries

@@ -78,18 +78,11 @@ LABELS = {
 def check_run_dir(out: Path, config: TrainConfig, seeds, resume: bool) -> None:
     """Refuse an output directory holding another run (or any run, without --resume), and
     ``--resume`` with nothing to resume (a missing or empty directory)."""
-    if not out.exists():
-        if resume:
-            raise ValueError(f"--resume: {out} does not exist, so there is nothing to resume")
+    from cpgjax.io import out_entries
+
+    if not out_entries(out, resume):
         return
-    if not out.is_dir():
-        raise ValueError(f"--out {out} exists and is not a directory")
     meta = out / "checkpoints" / "run.json"
-    entries = [p for p in out.iterdir() if not p.name.startswith(".")]
-    if not entries:
-        if resume:
-            raise ValueError(f"--resume: {out} is empty, so there is nothing to resume")
-        return
     if not meta.exists() and not (out / RESULTS).exists():
         raise ValueError(
             f"output directory {out} is not empty and holds no cpgjax run; choose a new --out "

@@ -28,18 +28,12 @@ def kind_of(out: Path) -> str | None:
 def check_out(out: Path, resume: bool) -> None:
     """Refuse a folder holding anything but this kind of run (or any run, without --resume),
     and ``--resume`` with nothing to resume, naming what the folder holds."""
+    from cpgjax.io import out_entries
+
     out = Path(out)
     meta = out / "checkpoints" / "run.json"
-    if not out.exists():
-        if resume:
-            raise ValueError(f"--resume: {out} does not exist, so there is nothing to resume")
-        return
-    if not out.is_dir():
-        raise ValueError(f"--out {out} exists and is not a directory")
-    entries = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
+    entries = out_entries(out, resume)
     if not entries:
-        if resume:
-            raise ValueError(f"--resume: {out} is empty, so there is nothing to resume")
         return
     if not resume:
         raise ValueError(
