@@ -18,6 +18,10 @@
 #            time to reach the 2-core arena's best mean distance (benchmarks/time_to_gait.py)
 #   latency  latency_<gpu>_<mode>.json: engine-only µs per step at 10 and 1024 worlds, both
 #            robots, under each CUDA-graph capture mode (warp, warp_staged, warp_staged_ex, jax)
+#   floor    floor_<gpu>.json: MuJoCo Warp's own graph against MJX's JAX loop per physics step
+#            (benchmarks/warp_floor.py), then latency_<gpu>_<knob>.json: the engine with its
+#            scan unrolled 4x (CPGJAX_SCAN_UNROLL), with XLA's CUDA graphs for every size
+#            (--xla_gpu_graph_min_graph_size=1), and both
 #   wide     paper_<gpu>_wide30.json: `cpgjax paper --seeds-per-condition 30`
 #   rlbench  rl_<gpu>_throughput.json: closed-loop PPO env steps/s on MuJoCo Warp at
 #            $RL_ENVS envs (benchmarks/rl_throughput.py)
@@ -31,7 +35,7 @@
 # "warp bench paper arena"), ARENA_TRIALS (5), GAIT_TRIALS (40), T_* per-step limits (s),
 # BENCH_NAO=0 / BENCH_NATIVE=0 (skip those bench rows), PAPER_RUNS (default "first second"),
 # RL_ENVS (1024,4096,16384), RL_TRAIN_ENVS (4096), RL_STEPS (400000000: the time limit ends
-# the run first), RL_TRAIN_S (120), RL5_TRAIN_S (200: the 5-seed run's training time, so that
+# the run first), RL_TRAIN_S (120), RL5_TRAIN_S (170: the 5-seed run's training time, so that
 # compilation, evaluation and writing fit its 5 minutes).
 set -u
 PY=${PYTHON:-python3}
@@ -139,6 +143,20 @@ if has latency; then  # per-step latency at small batches under each CUDA-graph 
     stamp "$OUT/latency_${tag}_$mode.json" "graph_mode=\"$mode\""
   done
 fi
+if has floor; then  # where a small batch's step time goes, and the engine under each latency knob
+  step floor "${T_FLOOR:-180}" "$PY" benchmarks/warp_floor.py --robot ghostdog --robot nao \
+    --batch 10 1024 --out "$OUT/floor_${tag}.json"
+  stamp "$OUT/floor_${tag}.json"
+  for knob in unroll4 cmdbuf unroll4_cmdbuf; do
+    (
+      [[ $knob == unroll4* ]] && export CPGJAX_SCAN_UNROLL=4
+      [[ $knob == *cmdbuf ]] && export XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_graph_min_graph_size=1"
+      step "latency_$knob" "${T_LATENCY:-90}" "${bench[@]}" --backend mjx --impl warp \
+        --robot ghostdog --robot nao --batch 10 1024 --no-raw --partial "$OUT/latency_${tag}_$knob.json"
+    )
+    stamp "$OUT/latency_${tag}_$knob.json" "knob=\"$knob\""
+  done
+fi
 if has wide; then
   rm -rf /tmp/paper_wide
   t0=$(date +%s)
@@ -167,7 +185,7 @@ if has rl5; then  # five seeds as one jit(vmap) batch, compilation included in t
   t0=$(date +%s)
   step rl_seeds5 "${T_RL5:-330}" "$PY" -m cpgjax rl gallop --backend mjx --mjx-impl warp \
     --envs "${RL_TRAIN_ENVS:-4096}" --steps "${RL_STEPS:-400000000}" --seeds 5 --no-video \
-    --time-limit "${RL5_TRAIN_S:-200}" --json --out /tmp/rl_seeds5
+    --time-limit "${RL5_TRAIN_S:-170}" --json --out /tmp/rl_seeds5
   cp /tmp/rl_seeds5/results.json "$OUT/rl_${tag}_seeds5.json" 2>/dev/null \
     && stamp "$OUT/rl_${tag}_seeds5.json" "command_wall_s=$(($(date +%s) - t0))"
 fi

@@ -127,6 +127,23 @@ WARP_BUFFER_OVERFLOW_BITS = 0b1111_1111_1111 & ~((1 << 9) | (1 << 10))
 WARP_BADQACC_BIT = 1 << 12
 
 
+def scan_unroll() -> int:
+    """Control steps per iteration of the MJX episode's ``lax.scan`` (and substeps per
+    iteration of its inner loop), from ``$CPGJAX_SCAN_UNROLL`` (default 1). On a GPU each loop
+    iteration costs a host round trip for its condition; unrolling trades compile time for
+    fewer of them (measured per batch size by ``benchmarks/gpu.sh``'s ``floor`` step)."""
+    import os
+
+    raw = os.environ.get("CPGJAX_SCAN_UNROLL", "1")
+    try:
+        value = int(raw)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise ValueError(f"CPGJAX_SCAN_UNROLL={raw!r}: use a whole number >= 1")
+    return value
+
+
 def buffer_overflow(data) -> Array | None:
     """MuJoCo Warp data's buffer-overflow bits (contacts or constraint rows beyond the buffers
     sized by ``mjx.put_data``: the physics then dropped some and is wrong;
@@ -296,7 +313,13 @@ def mjx_control_step(spec: EpisodeSpec, mjx_model, data, ctrl):
     ctrl0 = jnp.asarray(spec.ctrl0, data.ctrl.dtype)
     ctrl, bad = safe_ctrl(ctrl.astype(ctrl0.dtype), ctrl0)
     data = data.replace(ctrl=ctrl)
-    data = jax.lax.fori_loop(0, spec.n_substeps, lambda _, d: mjx.step(mjx_model, d), data)
+    data = jax.lax.fori_loop(
+        0,
+        spec.n_substeps,
+        lambda _, d: mjx.step(mjx_model, d),
+        data,
+        unroll=min(scan_unroll(), spec.n_substeps),
+    )
     if spec.spine_axis is None:
         angle = jnp.zeros((), data.qpos.dtype)
     else:
@@ -362,7 +385,9 @@ def mjx_episode(
     if max_delay > 0:
         line = (jnp.zeros((int(max_delay) + 1, ctrl0.shape[0]), ctrl0.dtype), jnp.int32(0))
     init = (spec.ctrl_state0, data0, jnp.zeros(()), jnp.zeros((), bool), line)
-    (_, d, angle_sum, diverged, _), rec = jax.lax.scan(body, init, None, length=spec.n_steps)
+    (_, d, angle_sum, diverged, _), rec = jax.lax.scan(
+        body, init, None, length=spec.n_steps, unroll=min(scan_unroll(), spec.n_steps)
+    )
     traj = None
     if record:
         traj = {"y": rec[0], "y_dot": rec[1], "targets": rec[2], "qpos": rec[3]}
