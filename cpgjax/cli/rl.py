@@ -88,7 +88,9 @@ def rl(
         None, help="foot contacts in the observation (default: when the spec has \\[\\[feet]])"
     ),
     decision_steps: int = typer.Option(
-        None, help="control steps each action is held, its rewards summed (4)"
+        None,
+        help="control steps each action is held, its rewards summed (default: about 10 "
+        "decisions a gait cycle: 4 on the gallop, 10 on the crawl)",
     ),
     markov: bool = typer.Option(
         None,
@@ -182,8 +184,8 @@ def rl(
         "init_std": init_std,
         "keep": keep,
     }
-    cfg = RLConfig(task=task, n_envs=envs, total_steps=steps, shaping=shaping)
-    cfg = cfg.replace(**{k: v for k, v in given.items() if v is not None}).validate()
+    cfg = RLConfig.for_task(task, n_envs=envs, total_steps=steps, shaping=shaping, **given)
+    cfg = cfg.validate()
     check_out(out, resume)
     created = not out.exists()
     quiet = _stdout_to_stderr() if as_json else contextlib.nullcontext()

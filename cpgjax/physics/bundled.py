@@ -12,6 +12,8 @@ _PACKAGED_ROBOTS = Path(__file__).resolve().parents[1] / "robots"
 _CHECKOUT_ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 ROBOTS_DIR = _PACKAGED_ROBOTS if _PACKAGED_ROBOTS.is_dir() else _CHECKOUT_ROBOTS
 SPEC_FILE = "robot.toml"
+#: The paper's tasks and the bundled robot that performs each.
+TASK_ROBOTS = {"crawl": "nao", "gallop": "ghostdog"}
 
 
 def list_robots() -> list[str]:

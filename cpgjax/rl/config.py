@@ -25,6 +25,9 @@ HORIZON_CYCLES = 4.0
 #: reaches 63 % of its effect on the joint targets after 0.19 s, and the hip servos add
 #: 0.15 s (docs/design.md §10).
 ACTUATION_LAG = 0.35
+#: Decisions per gait cycle that a task's default decision period aims at
+#: (:func:`decision_steps_for`).
+DECISIONS_PER_CYCLE = 10
 
 
 class Shaping(NamedTuple):
@@ -146,6 +149,39 @@ def derived_discount(decision_s: float, period_s: float, lag_s: float = ACTUATIO
     return 1.0 - float(decision_s) / max(horizon, 2.0 * float(decision_s))
 
 
+def decision_steps_for(period_s: float, dt: float) -> int:
+    """Control steps per decision such that one gait cycle of ``period_s`` holds about
+    :data:`DECISIONS_PER_CYCLE` decisions: ``round(period_s / (D dt))``, at least 1
+    (docs/design.md §10). The GhostDog's 0.588 s cycle at 16 ms: 4 (9.2 decisions a cycle);
+    the NAO crawl's 1 s at 10 ms: 10."""
+    return max(1, round(float(period_s) / (DECISIONS_PER_CYCLE * float(dt))))
+
+
+def gait_timing(task: str) -> tuple[float, float]:
+    """``(period_s, control_dt)`` of a task's robot, read from its robot.toml alone (no
+    MuJoCo): the cycle is half a period at the ascending frequency and half at the
+    descending one (paper 2.1.1), the slowest cell's where they differ."""
+    import tomllib
+
+    from cpgjax.physics.bundled import TASK_ROBOTS, resolve_spec
+
+    spec = tomllib.loads(resolve_spec(TASK_ROBOTS.get(task, task)).read_text())
+    gait = spec.get("gait", {})
+
+    def slowest(v) -> float:
+        return min(float(x) for x in v) if isinstance(v, list) else float(v)
+
+    asc = slowest(gait.get("ascending_freq", 1.0))
+    desc = slowest(gait.get("descending_freq", 1.0))
+    return 0.5 / asc + 0.5 / desc, float(spec["control_dt"])
+
+
+def task_defaults(task: str) -> dict:
+    """The settings of a task that follow from its gait (docs/design.md §10): the decision
+    period (:func:`decision_steps_for`); ``RLConfig``'s own defaults otherwise."""
+    return {"decision_steps": decision_steps_for(*gait_timing(task))}
+
+
 #: What a run's config meant before it named these (its settings then): one decision per
 #: control step, the observation without the controller's state, the last policy kept,
 #: brax's start.
@@ -208,6 +244,13 @@ class RLConfig:
 
     def replace(self, **kw) -> RLConfig:
         return dataclasses.replace(self, **kw)
+
+    @classmethod
+    def for_task(cls, task: str, **given) -> RLConfig:
+        """The config of ``cpgjax rl TASK``: the task's own defaults (:func:`task_defaults`),
+        then ``given`` (None values dropped) over them."""
+        kw = {**task_defaults(task), **{k: v for k, v in given.items() if v is not None}}
+        return cls(task=task, **kw)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

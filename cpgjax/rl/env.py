@@ -145,6 +145,15 @@ def turned(quat, yaw):
     return jnp.stack([c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w])
 
 
+def up_local(quat0):
+    """The torso-frame unit vector that points along the world's vertical at ``quat0``
+    (w, x, y, z): its world z at a later pose is the cosine of the tilt away from that
+    posture, heading changes apart (:func:`cpgjax.physics.geometry.tilt_angle`)."""
+    q0 = np.asarray(quat0, np.float64)
+    conj = q0 * np.asarray([1.0, -1.0, -1.0, -1.0])
+    return np.asarray(quat_rotate(conj, np.asarray([0.0, 0.0, 1.0])), np.float32)
+
+
 def up_z(quat):
     """Vertical component of the torso's z axis (1 upright, 0 on its side), any leading axes."""
     x, y = quat[..., 1], quat[..., 2]
@@ -230,7 +239,7 @@ class NativePhysics:
         self.n_substeps = int(n_substeps)
         self.ctrl0 = np.asarray(ctrl0, np.float64)
         self.max_speed = float(max_speed)
-        self.pool = NativePool(model, nthread or os.cpu_count() or 1)
+        self.pool = NativePool(model, nthread or len(os.sched_getaffinity(0)))
         self.push, self.dt = push, float(dt)
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self.nstate = int(mujoco.mj_stateSize(model, spec))
@@ -428,6 +437,10 @@ class CPGEnv(Env):
         self.ctrl_index = np.asarray(robot.ctrl_index, np.int32)
         self.forward = np.asarray(robot.forward_axis, np.float64)
         self.height0 = float(robot.qpos0[2])
+        #: The torso-frame direction that points up at the keyframe: uprightness and falls
+        #: are judged against the start's posture (a crawling NAO's torso is pitched 1.03 rad
+        #: from vertical at rest), not against standing upright.
+        self.up_local = up_local(robot.qpos0[3:7])
         self.perturbation = None if perturbation is None else perturb.Perturbation(*perturbation)
         model = robot.model if model is None else model
         self.base_model = model  # before a perturbation's incline
@@ -697,7 +710,7 @@ class CPGEnv(Env):
         qpos, _ = self.qpos_qvel(physics)
         fwd = jnp.asarray(self.forward, jnp.float32)
         progress = jnp.dot(qpos[0:3] - qpos0[0:3], fwd)
-        upright = up_z(qpos[3:7])
+        upright = quat_rotate(qpos[3:7], jnp.asarray(self.up_local, qpos.dtype))[2]
         fell = (
             diverged
             | (upright < math.cos(self.config.fall_tilt))

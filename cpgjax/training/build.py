@@ -17,13 +17,11 @@ import jax.numpy as jnp
 
 from cpgjax import learners as L
 from cpgjax.physics import rewards
+from cpgjax.physics.bundled import TASK_ROBOTS
 from cpgjax.physics.engine import Engine
 from cpgjax.physics.robot import load_robot
 from cpgjax.physics.terrain import terrain_model
 from cpgjax.training.config import TrainConfig, frequency_learning, learner_kwargs, traced_keys
-
-#: Task names that are aliases of a robot.
-TASK_ROBOTS = {"crawl": "nao", "gallop": "ghostdog"}
 
 #: Folded into a run's key to make its ``init`` key, so the trials' keys stay the run key's
 #: own splits.
