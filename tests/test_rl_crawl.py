@@ -26,7 +26,9 @@ def test_the_decision_period_gives_about_ten_decisions_a_gait_cycle():
     period, dt = gait_timing("crawl")
     assert (period, dt) == (1.0, 0.01)
     assert decision_steps_for(period, dt) == 10
-    assert task_defaults("nao") == task_defaults("crawl") == {"decision_steps": 10}
+    assert task_defaults("nao") == task_defaults("crawl")
+    assert task_defaults("crawl") == {"decision_steps": 10, "frequency_bound": 0.9}
+    assert task_defaults("gallop") == {"decision_steps": 4}
     assert RLConfig.for_task("crawl").decision_steps == 10
     assert RLConfig.for_task("gallop").decision_steps == 4
     assert RLConfig.for_task("crawl", decision_steps=2, n_envs=8).decision_steps == 2

@@ -108,7 +108,9 @@ def rl(
         "default", help="reward shaping: default (tilt, action rate, fall) or none (progress only)"
     ),
     amplitude_bound: float = typer.Option(None, help="amplitude scale in [1-b, 1+b] (0.5)"),
-    frequency_bound: float = typer.Option(None, help="frequency factor in [1-b, 1+b] (0.5)"),
+    frequency_bound: float = typer.Option(
+        None, help="frequency factor in [1-b, 1+b] (0.5; 0.9 on the NAO crawl)"
+    ),
     policy_init: str = typer.Option(
         None,
         help="the policy's start: zero (the untrained policy is the open-loop gait; default) "

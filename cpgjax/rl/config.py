@@ -34,7 +34,7 @@ class Shaping(NamedTuple):
     """Weights of the reward's shaping terms (:mod:`cpgjax.rl.env`); 0 turns a term off.
     The reward is in m/s of forward progress, and each weight in that unit."""
 
-    tilt: float = 0.5  # m/s per unit (1 - up_z), averaged over the decision
+    tilt: float = 0.5  # m/s per unit (1 - cos tilt from the keyframe), averaged over the decision
     action_rate: float = 0.1  # m/s per unit mean squared change of the action between decisions
     fall: float = 0.5  # m of progress, once, at a fall
 
@@ -98,7 +98,7 @@ class EnvConfig(NamedTuple):
     frequency_bound: float = 0.5  # frequency factor in [1 - b, 1 + b]
     contacts: bool | None = None  # foot contacts in the observation; None: when the spec has feet
     shaping: Shaping = Shaping()
-    fall_tilt: float = 1.2  # rad
+    fall_tilt: float = 1.2  # rad from the keyframe's posture
     fall_height: float = 0.4  # x the keyframe torso height
     mjx_impl: str | None = None  # "jax" (default) or "warp"
     nthread: int | None = None  # native threads (default: all cores)
@@ -176,10 +176,25 @@ def gait_timing(task: str) -> tuple[float, float]:
     return 0.5 / asc + 0.5 / desc, float(spec["control_dt"])
 
 
+#: The frequency factor's bound where a robot's best constant action lies beyond the default
+#: [0.5, 1.5] (docs/design.md §10, ``experiments/rl_constant_actions.py``): the NAO crawl's
+#: farthest constant actions are x 1.75-1.9 its gait's frequency (0.71 m in 10 s, against
+#: 0.65 m at most within x 1.5), so its range is the widest that keeps the clock running,
+#: [0.1, 1.9].
+FREQUENCY_BOUNDS = {"nao": 0.9}
+
+
 def task_defaults(task: str) -> dict:
     """The settings of a task that follow from its gait (docs/design.md §10): the decision
-    period (:func:`decision_steps_for`); ``RLConfig``'s own defaults otherwise."""
-    return {"decision_steps": decision_steps_for(*gait_timing(task))}
+    period (:func:`decision_steps_for`) and, where the robot has one, its frequency bound
+    (:data:`FREQUENCY_BOUNDS`); ``RLConfig``'s own defaults otherwise."""
+    from cpgjax.physics.bundled import TASK_ROBOTS
+
+    out = {"decision_steps": decision_steps_for(*gait_timing(task))}
+    robot = TASK_ROBOTS.get(task, task)
+    if robot in FREQUENCY_BOUNDS:
+        out["frequency_bound"] = FREQUENCY_BOUNDS[robot]
+    return out
 
 
 #: What a run's config meant before it named these (its settings then): one decision per

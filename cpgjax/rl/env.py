@@ -42,12 +42,15 @@ foot's floor contact (0/1), last.
 **Reward** per decision, in m/s: the torso's forward progress ``dx`` (m) along the spec's
 forward axis over the decision, divided by its duration ``tau = k dt``, so an episode's sum of
 rewards x tau is the distance D of ``cpgjax train``. Shaping terms (:class:`Shaping`, each off
-at weight 0; ``Shaping.none()`` turns them all off), each in m/s: ``- tilt * mean(1 - up_z)``
-over the decision's control steps (up_z: the torso's vertical axis component; 1 upright),
+at weight 0; ``Shaping.none()`` turns them all off), each in m/s: ``- tilt * mean(1 - u)``
+over the decision's control steps (u: the world z of the torso-frame direction that points
+up at the keyframe, :attr:`CPGEnv.up_local`; 1 in the start's posture, so a crawling torso
+pitched 1.03 rad from the vertical is not leaning),
 ``- action_rate * mean((a - a_prev)^2)`` (smooth modulation between decisions), ``- fall /
 tau`` once at a fall (``fall`` metres of progress). Progress and tilt stop counting at the
-control step that fell. A fall (the torso tilted past ``fall_tilt`` or lower than
-``fall_height`` x its keyframe height) or a diverged state ends the episode (``done``).
+control step that fell. A fall (the torso tilted past ``fall_tilt`` from its keyframe
+posture, heading apart, or lower than ``fall_height`` x its keyframe height) or a diverged
+state ends the episode (``done``).
 Episodes start at the keyframe with the CPG phase-locked, as the open-loop episode does;
 ``reset_noise`` (:class:`cpgjax.rl.config.ResetNoise`) shifts a training episode's start:
 every oscillator's phase by one uniform shift (the gait stays locked), each joint's angle,
