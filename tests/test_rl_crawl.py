@@ -47,9 +47,12 @@ def test_an_unknown_task_is_one_line():
 @pytest.fixture(scope="module")
 def nao_env():
     pytest.importorskip("brax")
-    from cpgjax.rl.env import CPGEnv, EnvConfig
+    from cpgjax.rl.env import CPGEnv
 
-    env = CPGEnv("nao", EnvConfig(backend="native", seconds=0.6, contacts=False))
+    # the crawl's own settings: building the env checks RK4 at its top frequency, x 1.9
+    config = RLConfig.for_task("crawl", seconds=0.6, contacts=False)
+    env = CPGEnv("nao", config.env_config(1))
+    assert env.config.frequency_bound == 0.9 and env.decision_steps == 10
     yield env
     env.close()
 
