@@ -101,7 +101,7 @@ class EnvConfig(NamedTuple):
     fall_tilt: float = 1.2  # rad from the keyframe's posture
     fall_height: float = 0.4  # x the keyframe torso height
     mjx_impl: str | None = None  # "jax" (default) or "warp"
-    nthread: int | None = None  # native threads (default: all cores)
+    nthread: int | None = None  # native threads (default: the cores this process may use)
     amp_mode: str = "unit"
     n_basis: int = 50
     #: MuJoCo Warp only: the worlds that one program vmaps over (envs x seeds); its contact

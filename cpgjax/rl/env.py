@@ -242,7 +242,9 @@ class NativePhysics:
         self.n_substeps = int(n_substeps)
         self.ctrl0 = np.asarray(ctrl0, np.float64)
         self.max_speed = float(max_speed)
-        self.pool = NativePool(model, nthread or len(os.sched_getaffinity(0)))
+        # the cores this process may run on (a pinned run's, not the machine's)
+        usable = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+        self.pool = NativePool(model, nthread or (len(usable) if usable else os.cpu_count() or 1))
         self.push, self.dt = push, float(dt)
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self.nstate = int(mujoco.mj_stateSize(model, spec))
