@@ -25,13 +25,16 @@ HORIZON_CYCLES = 4.0
 #: reaches 63 % of its effect on the joint targets after 0.19 s, and the hip servos add
 #: 0.15 s (docs/design.md §10).
 ACTUATION_LAG = 0.35
+#: Decisions per gait cycle that a task's default decision period aims at
+#: (:func:`decision_steps_for`).
+DECISIONS_PER_CYCLE = 10
 
 
 class Shaping(NamedTuple):
     """Weights of the reward's shaping terms (:mod:`cpgjax.rl.env`); 0 turns a term off.
     The reward is in m/s of forward progress, and each weight in that unit."""
 
-    tilt: float = 0.5  # m/s per unit (1 - up_z), averaged over the decision
+    tilt: float = 0.5  # m/s per unit (1 - cos tilt from the keyframe), averaged over the decision
     action_rate: float = 0.1  # m/s per unit mean squared change of the action between decisions
     fall: float = 0.5  # m of progress, once, at a fall
 
@@ -95,10 +98,10 @@ class EnvConfig(NamedTuple):
     frequency_bound: float = 0.5  # frequency factor in [1 - b, 1 + b]
     contacts: bool | None = None  # foot contacts in the observation; None: when the spec has feet
     shaping: Shaping = Shaping()
-    fall_tilt: float = 1.2  # rad
+    fall_tilt: float = 1.2  # rad from the keyframe's posture
     fall_height: float = 0.4  # x the keyframe torso height
     mjx_impl: str | None = None  # "jax" (default) or "warp"
-    nthread: int | None = None  # native threads (default: all cores)
+    nthread: int | None = None  # native threads (default: the cores this process may use)
     amp_mode: str = "unit"
     n_basis: int = 50
     #: MuJoCo Warp only: the worlds that one program vmaps over (envs x seeds); its contact
@@ -144,6 +147,54 @@ def derived_discount(decision_s: float, period_s: float, lag_s: float = ACTUATIO
     0.5 s gait: H = 2.35 s, gamma = 0.973."""
     horizon = HORIZON_CYCLES * float(period_s) + float(lag_s)
     return 1.0 - float(decision_s) / max(horizon, 2.0 * float(decision_s))
+
+
+def decision_steps_for(period_s: float, dt: float) -> int:
+    """Control steps per decision such that one gait cycle of ``period_s`` holds about
+    :data:`DECISIONS_PER_CYCLE` decisions: ``round(period_s / (D dt))``, at least 1
+    (docs/design.md §10). The GhostDog's 0.588 s cycle at 16 ms: 4 (9.2 decisions a cycle);
+    the NAO crawl's 1 s at 10 ms: 10."""
+    return max(1, round(float(period_s) / (DECISIONS_PER_CYCLE * float(dt))))
+
+
+def gait_timing(task: str) -> tuple[float, float]:
+    """``(period_s, control_dt)`` of a task's robot, read from its robot.toml alone (no
+    MuJoCo): the cycle is half a period at the ascending frequency and half at the
+    descending one (paper 2.1.1), the slowest cell's where they differ."""
+    import tomllib
+
+    from cpgjax.physics.bundled import TASK_ROBOTS, resolve_spec
+
+    spec = tomllib.loads(resolve_spec(TASK_ROBOTS.get(task, task)).read_text())
+    gait = spec.get("gait", {})
+
+    def slowest(v) -> float:
+        return min(float(x) for x in v) if isinstance(v, list) else float(v)
+
+    asc = slowest(gait.get("ascending_freq", 1.0))
+    desc = slowest(gait.get("descending_freq", 1.0))
+    return 0.5 / asc + 0.5 / desc, float(spec["control_dt"])
+
+
+#: The frequency factor's bound where a robot's best constant action lies beyond the default
+#: [0.5, 1.5] (docs/design.md §10, ``experiments/rl_constant_actions.py``): the NAO crawl's
+#: farthest constant actions are x 1.75-1.9 its gait's frequency (0.71 m in 10 s, against
+#: 0.65 m at most within x 1.5), so its range is the widest that keeps the clock running,
+#: [0.1, 1.9].
+FREQUENCY_BOUNDS = {"nao": 0.9}
+
+
+def task_defaults(task: str) -> dict:
+    """The settings of a task that follow from its gait (docs/design.md §10): the decision
+    period (:func:`decision_steps_for`) and, where the robot has one, its frequency bound
+    (:data:`FREQUENCY_BOUNDS`); ``RLConfig``'s own defaults otherwise."""
+    from cpgjax.physics.bundled import TASK_ROBOTS
+
+    out = {"decision_steps": decision_steps_for(*gait_timing(task))}
+    robot = TASK_ROBOTS.get(task, task)
+    if robot in FREQUENCY_BOUNDS:
+        out["frequency_bound"] = FREQUENCY_BOUNDS[robot]
+    return out
 
 
 #: What a run's config meant before it named these (its settings then): one decision per
@@ -208,6 +259,13 @@ class RLConfig:
 
     def replace(self, **kw) -> RLConfig:
         return dataclasses.replace(self, **kw)
+
+    @classmethod
+    def for_task(cls, task: str, **given) -> RLConfig:
+        """The config of ``cpgjax rl TASK``: the task's own defaults (:func:`task_defaults`),
+        then ``given`` (None values dropped) over them."""
+        kw = {**task_defaults(task), **{k: v for k, v in given.items() if v is not None}}
+        return cls(task=task, **kw)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
