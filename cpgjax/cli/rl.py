@@ -102,6 +102,30 @@ def rl(
         "heading=0.3': one shift of the CPG's phase, each joint's angle and the torso's yaw, "
         "uniform in +-X rad (the evaluation episode starts without)",
     ),
+    randomize: str = typer.Option(
+        None,
+        metavar="SPEC",
+        help="randomise each training episode's physics, e.g. 'mass=0.2,friction=0.5:1.2,"
+        "gain=0.7:1.0' (as cpgjax train; no delay): one of 256 drawn variants an episode",
+    ),
+    terrain: str = typer.Option(
+        None,
+        metavar="TERRAIN",
+        help="the training ground: flat (default) or rough:HEIGHT[:SEED], bumps of up to "
+        "HEIGHT metres (as cpgjax train); the evaluation episode runs on flat ground",
+    ),
+    pushes: str = typer.Option(
+        None,
+        metavar="IMPULSE[:N]",
+        help="N lateral pushes (default 1) of IMPULSE N s over 0.1 s on the torso in each "
+        "training episode, at uniform times, left or right at even odds (e.g. 6:2)",
+    ),
+    slopes: float = typer.Option(
+        None,
+        metavar="DEG",
+        help="each training episode on an incline of up to DEG degrees (uniform angle, "
+        "uniform uphill direction; a tilted gravity)",
+    ),
     shaping: str = typer.Option(
         "default", help="reward shaping: default (tilt, action rate, fall) or none (progress only)"
     ),
@@ -167,6 +191,10 @@ def rl(
         "decision_steps": decision_steps,
         "markov": markov,
         "reset_noise": reset_noise,
+        "randomize": randomize,
+        "terrain": terrain,
+        "pushes": pushes,
+        "slopes": slopes,
         "amplitude_bound": amplitude_bound,
         "frequency_bound": frequency_bound,
         "learning_rate": learning_rate,

@@ -53,6 +53,88 @@ class ResetNoise(NamedTuple):
 
 RESET_NOISE_EXAMPLE = "phase=3.14,joints=0.05,heading=0.3"
 
+#: Duration of a training push (s), the hard suite's (:mod:`cpgjax.experiments.hard_suite`).
+PUSH_DURATION = 0.1
+#: The strongest training push accepted (N s) and the most pushes per episode.
+MAX_PUSH_IMPULSE = 100.0
+MAX_PUSHES = 20
+PUSHES_EXAMPLE = "6:2"
+#: The steepest training slope accepted (deg).
+MAX_SLOPE_DEG = 45.0
+#: Physics variants a training run draws its episodes' physics from (``--randomize``,
+#: ``--slopes``): a fixed bank, one variant picked per episode.
+VARIANTS = 256
+
+
+class Pushes(NamedTuple):
+    """Random lateral pushes of training episodes (``--pushes IMPULSE[:PER_EPISODE]``): each
+    episode ``per_episode`` pushes of ``impulse`` N s over :data:`PUSH_DURATION` s on the
+    torso, each toward the robot's left or right (even odds) at a time uniform over the
+    episode."""
+
+    impulse: float = 0.0  # N s; 0: none
+    per_episode: int = 0
+
+    def is_none(self) -> bool:
+        return self.impulse == 0.0 or self.per_episode == 0
+
+
+def parse_pushes(text: str | None) -> Pushes:
+    """``IMPULSE[:PER_EPISODE]`` (N s, 0 < IMPULSE <= 100; PER_EPISODE 1..20, default 1) ->
+    :class:`Pushes`; None or ``none``: none."""
+    if text is None or text.strip() in ("", "none"):
+        return Pushes()
+    hint = (
+        f"write IMPULSE[:PER_EPISODE] in N s (e.g. {PUSHES_EXAMPLE!r}: two 6 N s pushes an episode)"
+    )
+    parts = text.strip().split(":")
+    if len(parts) > 2:
+        raise ValueError(f"--pushes {text!r}: too many parts; {hint}")
+    try:
+        impulse = float(parts[0])
+    except ValueError:
+        raise ValueError(f"--pushes {text!r}: the impulse is not a number; {hint}") from None
+    if not (math.isfinite(impulse) and 0 < impulse <= MAX_PUSH_IMPULSE):
+        raise ValueError(
+            f"--pushes {text!r}: the impulse must be in (0, {MAX_PUSH_IMPULSE:g}] N s; {hint}"
+        )
+    n = 1
+    if len(parts) == 2:
+        s = parts[1].strip()
+        if not (s.isdigit() and 1 <= int(s) <= MAX_PUSHES):
+            raise ValueError(
+                f"--pushes {text!r}: PER_EPISODE must be an integer in 1..{MAX_PUSHES}; {hint}"
+            )
+        n = int(s)
+    return Pushes(impulse, n)
+
+
+def check_slopes(deg) -> float:
+    """``--slopes DEG``: a number in [0, 45) degrees (0: flat)."""
+    ok = not isinstance(deg, bool) and isinstance(deg, int | float) and math.isfinite(deg)
+    if not (ok and 0 <= deg < MAX_SLOPE_DEG):
+        raise ValueError(
+            f"--slopes must be a slope in degrees in [0, {MAX_SLOPE_DEG:g}), got {deg!r} "
+            "(e.g. --slopes 10: each episode on an incline of up to 10 deg)"
+        )
+    return float(deg)
+
+
+def check_randomize(text: str | None):
+    """``--randomize SPEC`` (:func:`cpgjax.physics.randomize_spec.parse_spec`) for the closed
+    loop: its physics factors, without a servo delay (the environment has no delay line)."""
+    from cpgjax.physics.randomize_spec import RandomizeSpec, parse_spec
+
+    if text is None:
+        return RandomizeSpec()
+    spec = parse_spec(text)
+    if spec.delay != (0.0, 0.0):
+        raise ValueError(
+            f"--randomize {text!r}: cpgjax rl randomises mass, friction and gain, not the servo "
+            "delay; drop delay=..."
+        )
+    return spec
+
 
 def parse_reset_noise(text: str | None) -> ResetNoise:
     """``KEY=X,...`` of :class:`ResetNoise` (keys phase, joints, heading; X >= 0)."""
@@ -111,6 +193,25 @@ class EnvConfig(NamedTuple):
     markov: bool = True
     #: Noise on each training episode's start (the evaluation episode starts without).
     reset_noise: ResetNoise = ResetNoise()
+    #: Training physics (``--randomize`` text, :mod:`cpgjax.physics.randomize`): every
+    #: training episode runs on one of :data:`VARIANTS` drawn variants (the evaluation
+    #: episode on the nominal model).
+    randomize: str | None = None
+    #: Training slopes (deg): each variant on an incline of angle uniform in [0, slopes]
+    #: rising toward a uniform direction (a tilted gravity, :mod:`cpgjax.physics.perturb`).
+    slopes: float = 0.0
+    #: Random lateral pushes of training episodes (``--pushes`` text, :class:`Pushes`).
+    pushes: str | None = None
+    #: The ground (``--terrain``, :mod:`cpgjax.physics.terrain`) of training and evaluation.
+    terrain: str | None = None
+    #: The bank of physics variants (``randomize``, ``slopes``) and the key it is drawn with.
+    variants: int = VARIANTS
+    variant_seed: int = 0
+
+    @property
+    def randomized(self) -> bool:
+        """Whether training episodes draw a physics variant (``randomize`` or ``slopes``)."""
+        return not check_randomize(self.randomize).is_nominal() or self.slopes > 0
 
     def check(self) -> EnvConfig:
         if self.backend not in ENV_BACKENDS:
@@ -134,6 +235,13 @@ class EnvConfig(NamedTuple):
         noise = ResetNoise(*self.reset_noise)
         if any(not (v >= 0 and math.isfinite(v)) for v in noise):
             raise ValueError(f"--reset-noise values must be finite and >= 0, got {noise}")
+        check_randomize(self.randomize)
+        check_slopes(self.slopes)
+        parse_pushes(self.pushes)
+        from cpgjax.physics.terrain import parse_terrain
+
+        parse_terrain(self.terrain)
+        _count("variants", self.variants)
         return self
 
 
@@ -174,6 +282,12 @@ class RLConfig:
     markov: bool = True  # :attr:`EnvConfig.markov`
     #: ``--reset-noise`` text (:func:`parse_reset_noise`); None: none.
     reset_noise: str | None = None
+    #: Robust training (:class:`EnvConfig`): ``--randomize``, ``--slopes``, ``--pushes``,
+    #: ``--terrain`` (None / 0: off).
+    randomize: str | None = None
+    slopes: float = 0.0
+    pushes: str | None = None
+    terrain: str | None = None
     # PPO (brax's names)
     unroll_length: int = 20  # decisions
     num_minibatches: int = 4
@@ -299,4 +413,8 @@ class RLConfig:
             decision_steps=self.decision_steps,
             markov=self.markov,
             reset_noise=parse_reset_noise(self.reset_noise),
+            randomize=self.randomize,
+            slopes=float(self.slopes),
+            pushes=self.pushes,
+            terrain=self.terrain,
         )

@@ -69,6 +69,7 @@ change the dynamics).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -212,8 +213,9 @@ class NativePhysics:
         *,
         contacts: bool,
         nthread: int | None,
-        push=None,
-        dt: float = 0.0,
+        pushable: bool = False,
+        body: int = 0,
+        variants=None,
     ):
         import os
 
@@ -231,11 +233,13 @@ class NativePhysics:
         self.ctrl0 = np.asarray(ctrl0, np.float64)
         self.max_speed = float(max_speed)
         self.pool = NativePool(model, nthread or os.cpu_count() or 1)
-        self.push, self.dt = push, float(dt)
+        self.pushable, self.body = bool(pushable), int(body)
+        # the physics variants: row 0 the model itself, then one MjModel per variant
+        self.models = None if variants is None else variant_models(model, *variants)
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self.nstate = int(mujoco.mj_stateSize(model, spec))
         self.control_spec = int(mujoco.mjtState.mjSTATE_CTRL)
-        if push is not None:
+        if self.pushable:
             self.control_spec |= int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
         data = robot.make_data(model)
         state0 = np.empty(self.nstate)
@@ -258,21 +262,25 @@ class NativePhysics:
             states[..., 1 + nq + nv : 1 + nq + nv + na],
         )
 
-    def host_step(self, bits, ctrl, step):
+    def host_step(self, bits, ctrl, force, variant):
         """Host side (NumPy): ``bits`` (..., 2 nstate) uint32, ``ctrl`` (..., nu) float32,
-        ``step`` (...) int32 control step index (for a push)."""
+        ``force`` (..., 3) the push's world force on the torso over the step (N), ``variant``
+        (...) int32 the physics variant (0: the model)."""
         lead = bits.shape[:-1]
         states = np.ascontiguousarray(bits).reshape(-1, 2 * self.nstate).view(np.float64)
         u, bad = safe_ctrl(np.asarray(ctrl, np.float64).reshape(-1, self.model.nu), self.ctrl0)
         control = np.repeat(u[:, None, :], self.n_substeps, axis=1)
-        if self.push is not None:
-            steps = np.asarray(step).reshape(-1)
-            force = np.stack([perturb.push_force(self.push, float(k), self.dt) for k in steps])
-            frc = np.stack([perturb.xfrc(self.model.nbody, self.push, f) for f in force])
-            frc = np.repeat(frc.reshape(len(steps), 1, -1), self.n_substeps, axis=1)
+        if self.pushable:
+            f = np.asarray(force, np.float64).reshape(-1, 3)
+            frc = np.zeros((len(f), self.model.nbody, 6))
+            frc[:, self.body, :3] = f
+            frc = np.repeat(frc.reshape(len(f), 1, -1), self.n_substeps, axis=1)
             control = np.concatenate([control, frc], axis=-1)
+        model = self.model
+        if self.models is not None:
+            model = [self.models[int(i)] for i in np.asarray(variant).reshape(-1)]
         out, sens = self.pool.runner.rollout(
-            self.model,
+            model,
             self.pool.datas,
             states,
             control,
@@ -296,7 +304,7 @@ class NativePhysics:
                 diverged.reshape(lead),
             )
 
-    def step(self, bits, ctrl, step):
+    def step(self, bits, ctrl, force, variant):
         """The JAX side: one ``pure_callback`` (batched over any vmap axes at once)."""
         nq, nv = self.model.nq, self.model.nv
         lead = bits.shape[:-1]
@@ -309,7 +317,7 @@ class NativePhysics:
             jax.ShapeDtypeStruct(lead, jnp.bool_),
         )
         return jax.pure_callback(
-            self.host_step, shapes, bits, ctrl, step, vmap_method="broadcast_all"
+            self.host_step, shapes, bits, ctrl, force, variant, vmap_method="broadcast_all"
         )
 
     def host_start(self, qpos):
@@ -365,6 +373,93 @@ class NativePhysics:
 
     def close(self):
         self.pool.close()
+
+
+# --- physics variants and pushes of training episodes ----------------------------------------
+
+
+class Variants(NamedTuple):
+    """A bank of physics variants (NumPy): the :mod:`cpgjax.physics.randomize` factors of
+    each (leading axis V) and its gravity (V, 3) (a slope: tilted gravity)."""
+
+    factors: object  # randomize.Factors, leading axis V
+    gravity: np.ndarray  # (V, 3)
+
+
+def draw_variants(key, model, config: EnvConfig, forward_axis) -> Variants | None:
+    """``config.variants`` variants of ``model``: factors uniform in the ranges of
+    ``config.randomize``, and an incline of angle uniform in ``[0, config.slopes]`` degrees
+    rising toward a uniform direction (:func:`cpgjax.physics.perturb.slope_gravity`, the
+    model's |g|); None when neither is asked. Pure in ``key``."""
+    from cpgjax.physics import randomize
+    from cpgjax.rl.config import check_randomize
+
+    if not config.randomized:
+        return None
+    n = int(config.variants)
+    k_phys, k_angle, k_heading = jax.random.split(key, 3)
+    factors = randomize.sample(k_phys, check_randomize(config.randomize), n, model.nbody)
+    factors = randomize.Factors(*(np.asarray(f) for f in factors))
+    top = math.radians(config.slopes)
+    angle = np.asarray(jax.random.uniform(k_angle, (n,), minval=0.0, maxval=top), np.float64)
+    heading = np.asarray(
+        jax.random.uniform(k_heading, (n,), minval=-math.pi, maxval=math.pi), np.float64
+    )
+    g = perturb.gravity_magnitude(model)
+    if config.slopes > 0:
+        gravity = np.stack(
+            [
+                perturb.slope_gravity(a, h, forward_axis, g)
+                for a, h in zip(angle, heading, strict=True)
+            ]
+        )
+    else:
+        gravity = np.tile(np.asarray(model.opt.gravity, np.float64), (n, 1))
+    return Variants(factors, gravity)
+
+
+def variant_models(model, factors, gravity) -> list:
+    """``[model] + [one MjModel per variant]`` (native: ``mujoco.rollout`` takes a model per
+    rollout)."""
+    from cpgjax.physics import randomize
+
+    info = randomize.model_info(model)
+    out = [model]
+    for i in range(len(gravity)):
+        m = randomize.apply_native(model, randomize.take(factors, i), info=info)
+        m.opt.gravity[:] = gravity[i]
+        out.append(m)
+    return out
+
+
+def variant_fields(mjx_model, variants: Variants) -> dict:
+    """The randomised fields of every variant, row 0 the model's own (``tree_replace`` keys
+    of an ``mjx.Model``, arrays with a leading axis V + 1)."""
+    from cpgjax.physics import randomize
+
+    info = randomize.model_info(mjx_model)
+    fields = randomize.model_fields(mjx_model)
+    nominal = randomize.nominal(1, variants.factors.mass.shape[-1])
+    factors = randomize.Factors(
+        *(
+            np.concatenate([np.asarray(a), np.asarray(b)])
+            for a, b in zip(nominal, variants.factors, strict=True)
+        )
+    )
+    out = randomize.scaled_fields(fields, info, randomize.Factors(*map(jnp.asarray, factors)))
+    g0 = jnp.asarray(mjx_model.opt.gravity)[None]
+    out["opt.gravity"] = jnp.concatenate([g0, jnp.asarray(variants.gravity, g0.dtype)])
+    return out
+
+
+def push_force(times, signs, impulse: float, duration: float, left, t, dt: float):
+    """(3,) world force (N) over control step ``t`` of pushes of ``impulse`` N s toward
+    ``signs`` (+1 left, -1 right) times ``left`` (3,), each over ``[times_j, times_j +
+    duration)``: the held force of :func:`cpgjax.physics.perturb.push_force`, summed (JAX)."""
+    t0 = t.astype(jnp.float32) * dt
+    overlap = jnp.clip(jnp.minimum(t0 + dt, times + duration) - jnp.maximum(t0, times), 0.0, dt)
+    scale = jnp.sum(signs * overlap) * (impulse / (duration * dt))
+    return scale * jnp.asarray(left, jnp.float32)
 
 
 # --- the environment -------------------------------------------------------------------------
@@ -429,6 +524,14 @@ class CPGEnv(Env):
         self.forward = np.asarray(robot.forward_axis, np.float64)
         self.height0 = float(robot.qpos0[2])
         self.perturbation = None if perturbation is None else perturb.Perturbation(*perturbation)
+        from cpgjax.physics.terrain import parse_terrain, terrain_model
+        from cpgjax.rl.config import PUSH_DURATION, parse_pushes
+
+        ground = parse_terrain(config.terrain)
+        if not ground.is_flat:
+            if model is not None:
+                raise ValueError("CPGEnv takes a model= or a config.terrain, not both")
+            model = terrain_model(robot, ground)
         model = robot.model if model is None else model
         self.base_model = model  # before a perturbation's incline
         push = None
@@ -436,10 +539,20 @@ class CPGEnv(Env):
             self.perturbation.check()
             p = self.perturbation
             if p.incline != 0.0:
+                if config.slopes > 0:
+                    raise ValueError(
+                        "an incline perturbation and training slopes exclude each other"
+                    )
                 model = perturb.inclined_model(model, p.incline, p.incline_heading, self.forward)
             push = perturb.episode_push(p, self.forward, robot.torso_body_id)
         self.model = model
         self.push = push
+        #: Random pushes of training episodes (none in the evaluation episode).
+        self.pushes = parse_pushes(config.pushes)
+        self.push_duration = PUSH_DURATION
+        self.left = perturb.horizontal_axes(self.forward)[1]
+        key = jax.random.PRNGKey(int(config.variant_seed))
+        self.variants = draw_variants(key, model, config, self.forward)
         self._native = None
         if config.backend == "native":
             self._native = NativePhysics(
@@ -450,8 +563,9 @@ class CPGEnv(Env):
                 ep.DEFAULT_MAX_SPEED,
                 contacts=contacts,
                 nthread=config.nthread,
-                push=push,
-                dt=self.dt,
+                pushable=push is not None or not self.pushes.is_none(),
+                body=robot.torso_body_id,
+                variants=self.variants,
             )
         else:
             self._setup_mjx(model, push)
@@ -460,6 +574,7 @@ class CPGEnv(Env):
     # -- MJX ----------------------------------------------------------------------------------
     def _setup_mjx(self, model, push):
         from cpgjax.physics.engine import Engine, check_mjx_impl
+        from cpgjax.physics.terrain import parse_terrain
 
         mjx = ep.import_mjx()
         impl = check_mjx_impl(self.config.mjx_impl) or "jax"
@@ -482,6 +597,9 @@ class CPGEnv(Env):
         else:
             self.mjx_model = mjx.put_model(model, impl=impl)
             self.data0 = mjx.put_data(model, data, impl=impl)
+        self._bank = (
+            None if self.variants is None else variant_fields(self.mjx_model, self.variants)
+        )
         self.spec = ep.EpisodeSpec(
             ctrl_params=self.params,
             ctrl_state0=self.state0,
@@ -501,6 +619,11 @@ class CPGEnv(Env):
         if self.contacts:
             self.foot_of_geom, self.ground_geom = fbm.geom_maps(self.robot, model)
             if impl == "warp":
+                if not parse_terrain(self.config.terrain).is_flat:
+                    raise ValueError(
+                        "contact observations on MuJoCo Warp assume flat ground; use "
+                        "--no-contacts with --terrain rough, or --mjx-impl jax"
+                    )
                 self.sphere_feet = self._sphere_feet(model)
 
     def _sphere_feet(self, model):
@@ -522,6 +645,7 @@ class CPGEnv(Env):
         if not self.contacts:
             return jnp.zeros((0,), jnp.float32)
         if self.sphere_feet is not None:
+            # the flat floor at z = 0 (or tilted gravity): no contact observation on bumps
             geoms, radii, foot = self.sphere_feet
             low = d.geom_xpos[geoms, 2] - jnp.asarray(radii, d.geom_xpos.dtype)
             touch = (low <= CONTACT_MARGIN).astype(jnp.float32)
@@ -556,7 +680,7 @@ class CPGEnv(Env):
         config's reset noise (none by default: the open-loop episode's start)."""
         noise = self.config.reset_noise
         if noise.is_none():
-            return self.reset_nominal()
+            return self._start(self.physics0(), self.state0, rng)
         k_phase, k_joints, k_heading = jax.random.split(rng, 3)
         c = self.state0.cpg
         shift = jax.random.uniform(k_phase, (), minval=-noise.phase, maxval=noise.phase)
@@ -567,7 +691,7 @@ class CPGEnv(Env):
         yaw = jax.random.uniform(k_heading, (), minval=-noise.heading, maxval=noise.heading)
         quat = turned(qpos0[3:7], yaw)
         qpos = jnp.concatenate([qpos0[:3], quat, qpos0[7:] + dq])
-        return self._start(self._physics_at(qpos), ctrl)
+        return self._start(self._physics_at(qpos), ctrl, rng)
 
     def reset_nominal(self) -> State:
         """The keyframe with the CPG phase-locked (the open-loop episode's start)."""
@@ -580,7 +704,12 @@ class CPGEnv(Env):
         d = self.data0
         return mjx.forward(self.mjx_model, d.replace(qpos=qpos.astype(d.qpos.dtype)))
 
-    def _start(self, physics, ctrl) -> State:
+    @property
+    def draws_episodes(self) -> bool:
+        """Whether training episodes draw their own physics variant or pushes."""
+        return self.variants is not None or not self.pushes.is_none()
+
+    def _start(self, physics, ctrl, rng=None) -> State:
         ps = {
             "physics": physics,
             "ctrl": ctrl,
@@ -588,9 +717,56 @@ class CPGEnv(Env):
             "action": jnp.zeros((self.action_size,), jnp.float32),
             "t": jnp.zeros((), jnp.int32),
         }
+        if self.variants is not None:
+            ps["variant"] = jnp.zeros((), jnp.int32)  # 0: the nominal model
+        if not self.pushes.is_none():
+            n = self.pushes.per_episode
+            ps["push_times"] = jnp.full((n,), -1.0, jnp.float32)  # none before a draw
+            ps["push_signs"] = jnp.zeros((n,), jnp.float32)
         zero = jnp.zeros(())
         metrics = {"progress": zero, "fall": zero}
-        return State(ps, self._obs(ps), zero, zero, metrics)
+        info = {}
+        if self.draws_episodes:
+            # the episodes' own key: brax's auto-reset restores the start state but keeps info
+            key = jax.random.PRNGKey(0) if rng is None else jax.random.fold_in(rng, 1)
+            info["episode_key"] = key
+        return State(ps, self._obs(ps), zero, zero, metrics, info)
+
+    def draw_episode(self, key) -> dict:
+        """A training episode's own physics variant (1..V) and pushes (times uniform over the
+        episode, sides even odds), as pipeline-state entries."""
+        k_var, k_time, k_side = jax.random.split(key, 3)
+        out = {}
+        if self.variants is not None:
+            n = len(self.variants.gravity)
+            out["variant"] = jax.random.randint(k_var, (), 1, n + 1, jnp.int32)
+        if not self.pushes.is_none():
+            n = self.pushes.per_episode
+            last = max(self.n_steps * self.dt - self.push_duration, 0.0)
+            out["push_times"] = jax.random.uniform(k_time, (n,), jnp.float32, 0.0, last)
+            side = jax.random.bernoulli(k_side, 0.5, (n,))
+            out["push_signs"] = jnp.where(side, 1.0, -1.0).astype(jnp.float32)
+        return out
+
+    def force(self, ps):
+        """(3,) world force (N) on the torso over the control step ``ps["t"]``: the
+        perturbation's push and the episode's pushes."""
+        f = jnp.zeros((3,), jnp.float32)
+        if self.push is not None:
+            f = f + jnp.asarray(
+                perturb.push_force(self.push, ps["t"].astype(jnp.float32), self.dt), jnp.float32
+            )
+        if "push_times" in ps:
+            f = f + push_force(
+                ps["push_times"],
+                ps["push_signs"],
+                self.pushes.impulse,
+                self.push_duration,
+                self.left,
+                ps["t"],
+                self.dt,
+            )
+        return f
 
     def qpos_qvel(self, physics):
         if self._native is not None:
@@ -673,18 +849,25 @@ class CPGEnv(Env):
         ctrl0 = jnp.asarray(self.ctrl0, jnp.float32)
         return cstate, out, ctrl_from_targets(ctrl0, self.ctrl_index, out.targets)
 
-    def physics_step(self, physics, ctrl, t):
-        """``(physics, diverged)`` after one control step under ``ctrl`` (nu,)."""
+    def physics_step(self, physics, ctrl, force, variant=None):
+        """``(physics, diverged)`` after one control step under ``ctrl`` (nu,) with
+        ``force`` (3,) on the torso (N, world frame) on physics variant ``variant`` (None
+        or 0: the env's model)."""
+        variant = jnp.zeros((), jnp.int32) if variant is None else variant
         if self._native is not None:
-            bits, qpos, qvel, act, contact, div = self._native.step(physics["bits"], ctrl, t)
+            bits, qpos, qvel, act, contact, div = self._native.step(
+                physics["bits"], ctrl, force, variant
+            )
             return {"bits": bits, "qpos": qpos, "qvel": qvel, "act": act, "contact": contact}, div
         d = physics
-        if self.push is not None:
-            dtype = d.qpos.dtype
-            force = perturb.push_force(self.push, t.astype(dtype), self.dt)
-            frc = perturb.xfrc(d.xfrc_applied.shape[0], self.push, force.astype(dtype))
-            d = d.replace(xfrc_applied=frc.astype(d.xfrc_applied.dtype))
-        d, _, div = ep.mjx_control_step(self.spec, self.mjx_model, d, ctrl)
+        if self.push is not None or not self.pushes.is_none():
+            frc = jnp.zeros(d.xfrc_applied.shape, d.xfrc_applied.dtype)
+            frc = frc.at[self.robot.torso_body_id, :3].set(force.astype(frc.dtype))
+            d = d.replace(xfrc_applied=frc)
+        m = self.mjx_model
+        if self._bank is not None:
+            m = m.tree_replace({k: v[variant] for k, v in self._bank.items()})
+        d, _, div = ep.mjx_control_step(self.spec, m, d, ctrl)
         return d, div
 
     def control_step(self, ps, action):
@@ -693,7 +876,9 @@ class CPGEnv(Env):
         a = jnp.clip(action, -1.0, 1.0).astype(jnp.float32)
         cstate, _, ctrl = self.controls(ps["ctrl"], a, ps["weights"])
         qpos0, _ = self.qpos_qvel(ps["physics"])
-        physics, diverged = self.physics_step(ps["physics"], ctrl, ps["t"])
+        physics, diverged = self.physics_step(
+            ps["physics"], ctrl, self.force(ps), ps.get("variant")
+        )
         qpos, _ = self.qpos_qvel(physics)
         fwd = jnp.asarray(self.forward, jnp.float32)
         progress = jnp.dot(qpos[0:3] - qpos0[0:3], fwd)
@@ -712,6 +897,15 @@ class CPGEnv(Env):
         (m/s) is the decision's forward progress over its duration, less the shaping terms
         (module docstring); progress and shaping stop counting at a fall."""
         ps = state.pipeline_state
+        info = state.info
+        if self.draws_episodes:
+            # a new episode (brax's auto-reset restored the start, t = 0) draws its own
+            # physics variant and pushes from the episodes' key, which info keeps
+            key, sub = jax.random.split(info["episode_key"])
+            fresh = ps["t"] == 0
+            draw = self.draw_episode(sub)
+            ps = dict(ps, **{k: jnp.where(fresh, v, ps[k]) for k, v in draw.items()})
+            info = dict(info, episode_key=jnp.where(fresh, key, info["episode_key"]))
         a = jnp.clip(action, -1.0, 1.0).astype(jnp.float32)
         rate = jnp.mean((a - ps["action"]) ** 2)
 
@@ -742,6 +936,7 @@ class CPGEnv(Env):
             reward=reward,
             done=fell.astype(jnp.float32),
             metrics=metrics,
+            info=info,
         )
 
     def close(self):

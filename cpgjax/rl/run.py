@@ -435,17 +435,22 @@ class _Bar:
 
 
 def evaluation_env(parts, seconds: float = EVAL_SECONDS):
-    """The run's environment with episodes of ``seconds`` (the evaluation's, 10 s)."""
+    """The run's environment with episodes of ``seconds`` (the evaluation's, 10 s), on the
+    nominal task: the robot's own ground and physics, no training pushes or slopes (a run
+    trained with them is evaluated where the others are)."""
     from cpgjax.rl.env import CPGEnv
 
     env0 = parts.env
-    if abs(env0.n_steps * env0.dt - seconds) < 1e-9:
+    nominal = env0.config._replace(
+        seconds=seconds, randomize=None, slopes=0.0, pushes=None, terrain=None
+    )
+    if nominal == env0.config and abs(env0.n_steps * env0.dt - seconds) < 1e-9:
         return env0
     return CPGEnv(
         env0.robot,
-        env0.config._replace(seconds=seconds),
+        nominal,
         env0.theta,
-        model=env0.base_model,
+        model=None if env0.config.terrain else env0.base_model,
         perturbation=env0.perturbation,
     )
 
