@@ -27,6 +27,12 @@
 #   rl5      rl_<gpu>_seeds5.json: the same for 5 seeds as one batch, $RL5_TRAIN_S s (the
 #            target: mean >= 5.41 m within 5 min, compilation included); the rl steps need
 #            the brax, jaxopt and ml-collections wheels (tools/gpu-kit.sh) in .whl/
+#   rlcomp   rlcomp_<gpu>.tar.gz: experiments/rl_comparison.py (issue 37's arms): the PPO arms
+#            on MuJoCo Warp, the episodic arms read back from docs/results/rl/arms/ (any
+#            missing trained on native), the hard suite on native MuJoCo; comparison.json,
+#            comparison.md, curves.png and the arms' folders in one file, comparison.json
+#            also as rlcomp_<gpu>.json. Knobs: T_RLCOMP (540), RLCOMP_ENVS (128 PPO envs per
+#            seed), RLCOMP_TRAIN_S (75 s of training at most per PPO arm), RLCOMP_ARGS
 # Knobs: OUT (default ./gpu_out), PYTHON, SITE (/tmp/site), PARTS, STEPS (default
 # "warp bench paper arena"), ARENA_TRIALS (5), GAIT_TRIALS (40), T_* per-step limits (s),
 # BENCH_NAO=0 / BENCH_NATIVE=0 (skip those bench rows), PAPER_RUNS (default "first second"),
@@ -170,6 +176,21 @@ if has rl5; then  # five seeds as one jit(vmap) batch, compilation included in t
     --time-limit "${RL5_TRAIN_S:-200}" --json --out /tmp/rl_seeds5
   cp /tmp/rl_seeds5/results.json "$OUT/rl_${tag}_seeds5.json" 2>/dev/null \
     && stamp "$OUT/rl_${tag}_seeds5.json" "command_wall_s=$(($(date +%s) - t0))"
+fi
+if has rlcomp; then  # the closed-loop comparison of issue 37 (docs/results/rl/README.md)
+  rm -rf /tmp/rlcomp && mkdir -p /tmp/rlcomp/arms
+  for arm in gallop-power gallop-openes crawl-power; do
+    [[ -f docs/results/rl/arms/$arm/results.json ]] && cp -r "docs/results/rl/arms/$arm" /tmp/rlcomp/arms/
+  done
+  t0=$(date +%s)
+  # shellcheck disable=SC2086
+  step rlcomp "${T_RLCOMP:-540}" "$PY" experiments/rl_comparison.py --out /tmp/rlcomp \
+    --backend mjx --mjx-impl warp --envs "${RLCOMP_ENVS:-128}" \
+    --time-limit "${RLCOMP_TRAIN_S:-75}" --nthread "$(nproc)" --label "full, one GPU" ${RLCOMP_ARGS:-}
+  cp /tmp/rlcomp/comparison.json "$OUT/rlcomp_${tag}.json" 2>/dev/null \
+    && stamp "$OUT/rlcomp_${tag}.json" "command_wall_s=$(($(date +%s) - t0))"
+  cp "$OUT/rlcomp.log" /tmp/rlcomp/ 2>/dev/null
+  tar -czf "$OUT/rlcomp_${tag}.tar.gz" --exclude=tb -C /tmp rlcomp
 fi
 cat "$LOG"
 exit 0

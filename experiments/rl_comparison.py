@@ -1,144 +1,129 @@
-"""PPO-CPG (a PPO policy modulating the CPG, CPG-RL) against PoWER and OpenES on the GhostDog
-gallop, at equal physics steps and equal wall time, then under pushes, slopes and held-out
-physics (cpgjax/rl/compare.py says what each arm and rule is). Writes
-comparison.json, curves.png and the runs into --out; a finished part is read back, so a
-stopped study continues where it was.
+"""PPO-CPG against PoWER and OpenES, nominal and on the hard suite (issue 37): writes
+comparison.json (its ``arms``), comparison.md and curves.png into --out, the runs into
+--out/arms/ (cpgjax/rl/compare.py says what each arm and rule is). A finished run or suite
+is read back, so a stopped study continues where it was; the episodic arms are usually
+read back from earlier runs.
 
-Run: python experiments/rl_comparison.py --out docs/results/rl [--seeds 5] [--trials 100]
-     [--ppo-steps 2000000] [--eval-every 10] [--impulse 3] [--incline 5]
+Run (the full comparison: 5 seeds, PPO on one GPU with MuJoCo Warp, the hard suite native):
+    python experiments/rl_comparison.py --out docs/results/rl --backend mjx --mjx-impl warp
+A smoke run (a few PPO iterations, 2 seeds, 3 cases; labelled so in comparison.json):
+    python experiments/rl_comparison.py --out /tmp/rlcomp --seeds 2 --trials 2 \
+        --ppo-steps 5120 --envs 4 --cases 3 --episodic-seconds 1 --label smoke
 """
 
 import argparse
+import shutil
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from cpgjax.experiments.stats import interval_dict
 from cpgjax.rl import compare as rc
 
 
-def equal_points(points, physics_steps: float, wall_s: float):
-    """The curve's points at (the last at or before) ``physics_steps`` and ``wall_s``."""
-    by_steps = [p for p in points if p["physics_steps"] <= physics_steps] or points[:1]
-    by_wall = [p for p in points if p["train_s"] <= wall_s] or points[:1]
-    return by_steps[-1], by_wall[-1]
-
-
-def plot(doc: dict, path: Path) -> None:
+def plot(doc: dict, out: Path, curves: dict) -> Path:
+    """curves.png: each PPO arm's evaluated distance (mean and range over seeds) against its
+    physics steps per seed, the episodic arms' final distance at theirs, one panel a task."""
     from cpgjax.experiments.plots import pyplot
 
     plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), dpi=120)
-    for name, curve in doc["ppo"].items():
-        pts = curve["points"]
-        d = np.asarray([p["distance"] for p in pts])
-        for ax, x in (
-            (axes[0], [p["physics_steps"] / 1e6 for p in pts]),
-            (axes[1], [p["train_s"] for p in pts]),
-        ):
-            ax.plot(x, d.mean(1), lw=2, label=name)
-            ax.fill_between(x, d.min(1), d.max(1), alpha=0.2)
-    for i, (name, ep) in enumerate(doc["episodic"].items()):
-        m = ep["distance_after"]["mean"]
-        for ax, x in ((axes[0], ep["physics_steps"] / 1e6), (axes[1], ep["trials_wall_s"])):
-            ax.errorbar(
-                [x],
-                [m],
-                yerr=[[m - ep["distance_after"]["lo"]], [ep["distance_after"]["hi"] - m]],
-                fmt="s",
-                color=f"C{i + 3}",
-                capsize=4,
-                label=f"{name} (100 trials)",
-            )
-    axes[0].set_xlabel("physics steps per seed (M)")
-    axes[1].set_xlabel("training wall time of the batch of seeds (s)")
-    for ax in axes:
-        ax.set_ylabel("distance in 10 s (m)")
+    tasks = sorted({a["task"] for a in doc["arms"]}, key=lambda t: t != "gallop")
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5.5 * len(tasks), 4), dpi=120, squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        for i, a in enumerate(x for x in doc["arms"] if x["task"] == task):
+            if a["name"] in curves:
+                x, d = curves[a["name"]]
+                ax.plot(x / 1e6, np.nanmean(d, 1), lw=2, color=f"C{i}", label=a["name"])
+                ax.fill_between(x / 1e6, np.nanmin(d, 1), np.nanmax(d, 1), color=f"C{i}", alpha=0.2)
+            else:
+                m, (lo, hi) = a["distance_mean"], a["distance_ci"]
+                err = [[m - lo], [hi - m]] if lo is not None else None
+                ax.errorbar(
+                    [a["physics_steps"] / 1e6], [m], yerr=err, fmt="s", capsize=4,
+                    color=f"C{i}", label=a["name"],
+                )  # fmt: skip
+        ax.set_xlabel("physics steps per seed (M)")
+        ax.set_ylabel("distance in 10 s, nominal (m)")
+        ax.set_title(task)
         ax.grid(alpha=0.3)
-        ax.axhline(doc["distance_zero_action"], color="k", ls="--", lw=1, label="unlearned gait")
-    axes[0].legend(fontsize=8)
-    fig.suptitle("GhostDog gallop: PPO-CPG (deterministic policy) vs episodic learners")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"PPO-CPG vs episodic learners ({doc['label']})")
     fig.tight_layout()
+    path = out / "curves.png"
     fig.savefig(path)
     plt.close(fig)
+    return path
 
 
-def fmt(d: dict, digits: int = 2) -> str:
-    """``mean [lo, hi]`` of an interval dict."""
-    f = f"{{:.{digits}f}}"
-    if d.get("lo") is None or d.get("hi") is None:  # one seed: no interval
-        return f.format(d["mean"])
-    return f"{f.format(d['mean'])} [{f.format(d['lo'])}, {f.format(d['hi'])}]"
+def curve(results: dict):
+    """A PPO run's evaluation curve: physics steps per seed (n,), distances (n, seeds)."""
+    d = np.asarray(results["eval_distances"], float).T  # (iterations, seeds)
+    rows = np.flatnonzero(np.isfinite(d).all(axis=1))
+    per_it = results["steps_per_iteration"] * results["physics_steps"] / results["env_steps"]
+    return (rows + 1) * per_it, d[rows]
 
 
 def markdown(doc: dict) -> str:
-    """comparison.md: the tables of comparison.json."""
+    """comparison.md: the arms and the targets of comparison.json."""
+
+    def ci(a):
+        lo, hi = a["distance_ci"]
+        return f"{a['distance_mean']:.2f}" + (f" [{lo:.2f}, {hi:.2f}]" if lo is not None else "")
+
     lines = [
-        "| arm | physics steps / seed | training wall (s, batch of seeds) | distance (m) |",
-        "|---|---:|---:|---:|",
+        f"Comparison ({doc['label']}): {len(doc['seeds'])} seeds, {doc['machine_line']}.",
+        "",
+        "| arm | task | distance (m), mean [95 %] | hard suite survived | physics steps / seed |"
+        " pushes | slopes | rough | physics |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for name, ep in doc["episodic"].items():
+    for a in doc["arms"]:
+        kinds = [a["hard_per_kind"].get(k) for k in ("push", "slope", "rough", "physics")]
+        cells = [f"{k['survived']}/{k['cases']}" if k else "-" for k in kinds]
         lines.append(
-            f"| {name} (100 trials x H = 10) | {ep['physics_steps'] / 1e6:.2f} M | "
-            f"{ep['trials_wall_s']:.0f} | {fmt(ep['distance_after'])} |"
+            f"| {a['name']} | {a['task']} | {ci(a)} | {a['hard_survived']}/{a['hard_cases']} | "
+            f"{a['physics_steps'] / 1e6:.2f} M | " + " | ".join(cells) + " |"
         )
-    for name, c in doc["ppo"].items():
-        for ep_name, at in c["at_episodic_budgets"].items():
-            for which, label in (("equal_physics_steps", "steps"), ("equal_wall_time", "wall")):
-                p = at[which]["point"]
-                lines.append(
-                    f"| {name}, at {ep_name}'s {label} | {p['physics_steps'] / 1e6:.2f} M "
-                    f"| {p['train_s']:.0f} | {fmt(at[which]['distance'])} |"
-                )
-        p = c["points"][-1]
-        lines.append(
-            f"| {name}, final | {p['physics_steps'] / 1e6:.2f} M | {p['train_s']:.0f} | "
-            f"{fmt(c['final_distance'])} |"
-        )
-    rob = doc.get("robustness")
-    if rob:
-        lines += [
-            "",
-            "| arm | nominal | pushes | slopes | physics variants | transfer success |",
-            "|---|---:|---:|---:|---:|---:|",
-        ]
-        for name, s in rob["summary"].items():
-            cells = []
-            for kind in ("nominal", "push", "incline", "physics"):
-                e = s.get(kind)
-                cells.append(f"{e['survived']}/{e['trials']}" if e else "-")
-            ts = s.get("physics", {}).get("transfer_success")
-            cells.append(fmt(ts) if ts else "-")
-            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "| target | value | met |", "|---|---:|---|"]
+    for name, t in doc["targets"].items():
+        v = "-" if t["value"] is None else f"{t['value']:.3f}"
+        lines.append(f"| {name}: {t['target']} | {v} | {t['met']} |")
     return "\n".join(lines) + "\n"
 
 
-def main() -> int:
+def parse() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--trials", type=int, default=100, help="episodic trial budget")
-    p.add_argument("--seconds", type=float, default=None, help="episodic episode length")
-    p.add_argument("--ppo-steps", type=int, default=2_000_000, help="env steps per seed")
-    p.add_argument("--envs", type=int, default=64)
-    p.add_argument("--eval-every", type=int, default=10, help="PPO iterations between evals")
+    p.add_argument("--episodic-seconds", type=float, default=None, help="episodic episodes (s)")
+    p.add_argument("--backend", default="native", choices=("native", "mjx"), help="PPO arms")
+    p.add_argument("--mjx-impl", default=None, choices=("jax", "warp"), help="with mjx")
+    p.add_argument("--envs", type=int, default=64, help="PPO envs per seed (cpgjax rl's)")
     p.add_argument(
-        "--from-steps",
-        type=int,
-        default=None,
-        help="env steps per seed of PPO on PoWER's gait (default: PoWER's physics steps)",
+        "--budget", type=float, default=rc.BUDGET, help="PPO physics steps x PoWER's, per seed"
     )
-    p.add_argument("--policy-init", default="brax", help="brax (cpgjax rl's default) or zero")
-    p.add_argument("--tag", default="", help="suffix of the PPO arms' run folders")
-    p.add_argument("--impulse", type=float, default=3.0)
-    p.add_argument("--incline", type=float, default=5.0)
-    p.add_argument("--conditions", type=int, default=None, help="only the first N (a smoke test)")
+    p.add_argument(
+        "--ppo-steps", type=int, default=None, help="PPO env steps per seed instead (a cut)"
+    )
+    p.add_argument("--time-limit", type=float, default=None, help="s of training per PPO arm")
+    p.add_argument("--arms", default=",".join(rc.ARMS), help="comma-separated subset")
+    p.add_argument("--cases", type=int, default=None, help="only the first N hard-suite cases")
+    p.add_argument("--nthread", type=int, default=None, help="native threads of the suite")
+    p.add_argument("--label", default="full", help="the scale, as comparison.json names it")
     p.add_argument("--report", action="store_true", help="only write comparison.md again")
     a = p.parse_args()
-    from cpgjax.machine import machine_info
-    from cpgjax.rl.ppo import RLConfig
+    unknown = sorted(set(a.arms.split(",")) - set(rc.ARMS))
+    if unknown:
+        p.error(f"unknown arms {unknown}; known: {', '.join(rc.ARMS)}")
+    if a.mjx_impl and a.backend != "mjx":
+        p.error("--mjx-impl needs --backend mjx")
+    return a
 
+
+def main() -> int:
+    a = parse()
     out = a.out
     if a.report:
         import json
@@ -147,105 +132,116 @@ def main() -> int:
             markdown(json.loads((out / "comparison.json").read_text()))
         )
         return 0
-    out.mkdir(parents=True, exist_ok=True)
-    seeds = list(range(a.seeds))
-    doc = {
-        "machine": machine_info(),
-        "seeds": seeds,
-        "started": time.strftime("%FT%T"),
-        "episodic": {},
-        "ppo": {},
-    }
-    thetas = {}
-    for learner in rc.EPISODIC:
-        print(f"{learner}: {a.trials} trials x {a.seeds} seeds", flush=True)
-        res = rc.episodic_arm(
-            learner, seeds, out / "arms" / f"gallop-{learner}", a.trials, a.seconds
-        )
-        thetas[learner] = np.load(out / "arms" / f"gallop-{learner}" / "params.npz")["thetas"]
-        doc["episodic"][learner] = {
-            "distance_after": interval_dict(res["distance_after"]),
-            "distances": res["distance_after"],
-            "physics_steps": res["physics_steps"] / len(seeds),
-            "trials_wall_s": res["trials_wall_s"],
-            "wall_s": res["wall_s"],
-            "load_before": res.get("load_before"),
-        }
-        doc["distance_zero_action"] = res["distance_before"][0]
-        print(f"  {doc['episodic'][learner]['distance_after']}", flush=True)
-    rc.save(out, doc)
-
-    base = RLConfig(
-        task="gallop",
-        backend="native",
-        n_envs=a.envs,
-        total_steps=a.ppo_steps,
-        policy_init=a.policy_init,
-    )
-    print(f"PPO-CPG: {a.ppo_steps:,} env steps x {a.seeds} seeds", flush=True)
-    curve = rc.ppo_arm(base, seeds, out / "arms" / f"gallop-ppo{a.tag}", eval_every=a.eval_every)
-    doc["ppo"]["PPO-CPG"] = curve
-    power = doc["episodic"]["power"]
-    from_steps = a.from_steps or int(power["physics_steps"] // 4)
-    best = int(np.argmax(power["distances"]))
-    theta_power = thetas["power"][best]
-    cfg_from = base.replace(total_steps=from_steps, from_run=str(out / "arms" / "gallop-power"))
-    print(f"PPO-CPG on PoWER's gait (seed {best}): {from_steps:,} env steps", flush=True)
-    doc["ppo"]["PPO-CPG on PoWER's gait"] = rc.ppo_arm(
-        cfg_from.replace(from_run=None),
-        seeds,
-        out / "arms" / f"gallop-ppo-from-power{a.tag}",
-        eval_every=a.eval_every,
-        theta=theta_power,
-    )
-    doc["ppo"]["PPO-CPG on PoWER's gait"]["from"] = {"run": "arms/gallop-power", "seed": best}
-    for c in doc["ppo"].values():
-        at = {}
-        for ep_name, ep in doc["episodic"].items():
-            ps, pw = equal_points(c["points"], ep["physics_steps"], ep["trials_wall_s"])
-            at[ep_name] = {
-                "equal_physics_steps": {"point": ps, "distance": interval_dict(ps["distance"])},
-                "equal_wall_time": {"point": pw, "distance": interval_dict(pw["distance"])},
-            }
-        c["at_episodic_budgets"] = at
-        c["final_distance"] = interval_dict(c["points"][-1]["distance"])
-    rc.save(out, doc)
-    plot(doc, out / "curves.png")
-
-    print("robustness", flush=True)
+    from cpgjax.experiments import hard_suite as hs
+    from cpgjax.machine import machine_info
+    from cpgjax.rl.config import RLConfig
     from cpgjax.training.build import robot_for_task
 
-    robot = robot_for_task("gallop")
-    parts, params = rc.load_policies(base, seeds, out / "arms" / f"gallop-ppo{a.tag}")
-    parts_f, params_f = rc.load_policies(
-        base, seeds, out / "arms" / f"gallop-ppo-from-power{a.tag}", theta=theta_power
-    )
-    arms = {
-        "unlearned gait": {"thetas": np.zeros((1, thetas["power"].shape[1]), np.float32)},
-        "PoWER": {"thetas": thetas["power"]},
-        "OpenES": {"thetas": thetas["openes"]},
-        "PPO-CPG": {"parts": parts, "params": params},
-        "PPO-CPG on PoWER's gait": {"parts": parts_f, "params": params_f, "theta": theta_power},
-    }
-    conds = rc.conditions(a.impulse, a.incline, robot)[: a.conditions]
-    t0 = time.perf_counter()
-    table = rc.robustness(arms, base, conds)
-    doc["robustness"] = {
-        "conditions": conds,
-        "table": table,
-        "summary": rc.summarize_robustness(table),
-        "wall_s": time.perf_counter() - t0,
+    t_start = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = list(range(a.seeds))
+    wanted = [n for n in rc.ARMS if n in a.arms.split(",")]
+    machine = machine_info()
+    doc = {
+        "label": a.label,
+        "machine": machine,
+        "machine_line": f"{machine['machine']}; PPO on {a.backend}"
+        + (f" ({a.mjx_impl})" if a.mjx_impl else "")
+        + ", hard suite on native MuJoCo",
+        "command": " ".join(["python", *sys.argv]),
+        "seeds": seeds,
+        "started": time.strftime("%FT%T"),
+        "load_before": rc.load_average(),
         "rules": {
-            "survived_tilt_rad": rc.SURVIVAL_TILT,
-            "survived_height": rc.SURVIVAL_HEIGHT,
-            "transfer_success": ">= 0.5 x the seed's nominal distance and survived",
+            "distance": "each seed's final gait or deterministic policy, one 10 s episode on "
+            "flat ground with nominal physics; mean over seeds, 95 % Student-t interval",
+            "hard_suite": "17 cases of cpgjax.experiments.hard_suite, 10 s each, native MuJoCo; "
+            "survived counted over seeds x cases; " + hs.SURVIVAL_RULE,
+            "budget": f"PPO physics steps per seed at most {a.budget:g} x PoWER's on its task",
         },
+        "arms": [],
     }
+    results, suites, curves = {}, {}, {}
+    robust = rc.robust_options(a.backend, a.mjx_impl)
+    doc["rules"]["robust_options"] = robust
+
+    def cases_for(task):
+        c = hs.hard_cases(robot_for_task(task))
+        return c[: a.cases] if a.cases else c
+
+    def episodic(name, task, learner):
+        run = rc.folder(out, name)
+        print(f"{name}: {a.trials} trials x {a.seeds} seeds -> {run}", flush=True)
+        results[name] = rc.episodic_arm(task, learner, seeds, run, a.trials, a.episodic_seconds)
+        print(f"{name}: hard suite", flush=True)
+        suites[name] = rc.episodic_suite(run, cases_for(task))
+
+    def ppo(name, task, **options):
+        power = results.get("power" if task == "gallop" else "crawl-power")
+        robot = robot_for_task(task)
+        if a.ppo_steps:
+            steps = a.ppo_steps
+        elif power is not None:
+            steps = rc.ppo_env_steps(rc.physics_steps_per_seed(power), robot.n_substeps, a.budget)
+        else:
+            raise SystemExit(f"{name} needs the PoWER arm of {task} for its budget, or --ppo-steps")
+        cfg = RLConfig(
+            task=task,
+            backend=a.backend,
+            mjx_impl=a.mjx_impl,
+            n_envs=a.envs,
+            total_steps=steps,
+            **options,
+        ).validate()
+        run = rc.folder(out, name)
+        if run.exists() and not (run / "results.json").exists():
+            shutil.rmtree(run)  # an unfinished run of this study: start it again
+        print(f"{name}: {steps:,} env steps x {a.seeds} seeds on {a.backend} -> {run}", flush=True)
+        results[name] = rc.ppo_arm(cfg, seeds, run, time_limit=a.time_limit)
+        print(f"{name}: hard suite", flush=True)
+        suites[name] = rc.ppo_suite(run, cases_for(task), a.nthread)
+        curves[name] = curve(results[name])
+
+    for name in wanted:
+        t0 = time.perf_counter()
+        if name in ("power", "openes"):
+            episodic(name, "gallop", name)
+        elif name == "crawl-power":
+            episodic(name, "crawl", "power")
+        elif name == "ppo":
+            ppo(name, "gallop")
+        elif name == "ppo-from-power":
+            ppo(name, "gallop", from_run=str(rc.folder(out, "power")))
+        elif name == "ppo-robust":
+            ppo(name, "gallop", **robust)
+        elif name == "crawl-ppo":
+            ppo(name, "crawl")
+        r, s = results[name], suites[name]
+        extra = {"options": robust} if name == "ppo-robust" else {}
+        extra["hard_table"] = s["table"]
+        extra["arm_wall_s"] = time.perf_counter() - t0
+        doc["arms"].append(rc.arm_entry(name, r, s, rc.folder(out, name), **extra))
+        e = doc["arms"][-1]
+        print(
+            f"  {name}: {e['distance_mean']:.2f} m, hard suite {e['hard_survived']}/"
+            f"{e['hard_cases']}, {e['physics_steps'] / 1e6:.2f} M physics steps/seed",
+            flush=True,
+        )
+        doc["targets"] = rc.targets({x["name"]: x for x in doc["arms"]})
+        rc.save(out, doc)
+    by = {x["name"]: x for x in doc["arms"]}
+    doc["targets"] = rc.targets(by)
+    if "ppo" in by and "ppo-robust" in by:
+        doc["robust_nominal_vs_ppo"] = (
+            by["ppo-robust"]["distance_mean"] / by["ppo"]["distance_mean"]
+        )
+    doc["wall_s"] = time.perf_counter() - t_start
     doc["finished"] = time.strftime("%FT%T")
+    doc["load_after"] = rc.load_average()
     rc.save(out, doc)
     (out / "comparison.md").write_text(markdown(doc))
-    for name, s in doc["robustness"]["summary"].items():
-        print(name, {k: (v["survived"], v["trials"]) for k, v in s.items()})
+    plot(doc, out, curves)
+    print(markdown(doc), flush=True)
     return 0
 
 

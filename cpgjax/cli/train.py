@@ -374,15 +374,18 @@ def _suite(out: Path, suite: str, terrain, backend, as_json: bool) -> None:
     if terrain is not None:
         raise UserError("--suite hard brings its own grounds, slopes and physics; drop --terrain")
     if backend not in (None, "native"):
-        raise UserError("--suite hard replays the open-loop gaits on native MuJoCo; drop --backend")
-    if rl.is_rl_run(out):
-        raise UserError("--suite hard evaluates an episodic run (cpgjax train); this is a rl run")
+        raise UserError("--suite hard runs the gaits and policies on native MuJoCo; drop --backend")
     from rich.console import Console
     from rich.table import Table
 
     from cpgjax.experiments.hard_suite import SUITE_FILE, run_suite
 
-    doc = run_suite(out)
+    if rl.is_rl_run(out):  # closed-loop policies: the same cases through the environment
+        from cpgjax.rl.suite import run_suite as run_rl_suite
+
+        doc = run_rl_suite(out)
+    else:
+        doc = run_suite(out)
     if as_json:
         emit_json(doc)
         return

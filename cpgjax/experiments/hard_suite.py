@@ -11,15 +11,15 @@ puts a gait where reacting matters, each case a 10 s episode from the robot's ke
   right (4 cases; :func:`cpgjax.physics.perturb.inclined_model`);
 * ``rough``: bumps of up to :data:`ROUGH_HEIGHT` m (:mod:`cpgjax.physics.terrain`), on
   :data:`ROUGH_SEEDS` grounds (3 cases);
-* ``physics``: the physics variants of the closed-loop comparison
-  (:func:`cpgjax.rl.compare.conditions`): whole-robot mass x0.8 / x1.2 crossed
-  with friction x0.6 / x1, friction x0.6, servo gain x0.7 (6 cases).
+* ``physics``: the physics variants of the earlier closed-loop study (docs/results/rl/):
+  whole-robot mass x0.8 / x1.2 crossed with friction x0.6 / x1, friction x0.6, servo gain
+  x0.7 (6 cases).
 
 A case is a plain record (:class:`Case`): the model it runs on (:func:`case_model`: physics
 variant, slope, ground) and an optional push (time, duration, world-frame impulse vector), so
 any evaluator applies the same cases: :func:`evaluate_open_loop` here for the episodic
-learners' gaits, on native MuJoCo; a closed-loop policy's evaluator takes the model and
-applies the push through ``xfrc_applied`` (:func:`push_xfrc`) as it steps.
+learners' gaits, on native MuJoCo; :mod:`cpgjax.rl.suite` for closed-loop policies, which
+takes the case's model and applies its push through ``xfrc_applied`` as it steps.
 
 *Survived*: the rollout did not fall by the project's rule (:func:`cpgjax.physics.falls.
 fallen`: a non-finite state, the torso below half its keyframe height or its keyframe "up"

@@ -102,6 +102,14 @@ def geom_maps(robot, model=None) -> tuple[np.ndarray, np.ndarray]:
     for k, f in enumerate(robot.feet):
         foot[list(f.geoms)] = k
     ground = np.asarray(model.geom_bodyid) == 0
+    # rough ground (cpgjax.physics.terrain) is a static body of its own
+    import mujoco
+
+    from cpgjax.physics.terrain import NAME
+
+    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, NAME)
+    if body > 0 and model.body_parentid[body] == 0 and model.body_weldid[body] == 0:
+        ground |= np.asarray(model.geom_bodyid) == body
     return foot, ground
 
 

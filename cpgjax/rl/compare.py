@@ -1,38 +1,42 @@
-"""Closed loop against open loop on one task: PPO-CPG vs PoWER and OpenES (docs/results/rl/).
+"""Closed loop against open loop: the arms of the comparison and their rules (issue 37,
+docs/results/rl/README.md; the driver is ``experiments/rl_comparison.py``).
 
-The closed-loop question (CPG-RL, Bellegarda & Ijspeert, RA-L 2022): on the GhostDog gallop,
-does a PPO policy that modulates the CPG at every control step beat the episodic learners of
-the paper's setting (PoWER, and OpenES, the arena's best), at equal physics steps and at equal
-wall time, and does it hold up where open-loop gaits have no means to react (a lateral push,
-a slope, held-out physics)?
+Every arm trains K seeds of one task and is scored the same way:
 
-* **Episodic arms**: ``cpgjax train gallop --learner power|openes --seeds K --trials 100``
-  (native, the 100-trial budget of H = 10 rollouts of 10 s: 2.5 M physics steps a seed).
-* **PPO-CPG**: :mod:`cpgjax.rl.ppo` over the unlearned gait's DMP weights, K seeds
-  as one ``jit(vmap)`` batch of 64 envs each, for ``ppo_steps`` env steps a seed; every
-  ``eval_every`` iterations the deterministic policy of each seed runs one 10 s episode
-  without termination (its distance is the curve's point; the training time excludes these
-  evaluations and the compilation).
-* **PPO-CPG on PoWER's gait** (``--from``): the same over the best PoWER seed's weights, for
-  as many physics steps as one PoWER run.
-* **Robustness**: every final policy and gait in the same closed-loop environment
-  (:class:`cpgjax.rl.env.CPGEnv`, native MuJoCo; an open-loop gait is its zero
-  action): lateral pushes (``--impulse`` N s over 0.1 s, left and right, at 3 s and at 3 s +
-  half a gait cycle), slopes of ``--incline`` degrees (uphill, downhill, both sides), and a
-  randomised-physics transfer matrix (whole-robot mass x friction, servo gain).
-  *Survived*: no divergence, the torso never tilted more than 1 rad from the keyframe and never
-  lower than half its keyframe height, over the 10 s (the perturbation study's rule,
-  docs/results/beyond/). *Transfer success*: survived and at least 50 % of the same seed's
-  nominal distance (the transfer matrix's rule, docs/design.md §8).
+* ``distance``: each seed's final gait or policy in one 10 s episode from the keyframe on
+  flat ground with the nominal physics (an episodic run's ``distance_after``; a PPO run's
+  deterministic policy, ``distance_after`` of :mod:`cpgjax.rl.run`); mean over seeds with a
+  95 % Student-t interval (:func:`cpgjax.experiments.stats.interval_dict`);
+* ``hard_survived`` / ``hard_cases``: the hard suite (:mod:`cpgjax.experiments.hard_suite`:
+  pushes of 6 N s, 10 degree slopes, 3 cm bumps, physics variants, 10 s each), counted over
+  seeds x cases: an open-loop gait through :func:`cpgjax.experiments.hard_suite.
+  evaluate_open_loop`, a policy through :func:`cpgjax.rl.suite.evaluate_policies`, both on
+  native MuJoCo with the same survival rule;
+* ``physics_steps``: the physics steps one seed trained for (each rollout's or env's
+  control steps x substeps).
 
-Means over seeds with 95 % Student-t intervals (:mod:`cpgjax.experiments.stats`).
+The arms (names as in comparison.json):
+
+==================  =========================================================================
+``power``           ``cpgjax train gallop --learner power`` (the paper's learner), 100 trials
+``openes``          ``cpgjax train gallop --learner openes`` (the arena's best)
+``ppo``             ``cpgjax rl gallop`` with its defaults over the unlearned gait
+``ppo-from-power``  the same over the best PoWER seed's gait (``--from``)
+``ppo-robust``      the same as ``ppo`` trained with pushes, slopes, randomised physics and
+                    rough ground (:data:`ROBUST`; on MuJoCo Warp without the rough ground,
+                    :func:`robust_options`)
+``crawl-power``     ``cpgjax train crawl --learner power`` (the NAO crawl)
+``crawl-ppo``       ``cpgjax rl crawl`` with its defaults
+==================  =========================================================================
+
+A PPO arm gets at most ``budget`` (4) times PoWER's physics steps per seed on its task
+(:func:`ppo_env_steps`), rounded down to whole PPO iterations.
 """
 
 from __future__ import annotations
 
 import json
-import math
-import time
+import os
 from pathlib import Path
 
 import numpy as np
@@ -40,29 +44,56 @@ import numpy as np
 from cpgjax.experiments.stats import interval_dict
 from cpgjax.io import atomic_write_text, dumps_json
 
-EPISODIC = ("power", "openes")
-SURVIVAL_TILT = 1.0  # rad from the keyframe orientation
-SURVIVAL_HEIGHT = 0.5  # x the keyframe torso height
+#: The robust arm's training options (:class:`cpgjax.rl.config.RLConfig` fields): the hard
+#: suite's kinds at its strengths or below, on grounds and physics other than its cases'.
+ROBUST = {
+    "pushes": "6:2",
+    "slopes": 10.0,
+    "randomize": "mass=0.2,friction=0.6:1.2,gain=0.7:1.1",
+    "terrain": "rough:0.03:7",
+}
+
+
+def robust_options(backend: str, mjx_impl: str | None) -> dict:
+    """:data:`ROBUST` for a backend: on MuJoCo Warp without the rough ground, whose foot
+    contacts it cannot observe (:class:`cpgjax.rl.env.CPGEnv`); the other options stay."""
+    if backend == "mjx" and mjx_impl == "warp":
+        return {k: v for k, v in ROBUST.items() if k != "terrain"}
+    return dict(ROBUST)
+
+
+#: PPO's physics steps per seed, at most this many times PoWER's (issue 37).
+BUDGET = 4.0
+ARMS = ("power", "openes", "ppo", "ppo-from-power", "ppo-robust", "crawl-power", "crawl-ppo")
 
 
 def load_average() -> list[float]:
-    import os
-
     return [round(x, 2) for x in os.getloadavg()]
+
+
+def arm_task(name: str) -> str:
+    return "crawl" if name.startswith("crawl-") else "gallop"
+
+
+def folder(out: Path, name: str) -> Path:
+    """Where an arm's run lives: ``out/arms/<task>-<learner...>``."""
+    return Path(out) / "arms" / (name if name.startswith("crawl-") else f"gallop-{name}")
 
 
 # --- the episodic arms ---------------------------------------------------------------------
 
 
-def episodic_arm(learner: str, seeds, out: Path, trials: int, seconds: float | None) -> dict:
-    """``cpgjax train gallop --learner LEARNER`` (native, no video) into ``out``, or the run
-    already there."""
+def episodic_arm(
+    task: str, learner: str, seeds, out: Path, trials: int, seconds: float | None = None
+) -> dict:
+    """``cpgjax train TASK --learner LEARNER`` (native, no video) into ``out``, or the run
+    already there (its results.json)."""
     from cpgjax.experiments.runs import train_run
     from cpgjax.training.config import TrainConfig
 
     if (out / "results.json").exists():
         return json.loads((out / "results.json").read_text())
-    cfg = TrainConfig(task="gallop", learner=learner, n_trials=trials, backend="native")
+    cfg = TrainConfig(task=task, learner=learner, n_trials=trials, backend="native")
     if seconds is not None:
         cfg = cfg.replace(seconds=seconds)
     load = load_average()
@@ -72,273 +103,142 @@ def episodic_arm(learner: str, seeds, out: Path, trials: int, seconds: float | N
     return res
 
 
-# --- PPO-CPG with its curve ------------------------------------------------------------------
+def physics_steps_per_seed(results: dict) -> float:
+    """An episodic run's physics steps per seed (its results count all seeds')."""
+    return float(results["physics_steps"]) / len(results["seeds"])
 
 
-def ppo_arm(config, seeds, out: Path, *, eval_every: int, theta=None, log=print) -> dict:
-    """K seeds of PPO-CPG as one batch; the deterministic policies' 10 s distance every
-    ``eval_every`` iterations. Writes ``out/curve.json`` as it goes and the final policy
-    parameters to ``out/policy``; a finished arm is read back."""
-    import jax
+def episodic_suite(run_dir: Path, cases=None) -> dict:
+    """The open-loop hard suite of an episodic run's gaits (every seed): the table and its
+    summary (:func:`cpgjax.experiments.hard_suite.summarize`)."""
+    from cpgjax.experiments import hard_suite as hs
+    from cpgjax.experiments.runs import load_run
+    from cpgjax.training.build import make_engine
+    from cpgjax.training.config import TrainConfig
 
-    from cpgjax.rl import ppo as rl_ppo
-    from cpgjax.rl.env import CPGEnv, rollout
-    from cpgjax.training.build import robot_for_task
-    from cpgjax.training.checkpoint import save_pytree
+    _, params = load_run(run_dir)
+    cfg = TrainConfig.from_dict(json.loads(str(params["config"])))
+    engine = make_engine(cfg.replace(backend="native", terrain=None, seconds=hs.EPISODE_SECONDS))
+    try:
+        thetas = np.asarray(params["thetas"], np.float32)
+        cases = hs.hard_cases(engine.robot) if cases is None else cases
+        table = hs.evaluate_open_loop(engine, thetas, cases)
+    finally:
+        engine.close()
+    return {"table": table, **hs.summarize(table)}
 
-    if (out / "curve.json").exists():
-        doc = json.loads((out / "curve.json").read_text())
-        if doc.get("finished"):
-            return doc
-    out.mkdir(parents=True, exist_ok=True)
-    robot = robot_for_task(config.task)
-    env = CPGEnv(robot, config.env_config(), theta)
-    parts = rl_ppo.build(config, env)
-    eval_env = (
-        env
-        if env.n_steps == robot.n_steps(10.0)
-        else CPGEnv(robot, config.env_config()._replace(seconds=10.0), theta)
+
+# --- the PPO arms --------------------------------------------------------------------------
+
+
+def ppo_env_steps(power_physics_per_seed: float, n_substeps: int, budget: float = BUDGET):
+    """Env (control) steps per seed of a PPO arm: ``budget`` x PoWER's physics steps."""
+    return int(budget * power_physics_per_seed) // int(n_substeps)
+
+
+def ppo_arm(config, seeds, out: Path, *, time_limit: float | None = None) -> dict:
+    """``cpgjax rl`` of ``config`` (:func:`cpgjax.rl.run.rl_run`, no video, no checkpoints)
+    into ``out``, or the finished run there."""
+    from cpgjax.rl.folder import KIND, kind_of
+    from cpgjax.rl.run import rl_run
+
+    if kind_of(out) == KIND:
+        return json.loads((out / "results.json").read_text())
+    load = load_average()
+    res = rl_run(
+        config,
+        list(seeds),
+        out,
+        progress=False,
+        video=False,
+        figures=True,
+        checkpoints=False,
+        time_limit=time_limit,
     )
-    keys = jax.numpy.stack([jax.random.PRNGKey(s) for s in seeds])
-    carry = jax.jit(jax.vmap(parts.init))(keys)
-    t0 = time.perf_counter()
-    chunk = jax.jit(jax.vmap(lambda c: rl_ppo.run_iterations(parts, c, eval_every)))
-    chunk = chunk.lower(carry).compile()
-
-    def evaluate(params):
-        def one(p):
-            return rollout(eval_env, rl_ppo.policy_fn(parts, p), jax.random.PRNGKey(0))[:2]
-
-        return jax.vmap(one)(params)
-
-    evaluate = jax.jit(evaluate).lower(rl_ppo.params_of(carry)).compile()
-    compile_s = time.perf_counter() - t0
-    n_chunks = max(1, config.n_iterations // eval_every)
-    per_it = config.steps_per_iteration
-    doc = {
-        "seeds": list(seeds),
-        "config": config.to_dict(),
-        "eval_every_iterations": eval_every,
-        "compile_s": compile_s,
-        "load_before": load_average(),
-        "points": [],
-        "returns": [],
-    }
-    d0, f0 = evaluate(rl_ppo.params_of(carry))
-    doc["points"].append(_point(0, 0, 0.0, d0, f0, env))
-    train_s = 0.0
-    for k in range(n_chunks):
-        t = time.perf_counter()
-        carry, m = chunk(carry)
-        jax.block_until_ready(carry)
-        train_s += time.perf_counter() - t
-        m = jax.tree_util.tree_map(np.asarray, m)
-        # mean reward per decision (m/s) x the episode's seconds: the return in metres
-        doc["returns"].extend((m["step_reward"] * env.n_steps * env.dt).T.tolist())
-        it = (k + 1) * eval_every
-        d, f = evaluate(rl_ppo.params_of(carry))
-        doc["points"].append(_point(it, it * per_it, train_s, d, f, env))
-        p = doc["points"][-1]
-        log(
-            f"  iteration {it}: {it * per_it:,} env steps/seed, {train_s:.0f} s, distance "
-            f"{np.mean(p['distance']):.2f} m (seeds {np.round(p['distance'], 2).tolist()})"
-        )
-        atomic_write_text(out / "curve.json", dumps_json(doc))
-    doc["train_s"] = train_s
-    doc["load_after"] = load_average()
-    doc["env_steps_per_seed"] = n_chunks * eval_every * per_it
-    doc["physics_steps_per_seed"] = doc["env_steps_per_seed"] * env.n_substeps
-    doc["env_steps_per_s"] = doc["env_steps_per_seed"] * len(seeds) / train_s
-    doc["finished"] = True
-    if not (out / "policy").exists():
-        save_pytree(out / "policy", rl_ppo.params_of(carry))
-    atomic_write_text(out / "curve.json", dumps_json(doc))
-    env.close()
-    return doc
+    res["load_before"] = load
+    atomic_write_text(out / "results.json", dumps_json(res))
+    return res
 
 
-def _point(it, env_steps, train_s, distance, fell, env) -> dict:
+def ppo_suite(run_dir: Path, cases=None, nthread: int | None = None) -> dict:
+    """The closed-loop hard suite of a PPO run's policies (:func:`cpgjax.rl.suite.run_suite`,
+    written into the run as ``hard_suite.json``)."""
+    from cpgjax.rl.suite import run_suite
+
+    doc = run_suite(run_dir, nthread=nthread, cases=cases)
+    return {k: doc[k] for k in ("table", "hard_survived", "hard_cases", "per_kind")}
+
+
+# --- comparison.json -------------------------------------------------------------------------
+
+
+def arm_entry(name: str, results: dict, suite: dict, run_dir: Path, **extra) -> dict:
+    """One element of comparison.json's ``arms``."""
+    dist = [float(d) for d in results["distance_after"]]
+    iv = interval_dict(dist)
+    if results.get("kind") == "rl":
+        steps = float(results["physics_steps"])  # per seed already
+    else:
+        steps = physics_steps_per_seed(results)
     return {
-        "iteration": int(it),
-        "env_steps": int(env_steps),
-        "physics_steps": int(env_steps) * env.n_substeps,
-        "train_s": float(train_s),
-        "distance": [float(x) for x in np.asarray(distance)],
-        "fell": [bool(x) for x in np.asarray(fell)],
+        "name": name,
+        "task": results["task"],
+        "robot": results["robot"],
+        "learner": results["learner"],
+        "distance_mean": iv["mean"],
+        "distance_ci": [iv["lo"], iv["hi"]],
+        "distances": dist,
+        "hard_survived": int(suite["hard_survived"]),
+        "hard_cases": int(suite["hard_cases"]),
+        "hard_per_kind": suite["per_kind"],
+        "physics_steps": steps,
+        "seeds": [int(s) for s in results["seeds"]],
+        "backend": results.get("backend"),
+        "wall_s": results.get("wall_s"),
+        "folder": str(run_dir),
+        **extra,
     }
 
 
-def load_policies(config, seeds, out: Path, theta=None):
-    """``(parts, params)`` of a finished PPO arm (its ``out/policy``)."""
-    import jax
+def targets(arms: dict) -> dict:
+    """The issue's comparison targets, each ``{"value", "target", "met"}`` (None where an
+    arm is missing)."""
 
-    from cpgjax.rl import ppo as rl_ppo
-    from cpgjax.rl.env import CPGEnv
-    from cpgjax.training.build import robot_for_task
-    from cpgjax.training.checkpoint import load_pytree
+    def rate(a):
+        return a["hard_survived"] / a["hard_cases"] if a and a["hard_cases"] else None
 
-    env = CPGEnv(robot_for_task(config.task), config.env_config(), theta)
-    parts = rl_ppo.build(config, env)
-    like = jax.vmap(lambda k: rl_ppo.params_of(parts.init(k)))(
-        jax.numpy.stack([jax.random.PRNGKey(s) for s in seeds])
-    )
-    return parts, load_pytree(out / "policy", like)
+    def check(value, target, met):
+        return {"value": value, "target": target, "met": None if value is None else bool(met)}
 
-
-# --- robustness --------------------------------------------------------------------------------
-
-
-def conditions(impulse: float, incline_deg: float, robot) -> list[dict]:
-    """The perturbations: nominal, pushes, slopes, physics variants (module docstring)."""
-    cycle = 1.0 / float(robot.ascending_freq)
-    out = [{"name": "nominal", "kind": "nominal"}]
-    for t in (3.0, 3.0 + 0.5 * cycle):
-        for side, sign in (("left", 1.0), ("right", -1.0)):
-            out.append(
-                {
-                    "name": f"push {side} {impulse:g} N s at {t:.2f} s",
-                    "kind": "push",
-                    "perturbation": {
-                        "push_impulse": sign * impulse,
-                        "push_time": t,
-                        "push_duration": 0.1,
-                    },
-                }
-            )
-    for heading, label in (
-        (0.0, "uphill"),
-        (math.pi, "downhill"),
-        (0.5 * math.pi, "rising left"),
-        (-0.5 * math.pi, "rising right"),
-    ):
-        out.append(
-            {
-                "name": f"slope {incline_deg:g} deg {label}",
-                "kind": "incline",
-                "perturbation": {"incline": math.radians(incline_deg), "incline_heading": heading},
-            }
-        )
-    for mass in (0.8, 1.2):
-        for friction in (0.6, 1.0):
-            out.append(
-                {
-                    "name": f"mass x{mass:g}, friction x{friction:g}",
-                    "kind": "physics",
-                    "physics": {"mass": mass, "friction": friction},
-                }
-            )
-    out.append({"name": "friction x0.6", "kind": "physics", "physics": {"friction": 0.6}})
-    out.append({"name": "servo gain x0.7", "kind": "physics", "physics": {"gain": 0.7}})
-    return out
-
-
-def _env_for(cond: dict, robot, config, theta=None):
-    from cpgjax.physics import perturb, randomize
-    from cpgjax.rl.env import CPGEnv
-
-    env_cfg = config.env_config()._replace(seconds=10.0)
-    model, pert = None, None
-    if "perturbation" in cond:
-        pert = perturb.Perturbation(**cond["perturbation"])
-    if "physics" in cond:
-        f = randomize.fixed(robot.model.nbody, **cond["physics"])
-        model = randomize.apply_native(robot.model, randomize.take(f, 0))
-    return CPGEnv(robot, env_cfg, theta, model=model, perturbation=pert)
-
-
-def _survived(qpos: np.ndarray, robot) -> np.ndarray:
-    """(B,) bool of recorded qpos (B, T, nq): the module docstring's survival rule."""
-    from cpgjax.physics.geometry import tilt_angle
-
-    quat0 = np.asarray(robot.qpos0[3:7], np.float64)
-    q = np.asarray(qpos, np.float64)
-    finite = np.all(np.isfinite(q), axis=(1, 2))
-    with np.errstate(invalid="ignore"):
-        tilt = np.asarray(tilt_angle(q[..., 3:7], quat0))
-        height = q[..., 2]
-    ok = (np.nanmax(tilt, axis=1) <= SURVIVAL_TILT) & (
-        np.nanmin(height, axis=1) >= SURVIVAL_HEIGHT * float(robot.qpos0[2])
-    )
-    return finite & ok
-
-
-def robustness(arms: dict, config, conds: list[dict], log=print) -> dict:
-    """Every arm's final gaits under every condition. ``arms``: name -> ``{"thetas": (K, P)}``
-    (open loop: the zero action over those DMP weights) or ``{"parts", "params", "theta"}``
-    (a PPO arm over its env's weights)."""
-    import jax
-
-    from cpgjax.rl import ppo as rl_ppo
-    from cpgjax.rl.env import rollout, zero_policy
-    from cpgjax.training.build import robot_for_task
-
-    robot = robot_for_task(config.task)
-    table = {name: [] for name in arms}
-    for cond in conds:
-        t0 = time.perf_counter()
-        for name, arm in arms.items():
-            env = _env_for(cond, robot, config, arm.get("theta"))
-            if "thetas" in arm:
-                fn = jax.jit(
-                    jax.vmap(
-                        lambda th, env=env: rollout(
-                            env, zero_policy(env), jax.random.PRNGKey(0), record=True, theta=th
-                        )
-                    )
-                )
-                d, fell, q = fn(jax.numpy.asarray(arm["thetas"], jax.numpy.float32))
-            else:
-                parts = arm["parts"]
-
-                def one(p, env=env, parts=parts):
-                    return rollout(
-                        env, rl_ppo.policy_fn(parts, p), jax.random.PRNGKey(0), record=True
-                    )
-
-                d, fell, q = jax.jit(jax.vmap(one))(arm["params"])
-            env.close()
-            q = np.asarray(q)
-            table[name].append(
-                {
-                    "condition": cond["name"],
-                    "kind": cond["kind"],
-                    "distance": [float(x) for x in np.asarray(d)],
-                    "survived": [bool(x) for x in _survived(q, robot)],
-                }
-            )
-        log(f"  {cond['name']}: {time.perf_counter() - t0:.0f} s")
-    return table
-
-
-def summarize_robustness(table: dict) -> dict:
-    """Per arm and kind of condition: survival rate over seeds (mean [95 %]), pooled counts;
-    for the physics variants also the transfer success (>= 50 % of the seed's nominal)."""
+    ppo, power, openes = arms.get("ppo"), arms.get("power"), arms.get("openes")
+    robust = arms.get("ppo-robust")
     out = {}
-    for name, rows in table.items():
-        nominal = np.asarray(rows[0]["distance"])
-        per = {}
-        for kind in ("nominal", "push", "incline", "physics"):
-            sel = [r for r in rows if r["kind"] == kind]
-            if not sel:
-                continue
-            surv = np.asarray([r["survived"] for r in sel], float)  # (conditions, seeds)
-            entry = {
-                "survival_rate": interval_dict(surv.mean(0)),
-                "survived": int(surv.sum()),
-                "trials": int(surv.size),
-                "distance": interval_dict(np.asarray([r["distance"] for r in sel]).mean(0)),
-            }
-            if kind == "physics":
-                ok = (
-                    surv
-                    * (np.asarray([r["distance"] for r in sel]) >= 0.5 * nominal)
-                    * (nominal > 0)
-                )
-                entry["transfer_success"] = interval_dict(ok.mean(0))
-            per[kind] = entry
-        out[name] = per
+    if ppo and power:
+        out["ppo_distance_vs_power"] = check(
+            ppo["distance_mean"] / power["distance_mean"],
+            ">= 1 (PPO-CPG's mean distance >= PoWER's)",
+            ppo["distance_mean"] >= power["distance_mean"],
+        )
+    if robust:
+        r = rate(robust)
+        others = [rate(a) for a in (power, openes) if a]
+        out["robust_hard_survival"] = check(
+            r, ">= 0.9 and above PoWER's and OpenES's", r >= 0.9 and all(r > o for o in others)
+        )
+        if ppo:
+            ratio = robust["distance_mean"] / ppo["distance_mean"]
+            out["robust_nominal_vs_ppo"] = check(
+                ratio, ">= 0.9 (nominal distance of ppo-robust / ppo)", ratio >= 0.9
+            )
+    crawl_ppo, crawl_power = arms.get("crawl-ppo"), arms.get("crawl-power")
+    if crawl_ppo and crawl_power:
+        out["crawl_ppo_vs_power"] = check(
+            crawl_ppo["distance_mean"] / crawl_power["distance_mean"],
+            ">= 1 (PPO-CPG's crawl distance >= PoWER's)",
+            crawl_ppo["distance_mean"] >= crawl_power["distance_mean"],
+        )
     return out
 
 
 def save(out: Path, doc: dict) -> None:
-    atomic_write_text(out / "comparison.json", dumps_json(doc))
+    atomic_write_text(Path(out) / "comparison.json", dumps_json(doc))

@@ -82,6 +82,7 @@ from cpgjax.physics import feedback as fbm
 from cpgjax.physics import perturb
 from cpgjax.physics.actuation import ctrl_from_targets, safe_ctrl, unstable
 from cpgjax.physics.geometry import quat_rotate
+from cpgjax.physics.terrain import NAME as TERRAIN
 from cpgjax.rl.config import ENV_BACKENDS, EnvConfig, Shaping
 
 __all__ = ["ENV_BACKENDS", "CPGEnv", "EnvConfig", "Shaping", "rollout", "zero_policy"]
@@ -167,6 +168,11 @@ def contact_sensor_model(robot, model):
             f"robot {robot.name!r} has no MJCF file to add contact sensors to; use --no-contacts"
         )
     spec = mujoco.MjSpec.from_file(str(robot.mjcf_path))
+    ground = ['body2="world"']
+    terrain = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, TERRAIN)
+    if terrain >= 0:  # rough ground: the same heightfield, sensed as the floor is
+        _add_terrain(spec, model, terrain)
+        ground.append(f'body2="{TERRAIN}"')
     names = []
     for foot in robot.feet:
         for g in foot.geoms:
@@ -178,7 +184,9 @@ def contact_sensor_model(robot, model):
                 )
             names.append(name)
     xml = spec.to_xml()
-    sensors = "".join(f'<contact geom1="{n}" body2="world" data="found" num="1"/>' for n in names)
+    sensors = "".join(
+        f'<contact geom1="{n}" {g} data="found" num="1"/>' for n in names for g in ground
+    )
     xml = xml.replace("</mujoco>", f"<sensor>{sensors}</sensor></mujoco>")
     out = mujoco.MjModel.from_xml_string(xml)
     for field in ("nq", "nv", "nu", "na", "nbody", "ngeom"):
@@ -194,8 +202,47 @@ def contact_sensor_model(robot, model):
     out.opt.timestep = model.opt.timestep
     for field in FIELDS:
         getattr(out, field)[...] = getattr(model, field)
-    foot_of_sensor = [k for k, foot in enumerate(robot.feet) for _ in foot.geoms]
+    if terrain >= 0:
+        out.hfield_data[:] = model.hfield_data
+        for field in ("geom_contype", "geom_conaffinity"):
+            getattr(out, field)[:] = getattr(model, field)
+    foot_of_sensor = [k for k, foot in enumerate(robot.feet) for _ in foot.geoms for _ in ground]
     return out, np.asarray(foot_of_sensor, np.int32)
+
+
+def _add_terrain(spec, model, geom: int) -> None:
+    """Into the MjSpec ``spec`` (the robot's MJCF), the heightfield geom ``geom`` of ``model``
+    (:func:`cpgjax.physics.terrain.terrain_model`) on a static body of the same name: its
+    size, place and contact settings; its heights are copied after compiling."""
+    import mujoco
+
+    h = int(model.geom_dataid[geom])
+    nrow, ncol = int(model.hfield_nrow[h]), int(model.hfield_ncol[h])
+    spec.add_hfield(
+        name=TERRAIN,
+        nrow=nrow,
+        ncol=ncol,
+        size=[float(v) for v in model.hfield_size[h]],
+        userdata=[0.0] * (nrow * ncol),
+    )
+    body = spec.worldbody.add_body(name=TERRAIN)
+    g = body.add_geom(
+        name=TERRAIN,
+        type=mujoco.mjtGeom.mjGEOM_HFIELD,
+        hfieldname=TERRAIN,
+        pos=[float(v) for v in model.geom_pos[geom]],
+        quat=[float(v) for v in model.geom_quat[geom]],
+        density=0.0,
+    )
+    g.contype = int(model.geom_contype[geom])
+    g.conaffinity = int(model.geom_conaffinity[geom])
+    g.condim = int(model.geom_condim[geom])
+    g.priority = int(model.geom_priority[geom])
+    g.friction = np.asarray(model.geom_friction[geom], np.float64)
+    g.solref = np.asarray(model.geom_solref[geom], np.float64)
+    g.solimp = np.asarray(model.geom_solimp[geom], np.float64)
+    g.margin = float(model.geom_margin[geom])
+    g.gap = float(model.geom_gap[geom])
 
 
 class NativePhysics:
@@ -216,6 +263,7 @@ class NativePhysics:
         pushable: bool = False,
         body: int = 0,
         variants=None,
+        models=None,
     ):
         import os
 
@@ -236,6 +284,10 @@ class NativePhysics:
         self.pushable, self.body = bool(pushable), int(body)
         # the physics variants: row 0 the model itself, then one MjModel per variant
         self.models = None if variants is None else variant_models(model, *variants)
+        if models is not None:
+            if contacts:
+                models = [contact_sensor_model(robot, m)[0] for m in models]
+            self.models = [model, *models]
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self.nstate = int(mujoco.mj_stateSize(model, spec))
         self.control_spec = int(mujoco.mjtState.mjSTATE_CTRL)
@@ -476,10 +528,20 @@ class CPGEnv(Env):
         theta: the DMP weights (P,) (None: zeros, the unlearned gait).
         model: an MjModel replacing the robot's (a variant: randomised physics).
         perturbation: a :class:`cpgjax.physics.perturb.Perturbation` (push, incline).
+        models: physics variants 1..V as MjModels of the model's sizes (native only; the
+            hard suite's cases), instead of those ``config`` draws; a state's ``variant``
+            picks one (0: the model).
     """
 
     def __init__(
-        self, robot, config: EnvConfig = EnvConfig(), theta=None, *, model=None, perturbation=None
+        self,
+        robot,
+        config: EnvConfig = EnvConfig(),
+        theta=None,
+        *,
+        model=None,
+        perturbation=None,
+        models=None,
     ):
         from cpgjax.physics.robot import Robot, load_robot
 
@@ -553,6 +615,16 @@ class CPGEnv(Env):
         self.left = perturb.horizontal_axes(self.forward)[1]
         key = jax.random.PRNGKey(int(config.variant_seed))
         self.variants = draw_variants(key, model, config, self.forward)
+        if models is not None:
+            if config.backend != "native" or self.variants is not None:
+                raise ValueError("CPGEnv's models= are native variants without drawn ones")
+            models = list(models)
+        #: Physics variants besides the model (a state's ``variant`` 1..V picks one).
+        self.n_variants = (
+            len(models)
+            if models is not None
+            else (0 if self.variants is None else len(self.variants.gravity))
+        )
         self._native = None
         if config.backend == "native":
             self._native = NativePhysics(
@@ -566,6 +638,7 @@ class CPGEnv(Env):
                 pushable=push is not None or not self.pushes.is_none(),
                 body=robot.torso_body_id,
                 variants=self.variants,
+                models=models,
             )
         else:
             self._setup_mjx(model, push)
@@ -707,7 +780,7 @@ class CPGEnv(Env):
     @property
     def draws_episodes(self) -> bool:
         """Whether training episodes draw their own physics variant or pushes."""
-        return self.variants is not None or not self.pushes.is_none()
+        return self.n_variants > 0 or not self.pushes.is_none()
 
     def _start(self, physics, ctrl, rng=None) -> State:
         ps = {
@@ -717,7 +790,7 @@ class CPGEnv(Env):
             "action": jnp.zeros((self.action_size,), jnp.float32),
             "t": jnp.zeros((), jnp.int32),
         }
-        if self.variants is not None:
+        if self.n_variants:
             ps["variant"] = jnp.zeros((), jnp.int32)  # 0: the nominal model
         if not self.pushes.is_none():
             n = self.pushes.per_episode
@@ -737,9 +810,8 @@ class CPGEnv(Env):
         episode, sides even odds), as pipeline-state entries."""
         k_var, k_time, k_side = jax.random.split(key, 3)
         out = {}
-        if self.variants is not None:
-            n = len(self.variants.gravity)
-            out["variant"] = jax.random.randint(k_var, (), 1, n + 1, jnp.int32)
+        if self.n_variants:
+            out["variant"] = jax.random.randint(k_var, (), 1, self.n_variants + 1, jnp.int32)
         if not self.pushes.is_none():
             n = self.pushes.per_episode
             last = max(self.n_steps * self.dt - self.push_duration, 0.0)
@@ -945,7 +1017,14 @@ class CPGEnv(Env):
 
 
 def rollout(
-    env: CPGEnv, policy, key, n_steps: int | None = None, *, record: bool = False, theta=None
+    env: CPGEnv,
+    policy,
+    key,
+    n_steps: int | None = None,
+    *,
+    record: bool = False,
+    theta=None,
+    start: dict | None = None,
 ):
     """One episode of ``n_steps`` control steps (default the env's) from the reset state
     under ``policy`` (``(obs, key) -> action``), which decides every ``decision_steps``
@@ -953,13 +1032,17 @@ def rollout(
     or None)``. ``distance`` is the torso's forward displacement at the end (m), as in
     ``cpgjax train``; ``fell`` whether a fall (or divergence) happened on the way; with
     ``record`` the qpos (T, nq) after each control step. ``theta`` (P,): other DMP weights
-    than the env's. Pure; vmap it over keys, policies or thetas."""
+    than the env's. ``start``: entries of the start's pipeline state set (a ``variant``, the
+    ``push_times`` and ``push_signs`` of pushes). Pure; vmap it over keys, policies, thetas
+    or starts."""
     n = env.n_steps if n_steps is None else int(n_steps)
     state = env.reset_nominal()
     ps0 = state.pipeline_state
     if theta is not None:
         w = jnp.asarray(theta, jnp.float32).reshape(env.weights.shape)
         ps0 = dict(ps0, weights=w)
+    if start:
+        ps0 = dict(ps0, **start)
     k = env.decision_steps
 
     def body(carry, key):
