@@ -28,8 +28,8 @@
 #            target: mean >= 5.41 m within 5 min, compilation included); the rl steps need
 #            the brax, jaxopt and ml-collections wheels (tools/gpu-kit.sh) in .whl/
 #   rlcomp   rlcomp_<gpu>.tar.gz: experiments/rl_comparison.py (issue 37's arms): the PPO arms
-#            on MuJoCo Warp, the episodic arms read back from docs/results/rl/arms/ (any
-#            missing trained on native), the hard suite on native MuJoCo; comparison.json,
+#            on MuJoCo Warp, the episodic arms trained on native (RLCOMP_REUSE=1: read back
+#            from docs/results/rl/arms/), the hard suite on native MuJoCo; comparison.json,
 #            comparison.md, curves.png and the arms' folders in one file, comparison.json
 #            also as rlcomp_<gpu>.json. Knobs: T_RLCOMP (540), RLCOMP_ENVS (128 PPO envs per
 #            seed), RLCOMP_TRAIN_S (75 s of training at most per PPO arm), RLCOMP_ARGS
@@ -179,9 +179,11 @@ if has rl5; then  # five seeds as one jit(vmap) batch, compilation included in t
 fi
 if has rlcomp; then  # the closed-loop comparison of issue 37 (docs/results/rl/README.md)
   rm -rf /tmp/rlcomp && mkdir -p /tmp/rlcomp/arms
-  for arm in gallop-power gallop-openes crawl-power; do
-    [[ -f docs/results/rl/arms/$arm/results.json ]] && cp -r "docs/results/rl/arms/$arm" /tmp/rlcomp/arms/
-  done
+  if [[ ${RLCOMP_REUSE:-0} == 1 ]]; then  # the episodic runs of docs/results/rl/arms/
+    for arm in gallop-power gallop-openes crawl-power; do
+      [[ -f docs/results/rl/arms/$arm/results.json ]] && cp -r "docs/results/rl/arms/$arm" /tmp/rlcomp/arms/
+    done
+  fi
   t0=$(date +%s)
   # shellcheck disable=SC2086
   step rlcomp "${T_RLCOMP:-540}" "$PY" experiments/rl_comparison.py --out /tmp/rlcomp \

@@ -12,7 +12,6 @@ A smoke run (a few PPO iterations, 2 seeds, 3 cases; labelled so in comparison.j
 """
 
 import argparse
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -194,8 +193,6 @@ def main() -> int:
             **options,
         ).validate()
         run = rc.folder(out, name)
-        if run.exists() and not (run / "results.json").exists():
-            shutil.rmtree(run)  # an unfinished run of this study: start it again
         print(f"{name}: {steps:,} env steps x {a.seeds} seeds on {a.backend} -> {run}", flush=True)
         results[name] = rc.ppo_arm(cfg, seeds, run, time_limit=a.time_limit)
         print(f"{name}: hard suite", flush=True)

@@ -66,7 +66,7 @@ def test_the_script_writes_the_arms_schema(tmp_path):
     """A tiny study: two episodic arms trained, a finished PPO run read back, two cases of
     the hard suite; comparison.json holds the arms with their counts and budgets."""
     out = tmp_path / "study"
-    ppo_dir = out / "arms" / "gallop-ppo"
+    ppo_dir = out / "arms" / "rl-ppo"
     res = CliRunner().invoke(
         app,
         [

@@ -209,8 +209,9 @@ def test_rough_ground_runs_on_native_and_mjx_alike(ghostdog):
         (["--randomize", "delay=0.02"], "not the servo delay"),
         (["--randomize", "mass=-2"], "mass"),
         (["--terrain", "rough:abc"], "is not a number"),
+        (["--terrain", "rough:0.03", "--mjx-impl", "warp"], "needs --no-contacts"),
     ],
-    ids=["push-zero", "push-count", "slope", "delay", "mass", "terrain"],
+    ids=["push-zero", "push-count", "slope", "delay", "mass", "terrain", "warp-terrain"],
 )
 def test_bad_robust_options_are_one_line_and_write_nothing(tmp_path, argv, message):
     out = tmp_path / "run"

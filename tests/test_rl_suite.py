@@ -34,7 +34,7 @@ def test_the_zero_action_in_the_closed_loop_suite_is_the_open_loop_suite(dog):
     thetas = (0.3 * rng.standard_normal((2, eng.n_params))).astype(np.float32)
     open_loop = H.evaluate_open_loop(eng, thetas, H.hard_cases(dog))
     nominal = np.asarray(eng.rollout(thetas).distance)
-    eng.close()
+    eng_open = eng
     cfg = EnvConfig(backend="native", contacts=False)
     rows = []
     for k in range(2):
@@ -54,10 +54,20 @@ def test_the_zero_action_in_the_closed_loop_suite_is_the_open_loop_suite(dog):
         surv = [rows[k]["table"][i]["survived"][0] for k in range(2)]
         assert surv == ref["survived"], ref["case"]
         np.testing.assert_allclose(dist, ref["distance"], atol=2e-2, err_msg=ref["case"])
-    # the cases act: a push, a slope and weak servos each move the gait off its nominal
+    # the cases act: a slope and weak servos move the gait off its nominal distance, and
+    # each push moves the torso toward its side as in the open-loop replay
     by = {r["case"]: r for r in rows[0]["table"]}
-    for name in ("push left 6 N s at 3.00 s", "slope 10 deg uphill", "gain x0.7"):
+    for name in ("slope 10 deg uphill", "gain x0.7"):
         assert abs(by[name]["distance"][0] - rows[0]["nominal_distance"][0]) > 0.02, name
+    calm_y = rows[0]["nominal_final"][0][1]
+    for case in H.hard_cases(dog)[:4]:
+        sign = np.sign(case.push.impulse[1])
+        y = by[case.name]["final"][0][1]
+        # 6 N s on 11.3 kg: 0.53 m/s sideways, in the 0.75-1 s left after the push
+        assert sign * (y - calm_y) > 0.02, case.name
+        ref = H.rollout_case(eng_open, thetas[:1], case).final[0]
+        np.testing.assert_allclose(by[case.name]["final"][0], ref, atol=5e-3)
+    eng_open.close()
 
 
 def test_eval_suite_hard_on_an_rl_run(tmp_path, dog):

@@ -76,8 +76,14 @@ def arm_task(name: str) -> str:
 
 
 def folder(out: Path, name: str) -> Path:
-    """Where an arm's run lives: ``out/arms/<task>-<learner...>``."""
-    return Path(out) / "arms" / (name if name.startswith("crawl-") else f"gallop-{name}")
+    """Where an arm's run lives: ``out/arms/gallop-power``, ``gallop-openes``,
+    ``crawl-power`` for the episodic arms (``cpgjax train``'s folders), ``rl-<name>`` for
+    the PPO arms."""
+    if name in ("power", "openes"):
+        return Path(out) / "arms" / f"gallop-{name}"
+    if name == "crawl-power":
+        return Path(out) / "arms" / name
+    return Path(out) / "arms" / f"rl-{name}"
 
 
 # --- the episodic arms ---------------------------------------------------------------------
@@ -138,17 +144,27 @@ def ppo_env_steps(power_physics_per_seed: float, n_substeps: int, budget: float 
 
 def ppo_arm(config, seeds, out: Path, *, time_limit: float | None = None) -> dict:
     """``cpgjax rl`` of ``config`` (:func:`cpgjax.rl.run.rl_run`, no video, no checkpoints)
-    into ``out``, or the finished run there."""
+    into ``out``, or the finished run there. It trains into ``out.part`` (an unfinished one
+    there is started again) and moves it to ``out`` when finished; another kind of folder at
+    ``out`` is refused."""
+    import shutil
+
     from cpgjax.rl.folder import KIND, kind_of
     from cpgjax.rl.run import rl_run
 
+    out = Path(out)
     if kind_of(out) == KIND:
         return json.loads((out / "results.json").read_text())
+    if out.exists():
+        raise ValueError(f"{out} exists and holds no finished cpgjax rl run; move it away")
+    part = out.with_name(out.name + ".part")
+    if part.exists():
+        shutil.rmtree(part)
     load = load_average()
     res = rl_run(
         config,
         list(seeds),
-        out,
+        part,
         progress=False,
         video=False,
         figures=True,
@@ -156,7 +172,8 @@ def ppo_arm(config, seeds, out: Path, *, time_limit: float | None = None) -> dic
         time_limit=time_limit,
     )
     res["load_before"] = load
-    atomic_write_text(out / "results.json", dumps_json(res))
+    atomic_write_text(part / "results.json", dumps_json(res))
+    part.rename(out)
     return res
 
 

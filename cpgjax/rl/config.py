@@ -396,6 +396,14 @@ class RLConfig:
         if not (self.entropy_cost >= 0 and math.isfinite(self.entropy_cost)):
             raise ValueError(f"--entropy-cost must be >= 0, got {self.entropy_cost!r}")
         self.env_config().check()
+        if self.mjx_impl == "warp" and self.terrain and self.contacts is not False:
+            from cpgjax.physics.terrain import parse_terrain
+
+            if not parse_terrain(self.terrain).is_flat:
+                raise ValueError(
+                    "--terrain rough on MuJoCo Warp needs --no-contacts: its foot-contact "
+                    "observation assumes flat ground (or use --mjx-impl jax)"
+                )
         return self
 
     def env_config(self, worlds: int | None = None) -> EnvConfig:

@@ -96,7 +96,8 @@ def evaluate_policies(
     (a pytree batched over seeds) in environments of ``env_config`` (:func:`suite_config`)
     over the DMP weights ``theta``: ``{"cases", "table", "nominal_distance"}`` with the
     table's rows as the open-loop suite's (``{"case", "kind", "distance", "survived"}``,
-    lists over seeds) and the nominal episode's distance per seed. ``cases``: a part of the
+    lists over seeds, and ``final``: the torso's last position) and the nominal episode's
+    distance and last position per seed. ``cases``: a part of the
     suite (default all)."""
     import jax
     import jax.numpy as jnp
@@ -131,17 +132,25 @@ def evaluate_policies(
         # (seeds, cases, T, nq) -> survived (seeds, cases)
         survived = ~fell & ~np.asarray(fallen(robot, q), bool)
         d = np.where(np.isfinite(d), d, 0.0)
+        final = q[:, :, -1, :3]  # the torso's last position (seeds, cases, 3)
         if nominal is None:
             nominal = [float(x) for x in d[:, 0]]
-            d, survived = d[:, 1:], survived[:, 1:]
+            nominal_final = final[:, 0].tolist()
+            d, survived, final = d[:, 1:], survived[:, 1:], final[:, 1:]
         for j, (i, *_rest) in enumerate(members):
             rows[i] = {
                 "case": cases[i].name,
                 "kind": cases[i].kind,
                 "distance": [float(x) for x in d[:, j]],
                 "survived": [bool(x) for x in survived[:, j]],
+                "final": final[:, j].tolist(),
             }
-    return {"cases": cases, "table": rows, "nominal_distance": nominal}
+    return {
+        "cases": cases,
+        "table": rows,
+        "nominal_distance": nominal,
+        "nominal_final": nominal_final,
+    }
 
 
 def run_suite(run_dir, out=None, *, nthread: int | None = None, cases=None) -> dict:
