@@ -33,7 +33,7 @@ def plot(doc: dict, out: Path, curves: dict) -> Path:
         for i, a in enumerate(x for x in doc["arms"] if x["task"] == task):
             if a["name"] in curves:
                 x, d = curves[a["name"]]
-                ax.plot(x / 1e6, np.nanmean(d, 1), lw=2, color=f"C{i}", label=a["name"])
+                ax.plot(x / 1e6, np.nanmean(d, 1), "o-", lw=2, ms=3, color=f"C{i}", label=a["name"])
                 ax.fill_between(x / 1e6, np.nanmin(d, 1), np.nanmax(d, 1), color=f"C{i}", alpha=0.2)
             else:
                 m, (lo, hi) = a["distance_mean"], a["distance_ci"]
@@ -56,11 +56,13 @@ def plot(doc: dict, out: Path, curves: dict) -> Path:
 
 
 def curve(results: dict):
-    """A PPO run's evaluation curve: physics steps per seed (n,), distances (n, seeds)."""
+    """A PPO run's evaluation curve: physics steps per seed (n,), distances (n, seeds); the
+    first point is the zero action's (the start of ``--policy-init zero``)."""
     d = np.asarray(results["eval_distances"], float).T  # (iterations, seeds)
     rows = np.flatnonzero(np.isfinite(d).all(axis=1))
     per_it = results["steps_per_iteration"] * results["physics_steps"] / results["env_steps"]
-    return (rows + 1) * per_it, d[rows]
+    x = np.concatenate([[0.0], (rows + 1) * per_it])
+    return x, np.concatenate([np.asarray(results["distance_before"], float)[None], d[rows]])
 
 
 def markdown(doc: dict) -> str:
@@ -111,7 +113,9 @@ def parse() -> argparse.Namespace:
     p.add_argument("--cases", type=int, default=None, help="only the first N hard-suite cases")
     p.add_argument("--nthread", type=int, default=None, help="native threads of the suite")
     p.add_argument("--label", default="full", help="the scale, as comparison.json names it")
-    p.add_argument("--report", action="store_true", help="only write comparison.md again")
+    p.add_argument(
+        "--report", action="store_true", help="only write comparison.md and curves.png again"
+    )
     a = p.parse_args()
     unknown = sorted(set(a.arms.split(",")) - set(rc.ARMS))
     if unknown:
@@ -124,12 +128,17 @@ def parse() -> argparse.Namespace:
 def main() -> int:
     a = parse()
     out = a.out
-    if a.report:
+    if a.report:  # comparison.md and curves.png again, from comparison.json and the arms
         import json
 
-        (out / "comparison.md").write_text(
-            markdown(json.loads((out / "comparison.json").read_text()))
-        )
+        doc = json.loads((out / "comparison.json").read_text())
+        (out / "comparison.md").write_text(markdown(doc))
+        curves = {}
+        for arm in doc["arms"]:
+            res = json.loads((Path(arm["folder"]) / "results.json").read_text())
+            if res.get("kind") == "rl":
+                curves[arm["name"]] = curve(res)
+        plot(doc, out, curves)
         return 0
     from cpgjax.experiments import hard_suite as hs
     from cpgjax.machine import machine_info

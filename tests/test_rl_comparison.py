@@ -96,7 +96,16 @@ def test_the_script_writes_the_arms_schema(tmp_path):
         )
     power = json.loads((out / "arms" / "gallop-power" / "results.json").read_text())
     assert arms["power"]["physics_steps"] == power["physics_steps"] / 2
-    assert arms["power"]["distances"] == power["distance_after"]
+    # an episodic arm's distance: its final gaits replayed for 10 s (they trained on 1 s)
+    assert arms["power"]["distance_after_in_run"] == power["distance_after"]
+    from cpgjax.physics.engine import Engine
+    from cpgjax.physics.robot import load_robot
+
+    with np.load(out / "arms" / "gallop-power" / "params.npz") as z:
+        thetas = z["thetas"]
+    eng = Engine(load_robot("ghostdog"), "native", seconds=10.0)
+    np.testing.assert_allclose(arms["power"]["distances"], eng.rollout(thetas).distance, atol=1e-6)
+    eng.close()
     ppo = json.loads((ppo_dir / "results.json").read_text())
     assert arms["ppo"]["physics_steps"] == ppo["physics_steps"]
     assert arms["ppo"]["distances"] == ppo["distance_after"]

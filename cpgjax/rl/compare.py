@@ -4,9 +4,10 @@ docs/results/rl/README.md; the driver is ``experiments/rl_comparison.py``).
 Every arm trains K seeds of one task and is scored the same way:
 
 * ``distance``: each seed's final gait or policy in one 10 s episode from the keyframe on
-  flat ground with the nominal physics (an episodic run's ``distance_after``; a PPO run's
-  deterministic policy, ``distance_after`` of :mod:`cpgjax.rl.run`); mean over seeds with a
-  95 % Student-t interval (:func:`cpgjax.experiments.stats.interval_dict`);
+  flat ground with the nominal physics, replayed with the suite (an episodic run's final
+  weights through its engine; a PPO run's deterministic policy, which is its own
+  ``distance_after``); mean over seeds with a 95 % Student-t interval
+  (:func:`cpgjax.experiments.stats.interval_dict`);
 * ``hard_survived`` / ``hard_cases``: the hard suite (:mod:`cpgjax.experiments.hard_suite`:
   pushes of 6 N s, 10 degree slopes, 3 cm bumps, physics variants, 10 s each), counted over
   seeds x cases: an open-loop gait through :func:`cpgjax.experiments.hard_suite.
@@ -129,9 +130,10 @@ def episodic_suite(run_dir: Path, cases=None) -> dict:
         thetas = np.asarray(params["thetas"], np.float32)
         cases = hs.hard_cases(engine.robot) if cases is None else cases
         table = hs.evaluate_open_loop(engine, thetas, cases)
+        nominal = [float(d) for d in np.asarray(engine.rollout(thetas).distance)]
     finally:
         engine.close()
-    return {"table": table, **hs.summarize(table)}
+    return {"table": table, "nominal_distance": nominal, **hs.summarize(table)}
 
 
 # --- the PPO arms --------------------------------------------------------------------------
@@ -183,15 +185,18 @@ def ppo_suite(run_dir: Path, cases=None, nthread: int | None = None) -> dict:
     from cpgjax.rl.suite import run_suite
 
     doc = run_suite(run_dir, nthread=nthread, cases=cases)
-    return {k: doc[k] for k in ("table", "hard_survived", "hard_cases", "per_kind")}
+    keys = ("table", "nominal_distance", "hard_survived", "hard_cases", "per_kind")
+    return {k: doc[k] for k in keys}
 
 
 # --- comparison.json -------------------------------------------------------------------------
 
 
 def arm_entry(name: str, results: dict, suite: dict, run_dir: Path, **extra) -> dict:
-    """One element of comparison.json's ``arms``."""
-    dist = [float(d) for d in results["distance_after"]]
+    """One element of comparison.json's ``arms``: the distances are the suite's nominal
+    10 s replay (for a PPO run its ``distance_after``; for an episodic run its final gaits
+    replayed with today's MuJoCo, whatever its own episode length and version)."""
+    dist = [float(d) for d in suite.get("nominal_distance", results["distance_after"])]
     iv = interval_dict(dist)
     if results.get("kind") == "rl":
         steps = float(results["physics_steps"])  # per seed already
@@ -205,6 +210,7 @@ def arm_entry(name: str, results: dict, suite: dict, run_dir: Path, **extra) -> 
         "distance_mean": iv["mean"],
         "distance_ci": [iv["lo"], iv["hi"]],
         "distances": dist,
+        "distance_after_in_run": [float(d) for d in results["distance_after"]],
         "hard_survived": int(suite["hard_survived"]),
         "hard_cases": int(suite["hard_cases"]),
         "hard_per_kind": suite["per_kind"],
