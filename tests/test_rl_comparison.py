@@ -45,8 +45,11 @@ def test_arm_entries_count_physics_steps_per_seed_and_the_targets():
     assert b["physics_steps"] == 9_999_360  # a PPO run counts per seed already
     assert a["distance_mean"] == 2.5 and b["distance_mean"] == 3.5
     lo, hi = a["distance_ci"]
-    assert lo < 2.5 < hi and hi - 2.5 == pytest.approx(2.5 - lo)  # 12.706 x 0.5 / sqrt(2)...
-    assert hi - lo == pytest.approx(2 * 12.706 * 0.5 / np.sqrt(2), rel=1e-3)
+    assert lo < 2.5 < hi and hi - 2.5 == pytest.approx(2.5 - lo)
+    # Student-t, 1 degree of freedom: 12.706 x the standard error (std 0.707 / sqrt 2)
+    assert hi - lo == pytest.approx(
+        2 * 12.706 * (np.std([2.0, 3.0], ddof=1) / np.sqrt(2)), rel=1e-3
+    )
     robust = dict(ppo, distance_after=[3.0, 3.5])
     c = rc.arm_entry("ppo-robust", robust, _suite([True] * 9 + [False]), Path("r"))
     t = rc.targets({"power": a, "ppo": b, "ppo-robust": c})

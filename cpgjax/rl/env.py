@@ -54,6 +54,15 @@ every oscillator's phase by one uniform shift (the gait stays locked), each join
 and the torso's heading (yaw), each uniform in +-X. The evaluation episode (:func:`rollout`)
 always starts at the keyframe.
 
+**Robust training** (docs/design.md §10; off by default): ``pushes`` (:class:`cpgjax.rl.
+config.Pushes`) gives each training episode its own lateral pushes on the torso (times and
+sides drawn at the episode's first decision), ``randomize`` and ``slopes`` a bank of physics
+variants drawn once (:func:`draw_variants`; variant 0 the model) of which each episode picks
+one, ``terrain`` the ground (:mod:`cpgjax.physics.terrain`). The draws come from a key in
+the state's ``info``, which brax's auto-reset keeps while it restores the start state, so
+every episode draws anew. The evaluation episode (:func:`rollout`) runs on variant 0
+without pushes unless its ``start`` sets them (the hard suite, :mod:`cpgjax.rl.suite`).
+
 **Physics.** ``backend="mjx"``: ``mjx.step`` inside the jitted step (:func:`cpgjax.physics.
 episode.mjx_control_step`); everything is one JAX program that ``jit``/``vmap``/``scan`` take
 whole, on a GPU with MuJoCo Warp (``mjx_impl="warp"``). ``backend="native"``: the controller
