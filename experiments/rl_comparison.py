@@ -12,6 +12,7 @@ A smoke run (a few PPO iterations, 2 seeds, 3 cases; labelled so in comparison.j
 """
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -129,8 +130,6 @@ def main() -> int:
     a = parse()
     out = a.out
     if a.report:  # comparison.md and curves.png again, from comparison.json and the arms
-        import json
-
         doc = json.loads((out / "comparison.json").read_text())
         (out / "comparison.md").write_text(markdown(doc))
         curves = {}
@@ -143,6 +142,7 @@ def main() -> int:
     from cpgjax.experiments import hard_suite as hs
     from cpgjax.machine import machine_info
     from cpgjax.rl.config import RLConfig
+    from cpgjax.rl.folder import KIND, kind_of
     from cpgjax.training.build import robot_for_task
 
     t_start = time.perf_counter()
@@ -185,6 +185,17 @@ def main() -> int:
         suites[name] = rc.episodic_suite(run, cases_for(task))
 
     def ppo(name, task, **options):
+        run = rc.folder(out, name)
+        if kind_of(run) == KIND:  # a finished arm: read back, whatever its settings
+            print(f"{name}: read back from {run}", flush=True)
+            results[name] = json.loads((run / "results.json").read_text())
+        else:
+            train_ppo(name, task, run, **options)
+        print(f"{name}: hard suite", flush=True)
+        suites[name] = rc.ppo_suite(run, cases_for(task), a.nthread)
+        curves[name] = curve(results[name])
+
+    def train_ppo(name, task, run, **options):
         power = results.get("power" if task == "gallop" else "crawl-power")
         robot = robot_for_task(task)
         if a.ppo_steps:
@@ -201,12 +212,8 @@ def main() -> int:
             total_steps=steps,
             **options,
         ).validate()
-        run = rc.folder(out, name)
         print(f"{name}: {steps:,} env steps x {a.seeds} seeds on {a.backend} -> {run}", flush=True)
         results[name] = rc.ppo_arm(cfg, seeds, run, time_limit=a.time_limit)
-        print(f"{name}: hard suite", flush=True)
-        suites[name] = rc.ppo_suite(run, cases_for(task), a.nthread)
-        curves[name] = curve(results[name])
 
     for name in wanted:
         t0 = time.perf_counter()

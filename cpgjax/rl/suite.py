@@ -100,6 +100,25 @@ def evaluate_policies(
     distance and last position per seed. ``cases``: a part of the
     suite (default all)."""
     import jax
+
+    # the physics is C MuJoCo's on the host: the policy runs beside it on the CPU too, so
+    # that a control step does not cross to an accelerator and back
+    cpu = jax.devices("cpu")[0]
+    with jax.default_device(cpu):
+        return _evaluate(
+            robot,
+            env_config,
+            theta,
+            policy_of,
+            jax.device_put(params, cpu),
+            seconds,
+            nthread,
+            cases,
+        )
+
+
+def _evaluate(robot, env_config, theta, policy_of, params, seconds, nthread, cases) -> dict:
+    import jax
     import jax.numpy as jnp
 
     from cpgjax.physics.falls import fallen
