@@ -28,11 +28,13 @@
 #            target: mean >= 5.41 m within 5 min, compilation included); the rl steps need
 #            the brax, jaxopt and ml-collections wheels (tools/gpu-kit.sh) in .whl/
 #   rlcomp   rlcomp_<gpu>.tar.gz: experiments/rl_comparison.py (issue 37's arms): the PPO arms
-#            on MuJoCo Warp, the episodic arms trained on native (RLCOMP_REUSE=1: read back
-#            from docs/results/rl/arms/), the hard suite on native MuJoCo; comparison.json,
+#            on MuJoCo Warp, the episodic arms read back from docs/results/rl/arms/ (those
+#            missing, or all with RLCOMP_REUSE=0, trained on native), the hard suite on native
+#            MuJoCo (a cut run keeps the arms done: comparison.json is written after each);
+#            comparison.json,
 #            comparison.md, curves.png and the arms' folders in one file, comparison.json
 #            also as rlcomp_<gpu>.json. Knobs: T_RLCOMP (540), RLCOMP_ENVS (128 PPO envs per
-#            seed), RLCOMP_TRAIN_S (75 s of training at most per PPO arm), RLCOMP_ARGS
+#            seed), RLCOMP_TRAIN_S (60 s of training at most per PPO arm), RLCOMP_ARGS
 # Knobs: OUT (default ./gpu_out), PYTHON, SITE (/tmp/site), PARTS, STEPS (default
 # "warp bench paper arena"), ARENA_TRIALS (5), GAIT_TRIALS (40), T_* per-step limits (s),
 # BENCH_NAO=0 / BENCH_NATIVE=0 (skip those bench rows), PAPER_RUNS (default "first second"),
@@ -179,7 +181,7 @@ if has rl5; then  # five seeds as one jit(vmap) batch, compilation included in t
 fi
 if has rlcomp; then  # the closed-loop comparison of issue 37 (docs/results/rl/README.md)
   rm -rf /tmp/rlcomp && mkdir -p /tmp/rlcomp/arms
-  if [[ ${RLCOMP_REUSE:-0} == 1 ]]; then  # the episodic runs of docs/results/rl/arms/
+  if [[ ${RLCOMP_REUSE:-1} == 1 ]]; then  # the episodic runs of docs/results/rl/arms/
     for arm in gallop-power gallop-openes crawl-power; do
       [[ -f docs/results/rl/arms/$arm/results.json ]] && cp -r "docs/results/rl/arms/$arm" /tmp/rlcomp/arms/
     done
@@ -188,7 +190,7 @@ if has rlcomp; then  # the closed-loop comparison of issue 37 (docs/results/rl/R
   # shellcheck disable=SC2086
   step rlcomp "${T_RLCOMP:-540}" "$PY" experiments/rl_comparison.py --out /tmp/rlcomp \
     --backend mjx --mjx-impl warp --envs "${RLCOMP_ENVS:-128}" \
-    --time-limit "${RLCOMP_TRAIN_S:-75}" --nthread "$(nproc)" --label "full, one GPU" ${RLCOMP_ARGS:-}
+    --time-limit "${RLCOMP_TRAIN_S:-60}" --nthread "$(nproc)" --label "full, one GPU" ${RLCOMP_ARGS:-}
   cp /tmp/rlcomp/comparison.json "$OUT/rlcomp_${tag}.json" 2>/dev/null \
     && stamp "$OUT/rlcomp_${tag}.json" "command_wall_s=$(($(date +%s) - t0))"
   cp "$OUT/rlcomp.log" /tmp/rlcomp/ 2>/dev/null

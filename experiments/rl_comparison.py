@@ -110,7 +110,7 @@ def parse() -> argparse.Namespace:
         "--ppo-steps", type=int, default=None, help="PPO env steps per seed instead (a cut)"
     )
     p.add_argument("--time-limit", type=float, default=None, help="s of training per PPO arm")
-    p.add_argument("--arms", default=",".join(rc.ARMS), help="comma-separated subset")
+    p.add_argument("--arms", default=",".join(rc.ARMS), help="comma-separated, run in this order")
     p.add_argument("--cases", type=int, default=None, help="only the first N hard-suite cases")
     p.add_argument("--nthread", type=int, default=None, help="native threads of the suite")
     p.add_argument("--label", default="full", help="the scale, as comparison.json names it")
@@ -148,7 +148,7 @@ def main() -> int:
     t_start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     seeds = list(range(a.seeds))
-    wanted = [n for n in rc.ARMS if n in a.arms.split(",")]
+    wanted = list(dict.fromkeys(a.arms.split(",")))  # in the order asked
     machine = machine_info()
     doc = {
         "label": a.label,

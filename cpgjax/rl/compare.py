@@ -115,14 +115,48 @@ def physics_steps_per_seed(results: dict) -> float:
     return float(results["physics_steps"]) / len(results["seeds"])
 
 
+SUITE_KEYS = ("table", "nominal_distance", "hard_survived", "hard_cases", "per_kind")
+
+
+def _whole(cases) -> bool:
+    """Whether ``cases`` (None, or a prefix of the suite's list) is the whole suite."""
+    from cpgjax.experiments.hard_suite import PHYSICS_VARIANTS, ROUGH_SEEDS
+
+    return cases is None or len(cases) == 4 + 4 + len(ROUGH_SEEDS) + len(PHYSICS_VARIANTS)
+
+
+def _suite_done(run_dir: Path, cases) -> dict | None:
+    """The run's ``hard_suite.json`` if it holds exactly these cases (None: all of them)."""
+    from cpgjax.experiments import hard_suite as hs
+
+    path = Path(run_dir) / hs.SUITE_FILE
+    if not path.is_file():
+        return None
+    doc = json.loads(path.read_text())
+    names = [c["name"] for c in doc.get("cases", [])]
+    want = None if cases is None else [c.name for c in cases]
+    full = want is None and _whole(names) and len(names) == len(doc.get("table", []))
+    if (full or names == want) and doc.get("episode_seconds") == hs.EPISODE_SECONDS:
+        return {k: doc[k] for k in SUITE_KEYS}
+    return None
+
+
 def episodic_suite(run_dir: Path, cases=None) -> dict:
-    """The open-loop hard suite of an episodic run's gaits (every seed): the table and its
-    summary (:func:`cpgjax.experiments.hard_suite.summarize`)."""
+    """The open-loop hard suite of an episodic run's gaits (every seed): the table, the
+    nominal 10 s distances and the summary (:func:`cpgjax.experiments.hard_suite.
+    summarize`). The whole suite is :func:`cpgjax.experiments.hard_suite.run_suite`'s (its
+    ``hard_suite.json`` in the run, read back when there)."""
     from cpgjax.experiments import hard_suite as hs
     from cpgjax.experiments.runs import load_run
     from cpgjax.training.build import make_engine
     from cpgjax.training.config import TrainConfig
 
+    cases = None if _whole(cases) else cases
+    done = _suite_done(run_dir, cases)
+    if done is not None:
+        return done
+    if cases is None:
+        return {k: v for k, v in hs.run_suite(run_dir).items() if k in SUITE_KEYS}
     _, params = load_run(run_dir)
     cfg = TrainConfig.from_dict(json.loads(str(params["config"])))
     engine = make_engine(cfg.replace(backend="native", terrain=None, seconds=hs.EPISODE_SECONDS))
@@ -184,9 +218,11 @@ def ppo_suite(run_dir: Path, cases=None, nthread: int | None = None) -> dict:
     written into the run as ``hard_suite.json``)."""
     from cpgjax.rl.suite import run_suite
 
+    done = _suite_done(run_dir, None if _whole(cases) else cases)
+    if done is not None:
+        return done
     doc = run_suite(run_dir, nthread=nthread, cases=cases)
-    keys = ("table", "nominal_distance", "hard_survived", "hard_cases", "per_kind")
-    return {k: doc[k] for k in keys}
+    return {k: doc[k] for k in SUITE_KEYS}
 
 
 # --- comparison.json -------------------------------------------------------------------------
