@@ -220,3 +220,33 @@ def test_bad_robust_options_are_one_line_and_write_nothing(tmp_path, argv, messa
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
     assert not out.exists()
+
+
+def test_mjx_steps_a_variant_as_native_does(ghostdog):
+    """On MJX a state's variant picks its stacked fields (a slope, randomised physics): the
+    first control steps of variant 3 agree with native MuJoCo's variant 3, and differ from
+    the nominal model's."""
+    cfg = EnvConfig(
+        backend="native", seconds=0.2, contacts=False, slopes=10.0, variants=4,
+        randomize="mass=0.3", pushes="6",
+    )  # fmt: skip
+    nat = CPGEnv(ghostdog, cfg)
+    mjx_env = CPGEnv(ghostdog, cfg._replace(backend="mjx"))
+    a = jnp.zeros((nat.action_size,), jnp.float32)
+
+    def run(env, variant):
+        ps = env.reset_nominal().pipeline_state
+        # a push over steps 2-7 toward the left, on the chosen variant
+        ps = dict(ps, variant=jnp.int32(variant), push_times=jnp.asarray([0.03]),
+                  push_signs=jnp.asarray([1.0]))  # fmt: skip
+        ps = jax.lax.fori_loop(0, 8, lambda _, p: env.control_step(p, a)[0], ps)
+        return env.qpos_qvel(ps["physics"])
+
+    q_n, v_n = jax.jit(lambda: run(nat, 3))()
+    q_m, v_m = jax.jit(lambda: run(mjx_env, 3))()
+    q_0, _ = jax.jit(lambda: run(nat, 0))()
+    np.testing.assert_allclose(np.asarray(q_m), np.asarray(q_n), atol=2e-3)
+    np.testing.assert_allclose(np.asarray(v_m), np.asarray(v_n), atol=5e-2)
+    assert np.max(np.abs(np.asarray(q_n) - np.asarray(q_0))) > 5e-3
+    nat.close()
+    mjx_env.close()
