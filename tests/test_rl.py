@@ -288,8 +288,30 @@ def _robot_without_feet(tmp_path: Path) -> Path:
         (["--shaping", "lots"], "--shaping must be one of"),
         (["--backend", "gpu"], "--backend must be auto, native or mjx"),
         (["--time-limit", "0"], "--time-limit must be a positive number"),
+        # the robust-training options (pushes, slopes, randomised physics, rough ground)
+        (["--pushes", "0"], "--pushes '0': the impulse must be in (0, 100] N s"),
+        (["--pushes", "6:x"], "PER_EPISODE must be an integer"),
+        (["--slopes", "60"], "--slopes must be a slope in degrees in [0, 45)"),
+        (["--randomize", "delay=0.02"], "not the servo delay"),
+        (["--randomize", "mass=-2"], "mass"),
+        (["--terrain", "rough:abc"], "is not a number"),
+        (["--terrain", "rough:0.03", "--mjx-impl", "warp"], "needs --no-contacts"),
     ],
-    ids=["envs", "steps", "seeds", "shaping", "backend", "time-limit"],
+    ids=[
+        "envs",
+        "steps",
+        "seeds",
+        "shaping",
+        "backend",
+        "time-limit",
+        "push-zero",
+        "push-count",
+        "slope",
+        "delay",
+        "mass",
+        "terrain",
+        "warp-terrain",
+    ],
 )
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, argv, message):
     out = tmp_path / "run"

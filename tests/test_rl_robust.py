@@ -13,13 +13,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 pytest.importorskip("brax")
 
 import mujoco  # noqa: E402
 
-from cpgjax.cli import app  # noqa: E402
 from cpgjax.physics.robot import load_robot  # noqa: E402
 from cpgjax.rl.env import CPGEnv, EnvConfig, rollout, variant_fields, zero_policy  # noqa: E402
 
@@ -198,28 +196,6 @@ def test_rough_ground_runs_on_native_and_mjx_alike(ghostdog):
     assert evaluation_env(parts, 0.2).model.nhfield == 0
     nat.close()
     mjx_env.close()
-
-
-@pytest.mark.parametrize(
-    "argv, message",
-    [
-        (["--pushes", "0"], "--pushes '0': the impulse must be in (0, 100] N s"),
-        (["--pushes", "6:x"], "PER_EPISODE must be an integer"),
-        (["--slopes", "60"], "--slopes must be a slope in degrees in [0, 45)"),
-        (["--randomize", "delay=0.02"], "not the servo delay"),
-        (["--randomize", "mass=-2"], "mass"),
-        (["--terrain", "rough:abc"], "is not a number"),
-        (["--terrain", "rough:0.03", "--mjx-impl", "warp"], "needs --no-contacts"),
-    ],
-    ids=["push-zero", "push-count", "slope", "delay", "mass", "terrain", "warp-terrain"],
-)
-def test_bad_robust_options_are_one_line_and_write_nothing(tmp_path, argv, message):
-    out = tmp_path / "run"
-    res = CliRunner().invoke(app, ["rl", "gallop", "--out", str(out), *argv])
-    assert res.exit_code == 2, res.output
-    lines = [ln for ln in res.output.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
-    assert not out.exists()
 
 
 def test_mjx_steps_a_variant_as_native_does(ghostdog):

@@ -204,6 +204,21 @@ def _floor_geom(model) -> int:
     return int(ids[0])
 
 
+def copy_contact_settings(geom, model, index: int) -> None:
+    """Give the MjSpec geom ``geom`` the contact settings of geom ``index`` of ``model``
+    (collision masks, condim, priority, friction, solver parameters, margin and gap), so a
+    heightfield collides as the floor it replaces."""
+    geom.contype = int(model.geom_contype[index])
+    geom.conaffinity = int(model.geom_conaffinity[index])
+    geom.condim = int(model.geom_condim[index])
+    geom.priority = int(model.geom_priority[index])
+    geom.friction = np.asarray(model.geom_friction[index], np.float64)
+    geom.solref = np.asarray(model.geom_solref[index], np.float64)
+    geom.solimp = np.asarray(model.geom_solimp[index], np.float64)
+    geom.margin = float(model.geom_margin[index])
+    geom.gap = float(model.geom_gap[index])
+
+
 def terrain_model(robot, terrain: Terrain | str | None):
     """The ``MjModel`` of ``robot`` on ``terrain`` (a :class:`Terrain` or its text): the
     robot's own model for flat ground, else its MJCF with the heightfield of :func:`grid`
@@ -246,15 +261,7 @@ def terrain_model(robot, terrain: Terrain | str | None):
         rgba=[0.45, 0.42, 0.38, 1.0],
         density=0.0,  # static: no mass for randomised physics to scale
     )
-    geom.contype = int(base.geom_contype[floor])
-    geom.conaffinity = int(base.geom_conaffinity[floor])
-    geom.condim = int(base.geom_condim[floor])
-    geom.priority = int(base.geom_priority[floor])
-    geom.friction = np.asarray(base.geom_friction[floor], np.float64)
-    geom.solref = np.asarray(base.geom_solref[floor], np.float64)
-    geom.solimp = np.asarray(base.geom_solimp[floor], np.float64)
-    geom.margin = float(base.geom_margin[floor])
-    geom.gap = float(base.geom_gap[floor])
+    copy_contact_settings(geom, base, floor)
     try:
         model = spec.compile()
     except ValueError as exc:

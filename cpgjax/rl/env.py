@@ -95,6 +95,7 @@ from cpgjax.physics import perturb
 from cpgjax.physics.actuation import ctrl_from_targets, safe_ctrl, unstable
 from cpgjax.physics.geometry import quat_rotate
 from cpgjax.physics.terrain import NAME as TERRAIN
+from cpgjax.physics.terrain import copy_contact_settings
 from cpgjax.rl.config import ENV_BACKENDS, EnvConfig, Shaping
 
 __all__ = ["ENV_BACKENDS", "CPGEnv", "EnvConfig", "Shaping", "rollout", "zero_policy"]
@@ -255,15 +256,7 @@ def _add_terrain(spec, model, geom: int) -> None:
         quat=[float(v) for v in model.geom_quat[geom]],
         density=0.0,
     )
-    g.contype = int(model.geom_contype[geom])
-    g.conaffinity = int(model.geom_conaffinity[geom])
-    g.condim = int(model.geom_condim[geom])
-    g.priority = int(model.geom_priority[geom])
-    g.friction = np.asarray(model.geom_friction[geom], np.float64)
-    g.solref = np.asarray(model.geom_solref[geom], np.float64)
-    g.solimp = np.asarray(model.geom_solimp[geom], np.float64)
-    g.margin = float(model.geom_margin[geom])
-    g.gap = float(model.geom_gap[geom])
+    copy_contact_settings(g, model, geom)
 
 
 class NativePhysics:
