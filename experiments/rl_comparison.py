@@ -123,6 +123,14 @@ def parse() -> argparse.Namespace:
         p.error(f"unknown arms {unknown}; known: {', '.join(rc.ARMS)}")
     if a.mjx_impl and a.backend != "mjx":
         p.error("--mjx-impl needs --backend mjx")
+    if a.ppo_steps is None and not a.report:  # a PPO arm's budget is its task's PoWER arm's
+        arms = a.arms.split(",")
+        for i, arm in enumerate(arms):
+            need = {"ppo": "power", "ppo-robust": "power", "ppo-from-power": "power"}.get(
+                arm, "crawl-power" if arm == "crawl-ppo" else None
+            )
+            if need and need not in arms[:i]:
+                p.error(f"--arms: {arm} takes its budget from {need}; list {need} before it")
     return a
 
 
