@@ -41,10 +41,10 @@ from typing import NamedTuple
 import numpy as np
 
 from cpgjax.physics import perturb
+from cpgjax.physics.options import PUSH_DURATION  # s, shared with the closed loop
 
 #: N s: twice the perturbation study's 3 N s.
 PUSH_IMPULSE = 6.0
-PUSH_DURATION = 0.1  # s
 #: s: after the gait has settled (the perturbation study's settling time).
 PUSH_TIME = 3.0
 SLOPE_DEG = 10.0

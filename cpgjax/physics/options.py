@@ -15,3 +15,8 @@ MJX_IMPLS = ("jax", "warp")
 FEEDBACKS = ("phase-reset",)
 #: Default gain K of the phase reset (a hard reset).
 DEFAULT_GAIN = 1.0
+
+
+#: How long a push lasts (s): the hard suite's pushes and the closed loop's training pushes
+#: spread their impulse over this time.
+PUSH_DURATION = 0.1

@@ -56,8 +56,6 @@ class ResetNoise(NamedTuple):
 
 RESET_NOISE_EXAMPLE = "phase=3.14,joints=0.05,heading=0.3"
 
-#: Duration of a training push (s), the hard suite's (:mod:`cpgjax.experiments.hard_suite`).
-PUSH_DURATION = 0.1
 #: The strongest training push accepted (N s) and the most pushes per episode.
 MAX_PUSH_IMPULSE = 100.0
 MAX_PUSHES = 20
@@ -71,9 +69,9 @@ VARIANTS = 256
 
 class Pushes(NamedTuple):
     """Random lateral pushes of training episodes (``--pushes IMPULSE[:PER_EPISODE]``): each
-    episode ``per_episode`` pushes of ``impulse`` N s over :data:`PUSH_DURATION` s on the
-    torso, each toward the robot's left or right (even odds) at a time uniform over the
-    episode."""
+    episode ``per_episode`` pushes of ``impulse`` N s on the torso, each over
+    :data:`cpgjax.physics.options.PUSH_DURATION` s (the hard suite's), toward the robot's left
+    or right (even odds) at a time uniform over the episode."""
 
     impulse: float = 0.0  # N s; 0: none
     per_episode: int = 0

@@ -606,8 +606,9 @@ class CPGEnv(Env):
         #: from vertical at rest), not against standing upright.
         self.up_local = up_local(robot.qpos0[3:7])
         self.perturbation = None if perturbation is None else perturb.Perturbation(*perturbation)
+        from cpgjax.physics.options import PUSH_DURATION
         from cpgjax.physics.terrain import parse_terrain, terrain_model
-        from cpgjax.rl.config import PUSH_DURATION, parse_pushes
+        from cpgjax.rl.config import parse_pushes
 
         ground = parse_terrain(config.terrain)
         if not ground.is_flat:

@@ -35,8 +35,6 @@ from cpgjax.io import atomic_write_text, dumps_json
 def suite_config(env_config, seconds: float = hs.EPISODE_SECONDS):
     """The environment's settings for the suite: the run's observation and controller,
     10 s episodes, none of its training randomness, room for one push an episode."""
-    if abs(hs.PUSH_DURATION - _push_duration()) > 1e-12:  # pragma: no cover (constants)
-        raise ValueError("the suite's push duration differs from the environment's")
     return env_config._replace(
         backend="native",
         mjx_impl=None,
@@ -48,12 +46,6 @@ def suite_config(env_config, seconds: float = hs.EPISODE_SECONDS):
         reset_noise=type(env_config.reset_noise)(),
         warp_worlds=1,
     )
-
-
-def _push_duration() -> float:
-    from cpgjax.rl.config import PUSH_DURATION
-
-    return PUSH_DURATION
 
 
 def plan(robot, cases=None):
